@@ -1,0 +1,69 @@
+"""FMU ``AdvectionMOL``: the fluid, linear advection by the method of lines.
+
+Input ``q`` (body position, m); outputs ``u_q`` (field at q, direct feedthrough from q) and
+``u_in`` (inflow value U(t)). The state (n - 1 nodes) is propagated exactly over each step
+(``physics.advection.Upwind1``); equations in ``fmus/physics/advection.py``.
+"""
+
+import importlib
+
+# The support package travels inside the FMU under a name unique to it (fmus/build.py).
+_support = importlib.import_module(f"{__name__}_support")
+advection = _support.physics.advection
+require_finite = _support.physics.errors.require_finite
+
+
+class AdvectionMOL(_support.slave_base.ProjectSlave):
+    """Advection MOL fluid: u_t = -v u_x on [0, L], inflow U(t) = A sin(-omega t) at x = 0."""
+
+    author = "cosim-pde-ode project"
+    description = "Linear advection u_t = -v u_x by the method of lines; u_q = u(q, t) by linear interpolation"
+    output_dependencies = {"u_q": ("q",), "u_in": ()}
+    saved_attributes = ("field",)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = advection.AdvectionParams()
+        self.field = defaults.initial_states()
+        self.warned_outside = False
+        self.input("q", 0.5, "Position where the field is read, m")
+        self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
+        self.output("u_in", self._u_in, "Inflow boundary value U(t) = A sin(-omega t)")
+        self.parameter("v", defaults.v, "Advection speed, m/s (> 0)")
+        self.parameter("L", defaults.L, "Domain length, m (> 0)")
+        self.parameter("n", defaults.n, "Number of grid points including the inflow node (>= 2)")
+        self.parameter("A", defaults.A, "Inflow amplitude")
+        self.parameter("omega", defaults.omega, "Inflow angular frequency, rad/s")
+        self.parameter("scheme", int(defaults.scheme), "Spatial scheme: 1 = first-order upwind")
+        self.parameter("outside", int(defaults.outside),
+                       "Reading outside [0, L]: 0 = clamp to the nearest end (logged once), 1 = error")
+        self.build_model()
+
+    def build_model(self):
+        self.params = advection.AdvectionParams(v=self.v, L=self.L, n=self.n, A=self.A, omega=self.omega,
+                                                scheme=self.scheme, outside=self.outside)
+        self.scheme_impl = advection.SCHEMES[self.params.scheme](self.params)
+
+    def initial_state(self):
+        self.field = self.params.initial_states()
+
+    def _u_in(self):
+        return float(advection.inflow(self.time, self.params.A, self.params.omega))
+
+    def _u_q(self):
+        def read():
+            x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
+            if outside and not self.warned_outside:
+                self.warned_outside = True
+                self.warn(f"q = {self.q!r} at t = {self.time!r} is outside [0, {self.params.L!r}]: "
+                          f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
+            nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
+            return advection.interpolate(nodes, self.params.dx, x)
+
+        result = []
+        self._guarded(lambda: result.append(read()))
+        return result[0]
+
+    def step(self, t, H):
+        advection.clamp_position(self.q, self.params.L, self.params.outside)
+        self.field = self.scheme_impl.propagate(self.field, t, H)

@@ -1,0 +1,53 @@
+"""FMU ``MassSpringDamper``: the body, (m + m_a) q'' = -k (q - q_rest) - b q' + h u - gamma q'|q'|.
+
+Input ``u`` (field felt by the body, held constant over a step); outputs ``q`` (m) and ``qdot``
+(m/s), both states (no direct feedthrough). Exact propagator when gamma = 0, DOP853 at
+rtol 1e-12 otherwise; equations in ``fmus/physics/body.py``.
+"""
+
+import importlib
+
+# The support package travels inside the FMU under a name unique to it (fmus/build.py).
+_support = importlib.import_module(f"{__name__}_support")
+body = _support.physics.body
+require_finite = _support.physics.errors.require_finite
+
+
+class MassSpringDamper(_support.slave_base.ProjectSlave):
+    """Mass-spring-damper body with optional added mass and quadratic drag."""
+
+    author = "cosim-pde-ode project"
+    description = "Body: (m + m_a) q'' = -k (q - q_rest) - b q' + h u - gamma q'|q'|"
+    output_dependencies = {"q": (), "qdot": ()}
+    saved_attributes = ("position", "velocity")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = body.BodyParams()
+        self.input("u", 0.0, "Field value felt by the body (force h u)")
+        self.output("q", lambda: self.position, "Position, m")
+        self.output("qdot", lambda: self.velocity, "Velocity, m/s")
+        self.parameter("m", defaults.m, "Mass, kg")
+        self.parameter("k", defaults.k, "Spring stiffness, N/m")
+        self.parameter("b", defaults.b, "Viscous damping, kg/s")
+        self.parameter("h", defaults.h, "Force per unit field value")
+        self.parameter("q_rest", defaults.q_rest, "Spring rest position, m")
+        self.parameter("m_a", defaults.m_a, "Added mass, kg")
+        self.parameter("gamma", defaults.gamma, "Quadratic drag coefficient, kg/m")
+        self.parameter("q0", 0.5, "Initial position, m")
+        self.parameter("qdot0", 0.0, "Initial velocity, m/s")
+        self.position, self.velocity = self.q0, self.qdot0
+        self.build_model()
+
+    def build_model(self):
+        require_finite("q0", self.q0)
+        require_finite("qdot0", self.qdot0)
+        self.propagator = body.BodyPropagator(body.BodyParams(
+            m=self.m, k=self.k, b=self.b, h=self.h, q_rest=self.q_rest, m_a=self.m_a, gamma=self.gamma))
+
+    def initial_state(self):
+        self.position, self.velocity = float(self.q0), float(self.qdot0)
+
+    def step(self, t, H):
+        u = require_finite("u", self.u)
+        self.position, self.velocity = self.propagator.advance(self.position, self.velocity, u, H)

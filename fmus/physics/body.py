@@ -1,0 +1,94 @@
+"""The body: a mass-spring-damper with optional added mass and quadratic drag (design.md 1).
+
+    (m + m_a) q'' = -k (q - q_rest) - b q' + h u - gamma q' |q'|
+
+Units: q in m, q' in m/s, m and m_a in kg, k in N/m, b in kg/s, gamma in kg/m, h in N per
+unit of u, u the field value felt at the body.
+
+Over a macro step the input u is held constant. With gamma = 0 the equation is linear and the
+step is propagated exactly with a matrix exponential; with drag it is integrated by an
+adaptive 8th-order Runge-Kutta (DOP853) at rtol 1e-12, far below the coupling errors studied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import integrate, linalg
+
+from .errors import ModelError, require_finite
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Parameters of the body; validated on construction (ModelError names the bad one)."""
+
+    m: float = 1.0
+    k: float = 1.0
+    b: float = 1.0
+    h: float = 1.0
+    q_rest: float = 0.5
+    m_a: float = 0.0
+    gamma: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("m", "k", "b", "h", "q_rest", "m_a", "gamma"):
+            require_finite(name, getattr(self, name))
+        if self.m + self.m_a <= 0:
+            raise ModelError(f"m + m_a = {self.m!r} + {self.m_a!r} must be > 0")
+
+    @property
+    def inertia(self) -> float:
+        """Total mass m + m_a in kg."""
+        return self.m + self.m_a
+
+
+def acceleration(q: float | np.ndarray, qdot: float | np.ndarray, u: float | np.ndarray,
+                 p: BodyParams) -> float | np.ndarray:
+    """q'' = (-k (q - q_rest) - b q' + h u - gamma q' |q'|) / (m + m_a), in m/s^2."""
+    force = -p.k * (q - p.q_rest) - p.b * qdot + p.h * u - p.gamma * qdot * np.abs(qdot)
+    return force / p.inertia
+
+
+class BodyPropagator:
+    """Advances (q, q') over a step with u held constant: exact when linear, DOP853 otherwise."""
+
+    RTOL = 1e-12
+    ATOL = 1e-13
+
+    def __init__(self, params: BodyParams) -> None:
+        self.params = params
+        p = params
+        self._A = np.array([[0.0, 1.0], [-p.k / p.inertia, -p.b / p.inertia]])
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _linear_maps(self, H: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi, Gamma) = (exp(A H), int_0^H exp(A s) ds), from one 4x4 matrix exponential."""
+        maps = self._cache.get(H)
+        if maps is None:
+            aug = np.zeros((4, 4))
+            aug[:2, :2] = self._A * H
+            aug[:2, 2:] = np.eye(2) * H
+            E = linalg.expm(aug)
+            maps = (E[:2, :2].copy(), E[:2, 2:].copy())
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[H] = maps
+        return maps
+
+    def advance(self, q: float, qdot: float, u: float, H: float) -> tuple[float, float]:
+        """State (q, q') after H seconds from (q, q') with the input u held constant."""
+        p = self.params
+        if p.gamma == 0.0:
+            phi, gamma_map = self._linear_maps(H)
+            forcing = np.array([0.0, (p.k * p.q_rest + p.h * u) / p.inertia])
+            x = phi @ np.array([q, qdot]) + gamma_map @ forcing
+            return float(x[0]), float(x[1])
+        sol = integrate.solve_ivp(
+            lambda _t, y: (y[1], acceleration(y[0], y[1], u, p)),
+            (0.0, H), (q, qdot), method="DOP853", rtol=self.RTOL, atol=self.ATOL,
+        )
+        if not sol.success:
+            raise ModelError(f"body integration failed over H = {H!r}: {sol.message}")
+        return float(sol.y[0, -1]), float(sol.y[1, -1])

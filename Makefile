@@ -1,0 +1,34 @@
+# Two commands do all set-up on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SOURCES := $(wildcard fmus/*.py fmus/physics/*.py)
+FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu
+
+.PHONY: setup build demo test test-fast clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+build: $(FMUS)
+
+$(FMUS) &: $(STAMP) $(SOURCES)
+	$(PY) -m fmus.build build/fmus
+
+demo: build
+	$(PY) -m orchestrator demo
+
+test: build
+	$(PY) -m pytest -q
+
+test-fast: build
+	$(PY) -m pytest -q -m "not slow"
+
+clean:
+	rm -rf build

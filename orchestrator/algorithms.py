@@ -1,0 +1,191 @@
+"""Master algorithms: one macro step each, from communication point t0 to t1 = t0 + H.
+
+Every algorithm ends its step with the exchange at t1 and returns the outputs read there.
+The inputs set for a step are held constant by the FMUs, so each is a step average of a
+polynomial (``extrapolation``):
+
+- Jacobi: every component steps with inputs from the order-k extrapolation of the past.
+- Gauss-Seidel: components step one after another in the given order; an input whose source
+  already reached t1 uses the polynomial through the past points and that new end value
+  (order 0: the end value itself), others the extrapolation. Before reading a stepped
+  component's feedthrough outputs, its inputs are set to the end values known or predicted.
+- Iteration (on top of either): save every state, step, exchange at t1, and while the end
+  values changed by more than the tolerance restore the states and step again with inputs
+  from the polynomial of degree max(k, 1) through the past points and the latest end values.
+  The fixed point is an implicit scheme: for k <= 1 the trapezoidal coupling (inputs = step
+  averages of the linear interpolant between t0 and t1), of order 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ConfigurationError, SlaveError
+from .exchange import Exchange, Interface
+from .extrapolation import MAX_ORDER, History, interpolated_average
+
+
+class Algorithm(Enum):
+    """Coupling scheme of the macro step."""
+
+    JACOBI = "jacobi"
+    GAUSS_SEIDEL = "gauss-seidel"
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """Fixed-point iteration of each macro step with rollback."""
+
+    tolerance: float
+    max_iterations: int = 20
+
+    def __post_init__(self) -> None:
+        if not (self.tolerance > 0 and np.isfinite(self.tolerance)):
+            raise ConfigurationError(f"--tolerance = {self.tolerance!r} must be a finite number > 0")
+        if self.max_iterations < 1:
+            raise ConfigurationError(f"--max-iterations = {self.max_iterations!r} must be >= 1")
+
+
+@dataclass
+class StepStats:
+    """What the algorithm did so far: doSteps, iterations, rollbacks."""
+
+    do_steps: int = 0
+    iterations: list[int] = field(default_factory=list)
+    not_converged: int = 0
+    max_change: float = 0.0  #: largest end-value change left at the end of a step
+
+class Coupling:
+    """The algorithm's working set: slaves, interface, exchange and the signal history."""
+
+    def __init__(self, interface: Interface, exchange: Exchange, extrapolation: int) -> None:
+        if extrapolation not in range(MAX_ORDER + 1):
+            raise ConfigurationError(f"--extrapolation = {extrapolation!r} must be 0, 1 or 2")
+        self.interface = interface
+        self.exchange = exchange
+        self.order = extrapolation
+        self.history = History(len(interface.signals))
+        self.all_links = interface.link_groups()
+        self.stats = StepStats()
+
+    def record(self, t: float, outputs: np.ndarray) -> None:
+        """Remember the signal values of the outputs exchanged at communication point t."""
+        self.history.push(t, outputs[self.interface.signal_columns])
+
+    def step_slave(self, i: int, t0: float, H: float) -> None:
+        """doStep one slave, counting it."""
+        self.interface.slaves[i].do_step(t0, H)
+        self.stats.do_steps += 1
+
+
+class MacroStep:
+    """Base: one macro step of a coupling scheme (subclasses: Jacobi, GaussSeidel)."""
+
+    def __init__(self, coupling: Coupling) -> None:
+        self.c = coupling
+
+    def advance(self, t0: float, t1: float) -> None:
+        """Step every slave from t0 to t1 (without the final exchange)."""
+        raise NotImplementedError
+
+    def step(self, t0: float, t1: float) -> np.ndarray:
+        """Step and exchange at t1; return the outputs there."""
+        self.advance(t0, t1)
+        return self.c.exchange.run()
+
+
+class Jacobi(MacroStep):
+    """All slaves step in parallel on extrapolated inputs."""
+
+    def advance(self, t0: float, t1: float) -> None:
+        c = self.c
+        c.interface.set_inputs(c.history.step_average(c.order, t0, t1), c.all_links)
+        for i in range(len(c.interface.slaves)):
+            c.step_slave(i, t0, t1 - t0)
+
+
+class GaussSeidel(MacroStep):
+    """Slaves step one after another; later ones use the new values of earlier ones."""
+
+    def __init__(self, coupling: Coupling, order: Sequence[int]) -> None:
+        super().__init__(coupling)
+        itf = coupling.interface
+        self.order = list(order)
+        self.groups = [itf.link_groups(slaves=[i]) for i in range(len(itf.slaves))]
+        produced = itf.signal_slaves()
+        self.own_signals = [np.nonzero(produced == i)[0] for i in range(len(itf.slaves))]
+        # a slave's signals need its inputs at t1 first if one of them is feedthrough
+        self.needs_inputs = [
+            any(itf.slaves[i].output_dependencies(itf.signals[k].endpoint.variable) for k in self.own_signals[i])
+            for i in range(len(itf.slaves))
+        ]
+
+    def advance(self, t0: float, t1: float) -> None:
+        c = self.c
+        extrapolated = c.history.step_average(c.order, t0, t1)
+        end = c.history.point(c.order, t1, t0, t1)
+        known = np.zeros(end.size, dtype=bool)
+        for i in self.order:
+            inputs = extrapolated.copy()
+            if known.any():
+                inputs[known] = interpolated_average(c.history, c.order, t0, t1, end)[known]
+            c.interface.set_inputs(inputs, self.groups[i])
+            c.step_slave(i, t0, t1 - t0)
+            if self.own_signals[i].size:
+                if self.needs_inputs[i]:
+                    c.interface.set_inputs(end, self.groups[i])
+                for k, value in c.interface.read_signals(i).items():
+                    end[k] = value
+                    known[k] = True
+
+
+def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) -> np.ndarray:
+    """One macro step of ``base`` iterated to a fixed point with rollback; outputs at t1."""
+    c = base.c
+    slaves = c.interface.slaves
+    states = [s.get_state() for s in slaves]
+    try:
+        assumed = c.history.point(c.order, t1, t0, t1)
+        outputs = base.step(t0, t1)
+        degree = max(c.order, 1)
+        for count in range(1, iteration.max_iterations + 1):
+            end = outputs[c.interface.signal_columns]
+            change = float(np.max(np.abs(end - assumed))) if end.size else 0.0
+            if change <= iteration.tolerance:
+                break
+            if count == iteration.max_iterations:
+                c.stats.not_converged += 1
+                break
+            for s, state in zip(slaves, states):
+                s.set_state(state)
+            c.interface.set_inputs(interpolated_average(c.history, degree, t0, t1, end), c.all_links)
+            for i in range(len(slaves)):
+                c.step_slave(i, t0, t1 - t0)
+            assumed = end
+            outputs = c.exchange.run()
+        c.stats.iterations.append(count)
+        c.stats.max_change = max(c.stats.max_change, change)
+        return outputs
+    finally:
+        for s, state in zip(slaves, states):
+            try:
+                s.free_state(state)
+            except SlaveError:
+                pass
+
+
+def make_step(algorithm: Algorithm, coupling: Coupling, order: Sequence[str] | None) -> MacroStep:
+    """The macro step of ``algorithm``; ``order`` (component names) is Gauss-Seidel's sequence."""
+    names = [s.name for s in coupling.interface.slaves]
+    if algorithm is Algorithm.JACOBI:
+        return Jacobi(coupling)
+    sequence = list(order) if order else names
+    unknown = [n for n in sequence if n not in names]
+    if unknown or sorted(sequence) != sorted(names):
+        raise ConfigurationError(
+            f"--order {','.join(sequence)!s} must name each component once (components: {', '.join(names)})")
+    return GaussSeidel(coupling, [names.index(n) for n in sequence])

@@ -1,0 +1,329 @@
+"""Running components: an FMI 2.0 CS FMU through FMPy, or a pure-Python mock for tests.
+
+Both offer the same small interface (``Slave``): variables with their causality and
+feedthrough dependencies, Real get/set by value reference, ``do_step``, and state save/restore.
+The master (exchange, algorithms, execution) only ever talks to this interface.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import shutil
+from abc import ABC, abstractmethod
+from ctypes import byref
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from .errors import ConfigurationError, SlaveError
+
+log = logging.getLogger("orchestrator.fmu")
+
+
+class Causality(Enum):
+    """What a variable is to the master."""
+
+    INPUT = "input"
+    OUTPUT = "output"
+    PARAMETER = "parameter"
+    OTHER = "other"
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A component variable as the master sees it.
+
+    ``dependencies`` are the names of the inputs an output depends on at the same instant
+    (direct feedthrough); ``None`` means the FMU did not say, which FMI 2.0 reads as "every input".
+    """
+
+    name: str
+    vr: int
+    causality: Causality
+    type: str = "Real"
+    dependencies: tuple[str, ...] | None = ()
+    start: float | int | None = None
+
+
+class Slave(ABC):
+    """A running component the master steps."""
+
+    name: str
+    variables: Mapping[str, Variable]
+
+    @abstractmethod
+    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
+        """Set parameters, run the initialisation at ``start``."""
+
+    @abstractmethod
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
+        """Values of the Real variables with these value references."""
+
+    @abstractmethod
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        """Set Real inputs."""
+
+    @abstractmethod
+    def do_step(self, t: float, H: float) -> None:
+        """Advance from communication point t to t + H (inputs held constant)."""
+
+    @abstractmethod
+    def get_state(self) -> Any:
+        """A saved copy of the full state (to roll back to)."""
+
+    @abstractmethod
+    def set_state(self, state: Any) -> None:
+        """Restore a state saved by ``get_state``."""
+
+    def free_state(self, state: Any) -> None:
+        """Release a saved state."""
+
+    def close(self) -> None:
+        """Terminate and free the component."""
+
+    # -- helpers shared by all slaves ------------------------------------------------
+    def variable(self, name: str, causality: Causality | None = None) -> Variable:
+        """The variable ``name`` (ConfigurationError naming component and variable if absent)."""
+        var = self.variables.get(name)
+        if var is None or (causality is not None and var.causality is not causality):
+            what = f"{causality.value} " if causality else ""
+            known = ", ".join(v.name for v in self.variables.values()
+                              if causality is None or v.causality is causality)
+            raise ConfigurationError(f"component {self.name!r} has no {what}variable {name!r} (known: {known})")
+        return var
+
+    def names(self, causality: Causality) -> list[str]:
+        """Names of the variables of one causality, in declaration order."""
+        return [v.name for v in self.variables.values() if v.causality is causality]
+
+    def output_dependencies(self, output: str) -> tuple[str, ...]:
+        """Inputs the output depends on at the same instant (all inputs if undeclared)."""
+        deps = self.variables[output].dependencies
+        return tuple(self.names(Causality.INPUT)) if deps is None else deps
+
+
+def check_parameter(slave: Slave, name: str, value: float | int) -> Variable:
+    """The parameter variable ``name``, after checking that ``value`` is a finite number."""
+    var = slave.variable(name, Causality.PARAMETER)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigurationError(f"{slave.name}.{name} = {value!r} is not a finite number")
+    if var.type == "Integer" and int(value) != value:
+        raise ConfigurationError(f"{slave.name}.{name} = {value!r} must be an integer")
+    return var
+
+
+# ---------------------------------------------------------------------------------------
+class FmuSlave(Slave):
+    """An FMI 2.0 co-simulation FMU instantiated through FMPy's ``FMU2Slave``.
+
+    FMU log messages go to the ``orchestrator.fmu`` logger (warnings shown); when a call fails
+    the SlaveError carries the FMU's first error message, not FMPy's generic status text.
+    """
+
+    def __init__(self, name: str, fmu: Path) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.name = name
+        self.fmu = Path(fmu)
+        if not self.fmu.is_file():
+            raise ConfigurationError(f"{self.fmu}: FMU file not found (component {name!r}; run 'orchestrator build')")
+        try:
+            md = read_model_description(str(self.fmu))
+        except Exception as error:  # fmpy raises assorted errors for bad archives
+            raise ConfigurationError(f"{self.fmu}: not a readable FMU ({error})") from None
+        if md.coSimulation is None:
+            raise ConfigurationError(f"{self.fmu}: the FMU has no co-simulation interface")
+        if md.fmiVersion != "2.0":
+            raise ConfigurationError(f"{self.fmu}: FMI {md.fmiVersion} is not supported (FMI 2.0 only)")
+        self.model_description = md
+        self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
+        self.variables = _variables_of(md)
+        self.errors: list[str] = []
+        self._unzip = extract(str(self.fmu))
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._call(lambda: self._fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True), "instantiate")
+        self._open = True
+
+    def _on_log(self, status: int, category: str, message: str) -> None:
+        if status >= 3:  # error, fatal
+            self.errors.append(message)
+            log.debug("%s [%s] %s", self.name, category, message)
+        elif status in (1, 2):  # warning, discard
+            log.warning("%s", message if message.startswith(f"{self.name}:") else f"{self.name}: {message}")
+        else:
+            log.debug("%s [%s] %s", self.name, category, message)
+
+    def _call(self, action: Callable[[], Any], what: str) -> Any:
+        self.errors.clear()
+        _ACTIVE.append(self._on_log)
+        try:
+            return action()
+        except Exception as error:
+            detail = self.errors[0] if self.errors else str(error)
+            if not detail.startswith(f"{self.name}:"):
+                detail = f"{self.name}: {detail}"
+            raise SlaveError(f"{detail} (in {what})") from None
+        finally:
+            _ACTIVE.pop()
+
+    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
+        checked = [(check_parameter(self, n, v), v) for n, v in parameters.items()]
+        f = self._fmu
+        self._call(lambda: f.setupExperiment(startTime=start, stopTime=stop), "setupExperiment")
+        self._call(f.enterInitializationMode, "enterInitializationMode")
+        for var, value in checked:
+            if var.type == "Integer":
+                self._call(lambda: f.setInteger([var.vr], [int(value)]), f"set {var.name}")
+            else:
+                self._call(lambda: f.setReal([var.vr], [float(value)]), f"set {var.name}")
+        self._call(f.exitInitializationMode, "exitInitializationMode")
+
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
+        return self._call(lambda: self._fmu.getReal(vrs), "getReal")
+
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        self._call(lambda: self._fmu.setReal(vrs, values), "setReal")
+
+    def do_step(self, t: float, H: float) -> None:
+        self._call(lambda: self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=H),
+                   f"doStep at t = {t!r}, H = {H!r}")
+
+    def get_state(self) -> Any:
+        return self._call(self._fmu.getFMUstate, "getFMUstate")
+
+    def set_state(self, state: Any) -> None:
+        self._call(lambda: self._fmu.setFMUstate(state), "setFMUstate")
+
+    def free_state(self, state: Any) -> None:
+        self._call(lambda: self._fmu.freeFMUstate(state), "freeFMUstate")
+
+    def close(self) -> None:
+        if getattr(self, "_open", False):
+            self._open = False
+            try:
+                self._fmu.terminate()
+            except Exception:  # a failed FMU may refuse terminate; freeing is what matters
+                pass
+            self._fmu.freeInstance()
+        shutil.rmtree(self._unzip, ignore_errors=True)
+
+
+def _variables_of(md: Any) -> dict[str, Variable]:
+    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER}
+    deps: dict[str, tuple[str, ...] | None] = {}
+    for unknown in md.outputs:
+        deps[unknown.variable.name] = (None if unknown.dependencies is None
+                                       else tuple(d.name for d in unknown.dependencies))
+    result = {}
+    for v in md.modelVariables:
+        c = causality.get(v.causality, Causality.OTHER)
+        start = None
+        if v.start is not None:
+            start = int(v.start) if v.type == "Integer" else float(v.start) if v.type == "Real" else None
+        result[v.name] = Variable(v.name, v.valueReference, c, v.type,
+                                  deps.get(v.name, None) if c is Causality.OUTPUT else (), start)
+    return result
+
+
+#: FMPy's native logger proxy holds one Python logger per process, and pythonfmu 0.7.0 does
+#: not pass the right instance name either; so one set of callbacks serves every FMU and
+#: hands each message to the slave whose FMI call is running (calls are synchronous).
+_ACTIVE: list[Callable[[int, str, str], None]] = []
+_CALLBACKS: list[Any] = []
+
+
+def _shared_callbacks() -> Any:
+    """The process's FMI 2.0 callback functions (created once)."""
+    if not _CALLBACKS:
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        def logger(_env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+            text = (message or b"").decode("utf-8", "replace")
+            if _ACTIVE:
+                _ACTIVE[-1](int(status), (category or b"").decode("utf-8", "replace"), text)
+            else:
+                log.warning("%s: %s", (instance or b"").decode("utf-8", "replace"), text)
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(callbacks))
+        _CALLBACKS.append(callbacks)
+    return _CALLBACKS[0]
+
+
+# ---------------------------------------------------------------------------------------
+StepFunction = Callable[[dict[str, float], Mapping[str, float], Mapping[str, float], float, float], dict[str, float]]
+OutputFunction = Callable[[Mapping[str, float], Mapping[str, float], Mapping[str, float], float], dict[str, float]]
+
+
+class MockSlave(Slave):
+    """A pure-Python component for testing the master without FMUs.
+
+    ``step(state, inputs, parameters, t, H) -> new state`` and
+    ``outputs(state, inputs, parameters, t) -> {output: value}``; ``feedthrough`` maps each
+    output to the inputs it reads at the same instant. Counts its steps and state restores.
+    """
+
+    def __init__(self, name: str, inputs: Mapping[str, float], outputs: Mapping[str, tuple[str, ...]],
+                 state: Mapping[str, float], step: StepFunction, output: OutputFunction,
+                 parameters: Mapping[str, float] | None = None) -> None:
+        self.name = name
+        names = list(inputs) + list(outputs) + list(parameters or {})
+        self.variables = {}
+        for vr, n in enumerate(names):
+            if n in inputs:
+                self.variables[n] = Variable(n, vr, Causality.INPUT, start=inputs[n])
+            elif n in outputs:
+                self.variables[n] = Variable(n, vr, Causality.OUTPUT, dependencies=tuple(outputs[n]))
+            else:
+                self.variables[n] = Variable(n, vr, Causality.PARAMETER, start=(parameters or {})[n])
+        self._names = names
+        self._values = {n: float(v) for n, v in inputs.items()}
+        self._params = dict(parameters or {})
+        self._state0 = dict(state)
+        self._state = dict(state)
+        self._step, self._output = step, output
+        self.t = 0.0
+        self.steps = 0
+        self.restores = 0
+
+    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
+        for n, v in parameters.items():
+            check_parameter(self, n, v)
+            self._params[n] = v
+        self.t = start
+        self._state = dict(self._state0)
+
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
+        outs = self._output(self._state, self._values, self._params, self.t)
+        result = []
+        for vr in vrs:
+            n = self._names[vr]
+            result.append(outs[n] if n in outs else self._values.get(n, self._params.get(n)))
+        return result
+
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        for vr, v in zip(vrs, values):
+            self._values[self._names[vr]] = float(v)
+
+    def do_step(self, t: float, H: float) -> None:
+        self._state = self._step(dict(self._state), self._values, self._params, t, H)
+        self.t = t + H
+        self.steps += 1
+
+    def get_state(self) -> Any:
+        return (dict(self._state), dict(self._values), self.t)
+
+    def set_state(self, state: Any) -> None:
+        s, values, self.t = state
+        self._state, self._values = dict(s), dict(values)
+        self.restores += 1

@@ -1,0 +1,229 @@
+"""Transfer of values at a communication point: dependency-ordered, or naive.
+
+``Interface`` resolves a system's connections over running slaves into *signals* (connected
+source outputs) and *links* (signal -> target input, with the SSP factor/offset). ``Exchange``
+runs one transfer:
+
+- ``ordered``: outputs are read in stages. Stage 0 holds the outputs that depend on no connected
+  input (e.g. the body's q); the inputs they feed are set; stage 1 holds feedthrough outputs
+  whose inputs are now set (the fluid's u_q), and so on (order from each FMU's ModelStructure).
+  A cycle is an algebraic loop: an error naming the variables, unless iteration resolves it.
+- ``naive``: read every output, then write every input: what FMPy's simulate_ssp and libcosim
+  do. A feedthrough output is then evaluated with last step's input (an extra lag).
+
+Values are read and written with one FMI call per component and stage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Sequence
+
+import numpy as np
+
+from .components import Causality, Slave
+from .errors import AlgebraicLoopError, ConfigurationError
+from .system import Connection, Endpoint
+
+
+class ExchangeMode(Enum):
+    """How the values are transferred at a communication point."""
+
+    ORDERED = "ordered"
+    NAIVE = "naive"
+
+
+@dataclass(frozen=True)
+class Output:
+    """An output of a slave: its endpoint, slave index and value reference."""
+
+    endpoint: Endpoint
+    slave: int
+    vr: int
+
+
+@dataclass
+class LinkGroup:
+    """The links into one slave, set with one FMI call."""
+
+    slave: int
+    vrs: list[int]
+    signals: np.ndarray
+    factors: np.ndarray
+    offsets: np.ndarray
+
+
+@dataclass(frozen=True)
+class Link:
+    """A connection resolved: signal index -> (target slave, target vr), value f * s + o."""
+
+    signal: int
+    slave: int
+    vr: int
+    factor: float
+    offset: float
+
+
+class Interface:
+    """The resolved connections of a system over its running slaves."""
+
+    def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection]) -> None:
+        self.slaves = list(slaves)
+        index = {s.name: i for i, s in enumerate(self.slaves)}
+        #: every output of every slave, in slave then declaration order (the record's columns)
+        self.outputs: list[Output] = []
+        for i, s in enumerate(self.slaves):
+            for name in s.names(Causality.OUTPUT):
+                self.outputs.append(Output(Endpoint(s.name, name), i, s.variables[name].vr))
+        column = {o.endpoint: k for k, o in enumerate(self.outputs)}
+        self.signals: list[Output] = []
+        signal_of: dict[Endpoint, int] = {}
+        self.links: list[Link] = []
+        fed: set[Endpoint] = set()
+        for c in connections:
+            for end in (c.source, c.target):
+                if end.component not in index:
+                    raise ConfigurationError(f"connection {c}: unknown component {end.component!r}")
+            src = self.slaves[index[c.source.component]].variable(c.source.variable, Causality.OUTPUT)
+            dst = self.slaves[index[c.target.component]].variable(c.target.variable, Causality.INPUT)
+            for var, end in ((src, c.source), (dst, c.target)):
+                if var.type != "Real":
+                    raise ConfigurationError(f"connection {c}: {end} is {var.type}; only Real is supported")
+            if c.target in fed:
+                raise ConfigurationError(f"connection {c}: input {c.target} is already connected")
+            fed.add(c.target)
+            if c.source not in signal_of:
+                signal_of[c.source] = len(self.signals)
+                self.signals.append(self.outputs[column[c.source]])
+            self.links.append(Link(signal_of[c.source], index[c.target.component], dst.vr,
+                                   float(c.factor), float(c.offset)))
+        #: column of each signal in the outputs array
+        self.signal_columns = np.array([column[s.endpoint] for s in self.signals], dtype=int)
+        self._fed_by: dict[Endpoint, int] = {
+            Endpoint(self.slaves[l.slave].name, _name_of(self.slaves[l.slave], l.vr)): l.signal
+            for l in self.links
+        }
+        self.columns = [str(o.endpoint) for o in self.outputs]
+
+    def feeding_signal(self, slave: int, input_name: str) -> int | None:
+        """The signal connected to an input, or None if the input is not connected."""
+        return self._fed_by.get(Endpoint(self.slaves[slave].name, input_name))
+
+    def signal_slaves(self) -> np.ndarray:
+        """Index of the slave that produces each signal."""
+        return np.array([s.slave for s in self.signals], dtype=int)
+
+    def link_groups(self, links: Sequence[Link] | None = None,
+                    slaves: Sequence[int] | None = None) -> list[LinkGroup]:
+        """Links (default all) grouped by target slave (only these slaves, if given)."""
+        links = self.links if links is None else links
+        groups = []
+        for i in range(len(self.slaves)) if slaves is None else slaves:
+            mine = [l for l in links if l.slave == i]
+            if mine:
+                groups.append(LinkGroup(i, [l.vr for l in mine], np.array([l.signal for l in mine]),
+                                        np.array([l.factor for l in mine]), np.array([l.offset for l in mine])))
+        return groups
+
+    def set_inputs(self, signal_values: np.ndarray, groups: Sequence[LinkGroup]) -> None:
+        """Set the inputs of these link groups: factor * signal + offset, one call per slave."""
+        for g in groups:
+            self.slaves[g.slave].set_real(g.vrs, (g.factors * signal_values[g.signals] + g.offsets).tolist())
+
+    def read_signals(self, slave: int) -> dict[int, float]:
+        """Current values of the signals that one slave produces: {signal index: value}."""
+        own = [k for k, s in enumerate(self.signals) if s.slave == slave]
+        if not own:
+            return {}
+        values = self.slaves[slave].get_real([self.signals[k].vr for k in own])
+        return dict(zip(own, values))
+
+
+def _name_of(slave: Slave, vr: int) -> str:
+    for v in slave.variables.values():
+        if v.vr == vr and v.causality is Causality.INPUT:
+            return v.name
+    raise KeyError(vr)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """Outputs read together (per slave), then the inputs fed by signals among them set."""
+
+    reads: tuple[tuple[int, list[int], np.ndarray], ...]  # (slave, vrs, columns)
+    writes: list[LinkGroup]  # inputs fed by the signals read in this stage (ordered mode)
+
+
+class Exchange:
+    """One transfer of all outputs and connected inputs at a communication point."""
+
+    def __init__(self, interface: Interface, mode: ExchangeMode, allow_loops: bool = False) -> None:
+        self.interface = interface
+        self.mode = mode
+        levels = (_levels(interface, allow_loops) if mode is ExchangeMode.ORDERED
+                  else [0] * len(interface.outputs))
+        self.stages: list[Stage] = []
+        for level in range(max(levels, default=-1) + 1):
+            reads = []
+            for i in range(len(interface.slaves)):
+                cols = [k for k, o in enumerate(interface.outputs) if o.slave == i and levels[k] == level]
+                if cols:
+                    reads.append((i, [interface.outputs[k].vr for k in cols], np.array(cols, dtype=int)))
+            read_cols = {k for k, lv in enumerate(levels) if lv == level}
+            links = [l for l in interface.links if interface.signal_columns[l.signal] in read_cols]
+            self.stages.append(Stage(tuple(reads), interface.link_groups(links)))
+        self._all_links = interface.link_groups()
+
+    def run(self) -> np.ndarray:
+        """Transfer values now; return every output's value (columns of ``interface.outputs``).
+
+        Afterwards each connected input holds factor * source + offset of the values read.
+        """
+        itf = self.interface
+        values = np.empty(len(itf.outputs))
+        signals = np.empty(len(itf.signals))
+        for stage in self.stages:
+            for slave, vrs, cols in stage.reads:
+                values[cols] = itf.slaves[slave].get_real(vrs)
+            if self.mode is ExchangeMode.ORDERED and stage.writes:
+                signals[:] = values[itf.signal_columns]
+                itf.set_inputs(signals, stage.writes)
+        if self.mode is ExchangeMode.NAIVE:
+            itf.set_inputs(values[itf.signal_columns], self._all_links)
+        return values
+
+
+def _levels(interface: Interface, allow_loops: bool) -> list[int]:
+    """Stage of each output: 0 if it depends on no connected input, else 1 + its sources' stage."""
+    column = {o.endpoint: k for k, o in enumerate(interface.outputs)}
+    depends: list[list[int]] = []
+    for o in interface.outputs:
+        slave = interface.slaves[o.slave]
+        sources = []
+        for inp in slave.output_dependencies(o.endpoint.variable):
+            signal = interface.feeding_signal(o.slave, inp)
+            if signal is not None:
+                sources.append(column[interface.signals[signal].endpoint])
+        depends.append(sources)
+
+    level: list[int | None] = [None] * len(interface.outputs)
+    on_path: list[int] = []
+
+    def visit(k: int) -> int:
+        if level[k] is not None:
+            return level[k]  # type: ignore[return-value]
+        if k in on_path:
+            cycle = on_path[on_path.index(k):] + [k]
+            if allow_loops:
+                return -1  # cut the loop: iteration supplies the value
+            names = " -> ".join(str(interface.outputs[c].endpoint) for c in cycle)
+            raise AlgebraicLoopError(f"algebraic loop between feedthrough outputs: {names} "
+                                     "(turn on --iterate, or break the loop in a component)")
+        on_path.append(k)
+        result = 1 + max((visit(d) for d in depends[k]), default=-1)
+        on_path.pop()
+        level[k] = result
+        return result
+
+    return [visit(k) for k in range(len(interface.outputs))]

@@ -1,0 +1,169 @@
+"""The execution: owns time (t_i = start + i H, never accumulated) and the observers.
+
+``Execution`` initialises the slaves, exchanges at the start, then runs the macro step of the
+chosen algorithm N times, handing the outputs of every communication point (including the
+start) to each observer. ``simulate`` does all of it for a ``System`` of FMUs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass
+from typing import Iterator, Protocol, Sequence
+
+import numpy as np
+
+from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
+from .components import FmuSlave, Slave
+from .errors import ConfigurationError
+from .exchange import Exchange, ExchangeMode, Interface
+from .system import Connection, System
+
+#: A stop this close to a whole number of steps (relative to the interval) counts as whole.
+WHOLE_STEPS_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class MasterOptions:
+    """How the master couples: macro step, scheme, predictor, exchange, iteration."""
+
+    step: float
+    algorithm: Algorithm = Algorithm.JACOBI
+    order: tuple[str, ...] | None = None
+    extrapolation: int = 0
+    exchange: ExchangeMode = ExchangeMode.ORDERED
+    iteration: Iteration | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
+            raise ConfigurationError(f"--step = {self.step!r} must be a finite number > 0")
+
+
+def step_count(start: float, stop: float, step: float) -> int:
+    """Number of macro steps N with start + N * step = stop (error if not a whole number)."""
+    for name, value in (("--start", start), ("--stop", stop)):
+        if not math.isfinite(value):
+            raise ConfigurationError(f"{name} = {value!r} is not a finite number")
+    if stop <= start:
+        raise ConfigurationError(f"--stop = {stop!r} must be greater than --start = {start!r}")
+    n = round((stop - start) / step)
+    if n < 1 or abs(start + n * step - stop) > WHOLE_STEPS_TOLERANCE * (stop - start):
+        raise ConfigurationError(
+            f"--stop - --start = {stop - start!r} is not a whole number of steps of {step!r} "
+            f"(nearest: {max(n, 1)} steps, stop = {start + max(n, 1) * step!r})")
+    return n
+
+
+class Observer(Protocol):
+    """Receives the outputs at every communication point."""
+
+    def start(self, columns: Sequence[str], n_points: int) -> None:
+        """Called once before the first point."""
+
+    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+        """Outputs (in ``columns`` order) at communication point ``index``, time t."""
+
+
+class Recorder:
+    """Keeps every communication point in memory (preallocated)."""
+
+    def __init__(self) -> None:
+        self.columns: list[str] = []
+        self.times = np.zeros(0)
+        self.values = np.zeros((0, 0))
+
+    def start(self, columns: Sequence[str], n_points: int) -> None:
+        self.columns = list(columns)
+        self.times = np.full(n_points, np.nan)
+        self.values = np.full((n_points, len(columns)), np.nan)
+
+    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+        self.times[index] = t
+        self.values[index] = outputs
+
+    def column(self, name: str) -> np.ndarray:
+        """The recorded values of one output ``component.variable``."""
+        try:
+            return self.values[:, self.columns.index(name)]
+        except ValueError:
+            raise ConfigurationError(f"no recorded output {name!r} (outputs: {', '.join(self.columns)})") from None
+
+
+@dataclass
+class RunResult:
+    """A finished run: the recorder, the algorithm's statistics and the wall time."""
+
+    recorder: Recorder
+    stats: StepStats
+    wall_s: float
+    steps: int
+
+
+class Execution:
+    """Runs a coupling of initialised slaves from start to stop."""
+
+    def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection], options: MasterOptions) -> None:
+        self.options = options
+        self.interface = Interface(slaves, connections)
+        if options.iteration is not None:
+            missing = [s.name for s in slaves if not getattr(s, "can_rollback", True)]
+            if missing:
+                raise ConfigurationError(f"--iterate needs get/setFMUstate, which {', '.join(missing)} lacks")
+        self.exchange = Exchange(self.interface, options.exchange, allow_loops=options.iteration is not None)
+        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation)
+        self.macro_step = make_step(options.algorithm, self.coupling, options.order)
+
+    def run(self, start: float, stop: float, observers: Sequence[Observer]) -> StepStats:
+        """Exchange at start, then N macro steps; every point goes to every observer."""
+        n = step_count(start, stop, self.options.step)
+        H = self.options.step
+        for o in observers:
+            o.start(self.interface.columns, n + 1)
+        outputs = self.exchange.run()
+        self._observe(observers, 0, start, outputs)
+        for i in range(n):
+            t0, t1 = start + i * H, start + (i + 1) * H
+            if self.options.iteration is None:
+                outputs = self.macro_step.step(t0, t1)
+            else:
+                outputs = iterate_step(self.macro_step, self.options.iteration, t0, t1)
+            self._observe(observers, i + 1, t1, outputs)
+        return self.coupling.stats
+
+    def _observe(self, observers: Sequence[Observer], index: int, t: float, outputs: np.ndarray) -> None:
+        self.coupling.record(t, outputs)
+        for o in observers:
+            o.observe(index, t, outputs)
+
+
+@contextlib.contextmanager
+def opened(system: System) -> Iterator[list[Slave]]:
+    """The system's FMUs instantiated (and freed again on exit)."""
+    slaves: list[Slave] = []
+    try:
+        for c in system.components:
+            slaves.append(FmuSlave(c.name, c.fmu))
+        yield slaves
+    finally:
+        for s in slaves:
+            s.close()
+
+
+def simulate(system: System, options: MasterOptions, start: float | None = None, stop: float | None = None,
+             observers: Sequence[Observer] = ()) -> RunResult:
+    """Co-simulate ``system`` with ``options`` from start to stop (defaults: its experiment)."""
+    start = system.start if start is None else start
+    stop = system.stop if stop is None else stop
+    if stop is None:
+        raise ConfigurationError(f"system {system.name!r} has no stop time: give --stop")
+    step_count(start, stop, options.step)
+    recorder = Recorder()
+    began = time.perf_counter()
+    with opened(system) as slaves:
+        execution = Execution(slaves, system.connections, options)
+        for slave, component in zip(slaves, system.components):
+            slave.initialize(start, stop, component.parameters)
+        stats = execution.run(start, stop, [recorder, *observers])
+    return RunResult(recorder, stats, time.perf_counter() - began, step_count(start, stop, options.step))

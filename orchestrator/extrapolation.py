@@ -1,0 +1,88 @@
+"""Input predictors: polynomials through past communication points, held constant in a step.
+
+FMI 2.0 CS FMUs (and pythonfmu ones in particular) hold every input constant during doStep.
+The best constant a master can set for the step [t0, t1] is the step average of its
+extrapolation polynomial (design.md section 2), which keeps the coupling at O(H^2):
+
+    y_set = 1/(t1 - t0) * integral_{t0}^{t1} p(t) dt,   p the polynomial through the last k+1 points
+
+For a fixed step these are the Adams-Bashforth weights: k = 1 -> (3/2, -1/2); k = 2 ->
+(23/12, -16/12, 5/12). Order 0 is the zero-order hold. The same machinery gives point values
+(``point_weights``) and interpolation through a newly known end value (Gauss-Seidel, iteration).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+MAX_ORDER = 2
+
+
+@lru_cache(maxsize=256)
+def _weights(nodes: tuple[float, ...], moments: tuple[float, ...]) -> np.ndarray:
+    vandermonde = np.vander(np.array(nodes), N=len(nodes), increasing=True)
+    return np.linalg.solve(vandermonde.T, np.array(moments))
+
+
+def _scaled(times: np.ndarray, t0: float, t1: float) -> tuple[float, ...]:
+    # Rounded so that a fixed step reuses one cached solve; 1e-12 is far below any effect.
+    return tuple(round(float(s), 12) for s in (times - t0) / (t1 - t0))
+
+
+def average_weights(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
+    """Weights w with sum_j w_j y_j = step average over [t0, t1] of the polynomial through (times, y)."""
+    nodes = _scaled(times, t0, t1)
+    return _weights(nodes, tuple(1.0 / (k + 1) for k in range(len(nodes))))
+
+
+def point_weights(times: np.ndarray, t: float, t0: float, t1: float) -> np.ndarray:
+    """Weights w with sum_j w_j y_j = value at t of the polynomial through (times, y)."""
+    nodes = _scaled(times, t0, t1)
+    s = (t - t0) / (t1 - t0)
+    return _weights(nodes, tuple(s**k for k in range(len(nodes))))
+
+
+class History:
+    """The last few interface values at communication points, for all signals at once."""
+
+    def __init__(self, n_signals: int, depth: int = MAX_ORDER + 1) -> None:
+        self.times = np.zeros(0)
+        self.values = np.zeros((0, n_signals))
+        self.depth = depth
+
+    def push(self, t: float, values: np.ndarray) -> None:
+        """Add the values at communication point t (keeping the newest ``depth`` points)."""
+        self.times = np.append(self.times[-(self.depth - 1):], t) if self.depth > 1 else np.array([t])
+        self.values = np.vstack([self.values[-(self.depth - 1):], values]) if self.depth > 1 \
+            else values[None, :].copy()
+
+    def last(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Times and values of the newest min(k, available) points."""
+        k = min(k, self.times.size)
+        return self.times[-k:], self.values[-k:]
+
+    def step_average(self, order: int, t0: float, t1: float) -> np.ndarray:
+        """Step average over [t0, t1] of the order-k extrapolation (lower order at the start)."""
+        times, values = self.last(order + 1)
+        return average_weights(times, t0, t1) @ values
+
+    def point(self, order: int, t: float, t0: float, t1: float) -> np.ndarray:
+        """Value at t of the order-k extrapolation polynomial."""
+        times, values = self.last(order + 1)
+        return point_weights(times, t, t0, t1) @ values
+
+    def with_end(self, order: int, t1: float, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nodes of the degree-``order`` polynomial through the newest points and (t1, end)."""
+        times, values = self.last(order)
+        return np.append(times, t1), np.vstack([values, end[None, :]])
+
+
+def interpolated_average(history: History, order: int, t0: float, t1: float, end: np.ndarray) -> np.ndarray:
+    """Step average over [t0, t1] of the degree-``order`` polynomial through past points and end.
+
+    ``order`` 0 gives the end value itself (the held input of Gauss-Seidel's zero-order hold).
+    """
+    times, values = history.with_end(order, t1, end)
+    return average_weights(times, t0, t1) @ values

@@ -1,0 +1,23 @@
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from fmus.build import FmuName, build_all
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Folder holding freshly built AdvectionMOL.fmu, TravellingWave.fmu, MassSpringDamper.fmu."""
+    dest = tmp_path_factory.mktemp("fmus")
+    build_all(dest)
+    return dest
+
+
+@pytest.fixture(scope="session")
+def fmu_paths(fmu_dir: Path) -> dict[FmuName, Path]:
+    """Path of each built FMU by name."""
+    return {name: fmu_dir / f"{name.value}.fmu" for name in FmuName}

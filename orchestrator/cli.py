@@ -1,0 +1,206 @@
+"""Command line: ``orchestrator build | run | reference | demo`` (also ``python -m orchestrator``).
+
+User errors (bad option, file, variable or value; a failing FMU) end in one line on stderr
+naming the problem and exit status 1; no output file is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from fmus.physics.errors import ModelError
+
+from . import references
+from .algorithms import Algorithm, Iteration
+from .errors import ConfigurationError, OrchestratorError
+from .exchange import ExchangeMode
+from .execution import MasterOptions, RunResult, simulate, step_count
+from .fmu_store import DEFAULT_BUILD_DIR, fmu_dir
+from .results import plot_motion, write_csv
+from .system import BuiltinSystem, Endpoint, System
+
+log = logging.getLogger("orchestrator")
+
+def parse_number(text: str, what: str) -> float | int:
+    """A finite int or float from the command line (ConfigurationError naming ``what``)."""
+    try:
+        value: float | int = int(text)
+    except ValueError:
+        try:
+            value = float(text)
+        except ValueError:
+            raise ConfigurationError(f"{what} = {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ConfigurationError(f"{what} = {text!r} is not a finite number")
+    return value
+
+
+def parse_assignments(items: Sequence[str]) -> dict[str, float | int]:
+    """``name=value`` pairs from repeated --set options."""
+    result: dict[str, float | int] = {}
+    for item in items:
+        name, eq, text = item.partition("=")
+        if not eq or not name:
+            raise ConfigurationError(f"--set {item!r} is not of the form name=value")
+        result[name.strip()] = parse_number(text.strip(), f"--set {name.strip()}")
+    return result
+
+
+def resolve_system(name: str, build_dir: Path) -> System:
+    """A built-in system by name."""
+    try:
+        builtin = BuiltinSystem(name)
+    except ValueError:
+        known = ", ".join(s.value for s in BuiltinSystem)
+        raise ConfigurationError(f"unknown system {name!r} (built-in: {known})") from None
+    return builtin.build(fmu_dir(build_dir))
+
+
+def master_options(args: argparse.Namespace) -> MasterOptions:
+    """MasterOptions from the ``run`` options."""
+    iteration = None
+    if args.iterate:
+        iteration = Iteration(tolerance=args.tolerance, max_iterations=args.max_iterations)
+    elif args.tolerance is not None or args.max_iterations is not None:
+        raise ConfigurationError("--tolerance and --max-iterations need --iterate")
+    order = tuple(n.strip() for n in args.order.split(",")) if args.order else None
+    if order and Algorithm(args.algorithm) is not Algorithm.GAUSS_SEIDEL:
+        raise ConfigurationError("--order applies to --algorithm gauss-seidel only")
+    return MasterOptions(step=args.step, algorithm=Algorithm(args.algorithm), order=order,
+                         extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
+                         iteration=iteration)
+
+
+def command_build(args: argparse.Namespace) -> int:
+    from fmus.build import build_all
+
+    for path in build_all(Path(args.build_dir) / "fmus"):
+        print(path)
+    return 0
+
+
+def command_run(args: argparse.Namespace) -> int:
+    options = master_options(args)
+    system = resolve_system(args.system, Path(args.build_dir))
+    overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
+    system = system.with_parameters(overrides)
+    start = args.start if args.start is not None else system.start
+    stop = args.stop
+    step_count(start, stop, options.step)
+    result = simulate(system, options, start=start, stop=stop)
+    rec = result.recorder
+    write_csv(Path(args.output), ["time", *rec.columns], [rec.times, *rec.values.T])
+    if args.plot:
+        plot_motion(Path(args.plot), rec.times, rec.column("body.q"), rec.column("body.qdot"),
+                    f"{system.name}: {options.algorithm.value}, H = {options.step:g}, "
+                    f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
+    print(summary(result, Path(args.output)))
+    return 0
+
+
+def summary(result: RunResult, output: Path) -> str:
+    """One line about a finished run."""
+    text = f"{result.steps} steps, {result.stats.do_steps} doSteps, {result.wall_s:.2f} s wall"
+    its = result.stats.iterations
+    if its:
+        text += (f", iterations per step: mean {np.mean(its):.2f}, max {max(its)}, "
+                 f"not converged {result.stats.not_converged} (largest change left {result.stats.max_change:.2e})")
+    return f"{text}; wrote {output}"
+
+
+def command_reference(args: argparse.Namespace) -> int:
+    try:
+        model = references.ReferenceModel(args.model)
+    except ValueError:
+        known = ", ".join(m.value for m in references.ReferenceModel)
+        raise ConfigurationError(f"unknown reference model {args.model!r} (known: {known})") from None
+    start = args.start
+    n = step_count(start, args.stop, args.step_out)
+    began = time.perf_counter()
+    solution = references.solve(model, stop=args.stop, start=start, overrides=parse_assignments(args.set))
+    times = start + np.arange(n + 1) * args.step_out
+    sample = solution.sample(times)
+    write_csv(Path(args.output), ["time", "q", "qdot", "u_q"], [times, sample["q"], sample["qdot"], sample["u_q"]])
+    if args.plot:
+        plot_motion(Path(args.plot), times, sample["q"], sample["qdot"], f"reference {model.value}")
+    print(f"{model.value}: {time.perf_counter() - began:.2f} s wall; wrote {args.output}")
+    return 0
+
+
+def command_demo(args: argparse.Namespace) -> int:
+    """The paper's coupled case: co-simulation errors against the monolithic pde-ode model."""
+    from .demo import run_demo
+
+    return run_demo(Path(args.output_dir), Path(args.build_dir))
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="orchestrator", description=__doc__.splitlines()[0])
+    p.add_argument("--build-dir", default=str(DEFAULT_BUILD_DIR),
+                   help="folder of the built FMUs (fmus/) (default: the project's build/)")
+    p.add_argument("-v", "--verbose", action="store_true", help="also show the FMUs' info messages")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("build", help="build the FMUs into BUILD_DIR/fmus").set_defaults(func=command_build)
+
+    r = sub.add_parser("run", help="co-simulate a system")
+    r.add_argument("system", help="built-in system: " + ", ".join(s.value for s in BuiltinSystem))
+    r.add_argument("--step", type=float, required=True, help="macro step H in s")
+    r.add_argument("--stop", type=float, required=True, help="stop time in s (start + a whole number of steps)")
+    r.add_argument("--start", type=float, default=None, help="start time in s (default 0)")
+    r.add_argument("--algorithm", choices=[a.value for a in Algorithm], default=Algorithm.JACOBI.value)
+    r.add_argument("--order", help="Gauss-Seidel component order, e.g. body,fluid (default: system order)")
+    r.add_argument("--extrapolation", type=int, choices=[0, 1, 2], default=0,
+                   help="input extrapolation order, step-averaged (0 = zero-order hold)")
+    r.add_argument("--exchange", choices=[m.value for m in ExchangeMode], default=ExchangeMode.ORDERED.value)
+    r.add_argument("--iterate", action="store_true", help="iterate each step to a fixed point with rollback")
+    r.add_argument("--tolerance", type=float, default=None, help="iteration tolerance on the interface values")
+    r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
+    r.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
+                   help="set a parameter (repeatable)")
+    r.add_argument("--output", required=True, help="CSV file to write")
+    r.add_argument("--plot", help="PNG of q and qdot to write")
+    r.set_defaults(func=command_run)
+
+    f = sub.add_parser("reference", help="solve a monolithic reference model")
+    f.add_argument("model", help="one of: " + ", ".join(m.value for m in references.ReferenceModel))
+    f.add_argument("--stop", type=float, required=True, help="stop time in s")
+    f.add_argument("--start", type=float, default=0.0, help="start time in s (default 0)")
+    f.add_argument("--step-out", type=float, default=0.01, help="output interval in s (default 0.01)")
+    f.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
+    f.add_argument("--output", required=True, help="CSV file to write")
+    f.add_argument("--plot", help="PNG of q and qdot to write")
+    f.set_defaults(func=command_reference)
+
+    d = sub.add_parser("demo", help="the paper's coupled case: errors of the master's schemes")
+    d.add_argument("--output-dir", default="build/demo", help="folder for the results (default build/demo)")
+    d.set_defaults(func=command_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script."""
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="orchestrator: %(message)s", stream=sys.stderr)
+    if args.command == "run":
+        if args.iterate and args.tolerance is None:
+            args.tolerance = 1e-10
+        if args.iterate and args.max_iterations is None:
+            args.max_iterations = 20
+    try:
+        return args.func(args)
+    except (OrchestratorError, ModelError) as error:
+        print(f"orchestrator: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("orchestrator: interrupted", file=sys.stderr)
+        return 130

@@ -121,7 +121,7 @@ class Execution:
         H = self.options.step
         for o in observers:
             o.start(self.interface.columns, n + 1)
-        outputs = self.exchange.run()
+        outputs = self._initial_exchange()
         self._observe(observers, 0, start, outputs)
         for i in range(n):
             t0, t1 = start + i * H, start + (i + 1) * H
@@ -131,6 +131,17 @@ class Execution:
                 outputs = iterate_step(self.macro_step, self.options.iteration, t0, t1)
             self._observe(observers, i + 1, t1, outputs)
         return self.coupling.stats
+
+    def _initial_exchange(self) -> np.ndarray:
+        """The exchange at the start; with iteration on, repeated until an algebraic loop settles."""
+        outputs = self.exchange.run()
+        iteration = self.options.iteration
+        if iteration is not None:
+            for _ in range(iteration.max_iterations - 1):
+                previous, outputs = outputs, self.exchange.run()
+                if np.max(np.abs(outputs - previous), initial=0.0) <= iteration.tolerance:
+                    break
+        return outputs
 
     def _observe(self, observers: Sequence[Observer], index: int, t: float, outputs: np.ndarray) -> None:
         self.coupling.record(t, outputs)

@@ -61,7 +61,8 @@ class History:
     def last(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Times and values of the newest min(k, available) points."""
         k = min(k, self.times.size)
-        return self.times[-k:], self.values[-k:]
+        start = self.times.size - k  # not [-k:], which is everything for k = 0
+        return self.times[start:], self.values[start:]
 
     def step_average(self, order: int, t0: float, t1: float) -> np.ndarray:
         """Step average over [t0, t1] of the order-k extrapolation (lower order at the start)."""

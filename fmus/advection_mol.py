@@ -51,18 +51,16 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         return float(advection.inflow(self.time, self.params.A, self.params.omega))
 
     def _u_q(self):
-        def read():
-            x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
-            if outside and not self.warned_outside:
-                self.warned_outside = True
-                self.warn(f"q = {self.q!r} at t = {self.time!r} is outside [0, {self.params.L!r}]: "
-                          f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
-            nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
-            return advection.interpolate(nodes, self.params.dx, x)
+        return self.output_value(self._field_at_q)
 
-        result = []
-        self._guarded(lambda: result.append(read()))
-        return result[0]
+    def _field_at_q(self):
+        x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
+        if outside and not self.warned_outside:
+            self.warned_outside = True
+            self.warn(f"q = {self.q!r} at t = {self.time!r} is outside [0, {self.params.L!r}]: "
+                      f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
+        nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
+        return advection.interpolate(nodes, self.params.dx, x)
 
     def step(self, t, H):
         advection.clamp_position(self.q, self.params.L, self.params.outside)

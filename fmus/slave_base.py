@@ -6,8 +6,8 @@ What pythonfmu 0.7.0 leaves out and every one of our FMUs needs (design.md secti
   "depends on every input");
 - numpy arrays and plain attributes in the saved FMU state (pythonfmu saves registered
   variables only);
-- model errors turned into fmi2Error with a log message naming the variable and the value,
-  instead of an exception the importer sees only as "unknown error".
+- model errors reported as an error-status log message naming the variable and the value and
+  a refused step (fmi2Discard) or a NaN output, never as a Python exception (see below).
 
 Inside an FMU this module travels as ``<fmu module>_support.slave_base``.
 """
@@ -24,6 +24,10 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real
 
 from .physics.errors import ModelError
+
+
+#: What ``_guarded`` returns when the action failed.
+_FAILED = object()
 
 
 class ProjectSlave(Fmi2Slave):
@@ -43,6 +47,7 @@ class ProjectSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.time = 0.0
         self.initialised = False
+        self.broken = False
 
     # -- declaring variables -------------------------------------------------------------
     def parameter(self, name: str, value: float | int, description: str) -> None:
@@ -80,22 +85,28 @@ class ProjectSlave(Fmi2Slave):
         return root
 
     # -- lifecycle -----------------------------------------------------------------------
+    # No Python exception may leave an FMI call: pythonfmu 0.7.0 turns one into fmi2Fatal and,
+    # while doing so, releases the slave's Python objects a second time when the instance is
+    # freed, which corrupts the host's heap (measured: a segfault within 30 such calls).
+    # So a failure is an error-status log message plus a refused step (fmi2Discard) or a NaN
+    # output; a failed initialisation leaves the instance ``broken`` and every step refused.
+
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
         self.time = float(start_time)
 
     def exit_initialization_mode(self) -> None:
-        self._guarded(self.build_model)
-        self.initial_state()
-        self.initialised = True
+        if self._guarded(self.build_model) is not _FAILED:
+            self.initial_state()
+            self.initialised = True
+        else:
+            self.broken = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        try:
-            self._guarded(lambda: self._checked_step(current_time, step_size))
-        except ModelError:
-            return False
-        return True
+        return self._guarded(lambda: self._checked_step(current_time, step_size)) is not _FAILED
 
     def _checked_step(self, current_time: float, step_size: float) -> None:
+        if self.broken:
+            raise ModelError("initialisation failed (see the error above); refusing to step")
         if not self.initialised:
             raise ModelError("doStep called before initialisation")
         if not (step_size > 0 and math.isfinite(step_size)):
@@ -103,13 +114,20 @@ class ProjectSlave(Fmi2Slave):
         self.step(float(current_time), float(step_size))
         self.time = float(current_time) + float(step_size)
 
-    def _guarded(self, action: Callable[[], None]) -> None:
-        """Run ``action``; on ModelError log its message as fmi2Error and re-raise."""
+    def _guarded(self, action: Callable[[], Any]) -> Any:
+        """``action()``, or ``_FAILED`` after logging its error (fmi2Error status) instead of raising."""
         try:
-            action()
+            return action()
         except ModelError as error:
             self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
-            raise
+        except Exception as error:  # a bug: still never let it reach pythonfmu (see above)
+            self.log(f"{self.instance_name}: internal error: {type(error).__name__}: {error}", Fmi2Status.error)
+        return _FAILED
+
+    def output_value(self, compute: Callable[[], float]) -> float:
+        """An output's value, or NaN after logging the error if it cannot be computed."""
+        value = self._guarded(compute)
+        return math.nan if value is _FAILED else float(value)
 
     def build_model(self) -> None:
         """Check the parameters (ModelError names a bad one) and build the step's machinery."""
@@ -129,6 +147,10 @@ class ProjectSlave(Fmi2Slave):
 
     # -- FMU state -----------------------------------------------------------------------
     def _get_fmu_state(self) -> dict[str, Any]:
+        state = self._guarded(self._state_dict)
+        return {} if state is _FAILED else state
+
+    def _state_dict(self) -> dict[str, Any]:
         state = super()._get_fmu_state()
         state["__time"] = self.time
         state["__initialised"] = self.initialised
@@ -138,6 +160,11 @@ class ProjectSlave(Fmi2Slave):
         return state
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        self._guarded(lambda: self._restore(state))
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        if not state:
+            raise ModelError("cannot restore an empty FMU state (its capture failed)")
         state = dict(state)
         self.time = state.pop("__time")
         self.initialised = state.pop("__initialised")
@@ -148,4 +175,4 @@ class ProjectSlave(Fmi2Slave):
         outputs = {v.name for v in self.vars.values() if v.causality == Fmi2Causality.output}
         super()._set_fmu_state({k: v for k, v in state.items() if k not in outputs})
         if self.initialised:  # a state restored into a fresh instance needs the machinery too
-            self._guarded(self.build_model)
+            self.build_model()

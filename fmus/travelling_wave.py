@@ -36,10 +36,7 @@ class TravellingWave(_support.slave_base.ProjectSlave):
         pass
 
     def _u_q(self):
-        result = []
-        self._guarded(lambda: result.append(
-            float(wave.travelling_wave(require_finite("q", self.q), self.time, self.params))))
-        return result[0]
+        return self.output_value(lambda: wave.travelling_wave(require_finite("q", self.q), self.time, self.params))
 
     def step(self, t, H):
         require_finite("q", self.q)

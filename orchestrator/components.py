@@ -7,6 +7,7 @@ The master (exchange, algorithms, execution) only ever talks to this interface.
 
 from __future__ import annotations
 
+import atexit
 import logging
 import math
 import shutil
@@ -123,7 +124,7 @@ class FmuSlave(Slave):
     """
 
     def __init__(self, name: str, fmu: Path) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
         self.name = name
@@ -142,7 +143,7 @@ class FmuSlave(Slave):
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
         self.variables = _variables_of(md)
         self.errors: list[str] = []
-        self._unzip = extract(str(self.fmu))
+        self._unzip = _extracted(self.fmu)
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._call(lambda: self._fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True), "instantiate")
@@ -158,17 +159,28 @@ class FmuSlave(Slave):
             log.debug("%s [%s] %s", self.name, category, message)
 
     def _call(self, action: Callable[[], Any], what: str) -> Any:
+        """Run one FMI call; a failed status, or an error logged during it, is a SlaveError.
+
+        Our FMUs report some failures only by an error-status log message with an OK status
+        (pythonfmu cannot return fmi2Error safely; see fmus/slave_base.py), so both count.
+        """
         self.errors.clear()
         _ACTIVE.append(self._on_log)
         try:
-            return action()
+            result = action()
         except Exception as error:
-            detail = self.errors[0] if self.errors else str(error)
-            if not detail.startswith(f"{self.name}:"):
-                detail = f"{self.name}: {detail}"
-            raise SlaveError(f"{detail} (in {what})") from None
+            raise SlaveError(self._failure(str(error), what)) from None
         finally:
             _ACTIVE.pop()
+        if self.errors:
+            raise SlaveError(self._failure("", what))
+        return result
+
+    def _failure(self, status_text: str, what: str) -> str:
+        detail = self.errors[0] if self.errors else status_text
+        if not detail.startswith(f"{self.name}:"):
+            detail = f"{self.name}: {detail}"
+        return f"{detail} (in {what})"
 
     def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
         checked = [(check_parameter(self, n, v), v) for n, v in parameters.items()]
@@ -208,8 +220,25 @@ class FmuSlave(Slave):
                 self._fmu.terminate()
             except Exception:  # a failed FMU may refuse terminate; freeing is what matters
                 pass
-            self._fmu.freeInstance()
-        shutil.rmtree(self._unzip, ignore_errors=True)
+            # fmi2FreeInstance without FMPy's freeLibrary: instances of one FMU share one loaded
+            # binary for the process's life (unloading pythonfmu binaries is not safe either).
+            self._fmu.fmi2FreeInstance(self._fmu.component)
+
+
+#: FMU file (path, modification time) -> its extracted folder, kept for the process's life so
+#: that every instance of one FMU shares one loaded binary (never unloaded; see close()).
+_EXTRACTED: dict[tuple[str, float], str] = {}
+
+
+def _extracted(fmu: Path) -> str:
+    """The folder the FMU is unpacked in (unpacked once per process and FMU version)."""
+    from fmpy import extract
+
+    key = (str(fmu.resolve()), fmu.stat().st_mtime)
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = extract(str(fmu))
+        atexit.register(shutil.rmtree, _EXTRACTED[key], ignore_errors=True)
+    return _EXTRACTED[key]
 
 
 def _variables_of(md: Any) -> dict[str, Variable]:

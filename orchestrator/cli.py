@@ -24,7 +24,7 @@ from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode
 from .execution import MasterOptions, RunResult, simulate, step_count
 from .fmu_store import DEFAULT_BUILD_DIR, fmu_dir
-from .results import plot_motion, write_csv
+from .results import atomic_paths, plot_motion, write_csv
 from .system import BuiltinSystem, Endpoint, System
 
 log = logging.getLogger("orchestrator")
@@ -97,11 +97,12 @@ def command_run(args: argparse.Namespace) -> int:
     step_count(start, stop, options.step)
     result = simulate(system, options, start=start, stop=stop)
     rec = result.recorder
-    write_csv(Path(args.output), ["time", *rec.columns], [rec.times, *rec.values.T])
-    if args.plot:
-        plot_motion(Path(args.plot), rec.times, rec.column("body.q"), rec.column("body.qdot"),
-                    f"{system.name}: {options.algorithm.value}, H = {options.step:g}, "
-                    f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
+    with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
+        write_csv(csv_tmp, ["time", *rec.columns], [rec.times, *rec.values.T])
+        if png_tmp:
+            plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
+                        f"{system.name}: {options.algorithm.value}, H = {options.step:g}, "
+                        f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
     print(summary(result, Path(args.output)))
     return 0
 
@@ -117,20 +118,17 @@ def summary(result: RunResult, output: Path) -> str:
 
 
 def command_reference(args: argparse.Namespace) -> int:
-    try:
-        model = references.ReferenceModel(args.model)
-    except ValueError:
-        known = ", ".join(m.value for m in references.ReferenceModel)
-        raise ConfigurationError(f"unknown reference model {args.model!r} (known: {known})") from None
+    model = references.as_model(args.model)
     start = args.start
-    n = step_count(start, args.stop, args.step_out)
+    n = step_count(start, args.stop, args.step_out, "--step-out")
     began = time.perf_counter()
     solution = references.solve(model, stop=args.stop, start=start, overrides=parse_assignments(args.set))
     times = start + np.arange(n + 1) * args.step_out
     sample = solution.sample(times)
-    write_csv(Path(args.output), ["time", "q", "qdot", "u_q"], [times, sample["q"], sample["qdot"], sample["u_q"]])
-    if args.plot:
-        plot_motion(Path(args.plot), times, sample["q"], sample["qdot"], f"reference {model.value}")
+    with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
+        write_csv(csv_tmp, ["time", "q", "qdot", "u_q"], [times, sample["q"], sample["qdot"], sample["u_q"]])
+        if png_tmp:
+            plot_motion(png_tmp, times, sample["q"], sample["qdot"], f"reference {model.value}")
     print(f"{model.value}: {time.perf_counter() - began:.2f} s wall; wrote {args.output}")
     return 0
 

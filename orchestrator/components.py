@@ -11,6 +11,7 @@ import atexit
 import logging
 import math
 import shutil
+import threading
 from abc import ABC, abstractmethod
 from ctypes import byref
 from dataclasses import dataclass
@@ -165,13 +166,15 @@ class FmuSlave(Slave):
         (pythonfmu cannot return fmi2Error safely; see fmus/slave_base.py), so both count.
         """
         self.errors.clear()
-        _ACTIVE.append(self._on_log)
+        _ACTIVE.handlers.append(self._on_log)
         try:
             result = action()
         except Exception as error:
+            if "(fatal)" in str(error):  # fmi2Fatal (FMPy says so in the text): no further call allowed
+                self._open = False
             raise SlaveError(self._failure(str(error), what)) from None
         finally:
-            _ACTIVE.pop()
+            _ACTIVE.handlers.pop()
         if self.errors:
             raise SlaveError(self._failure("", what))
         return result
@@ -260,8 +263,15 @@ def _variables_of(md: Any) -> dict[str, Variable]:
 
 #: FMPy's native logger proxy holds one Python logger per process, and pythonfmu 0.7.0 does
 #: not pass the right instance name either; so one set of callbacks serves every FMU and
-#: hands each message to the slave whose FMI call is running (calls are synchronous).
-_ACTIVE: list[Callable[[int, str, str], None]] = []
+#: hands each message to the slave whose FMI call is running in the calling thread.
+class _ActiveCalls(threading.local):
+    """Per thread: the log handlers of the FMI calls running (innermost last)."""
+
+    def __init__(self) -> None:
+        self.handlers: list[Callable[[int, str, str], None]] = []
+
+
+_ACTIVE = _ActiveCalls()
 _CALLBACKS: list[Any] = []
 
 
@@ -275,8 +285,8 @@ def _shared_callbacks() -> Any:
 
         def logger(_env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
             text = (message or b"").decode("utf-8", "replace")
-            if _ACTIVE:
-                _ACTIVE[-1](int(status), (category or b"").decode("utf-8", "replace"), text)
+            if _ACTIVE.handlers:
+                _ACTIVE.handlers[-1](int(status), (category or b"").decode("utf-8", "replace"), text)
             else:
                 log.warning("%s: %s", (instance or b"").decode("utf-8", "replace"), text)
 

@@ -7,6 +7,7 @@ Writes ``errors.csv``, one run and the reference as CSV and PNG into the output 
 
 from __future__ import annotations
 
+import csv
 import logging
 from dataclasses import replace
 from pathlib import Path
@@ -19,7 +20,7 @@ from .compare import error_against, fitted_order
 from .exchange import ExchangeMode
 from .execution import MasterOptions, simulate
 from .fmu_store import fmu_dir
-from .results import plot_motion, write_csv
+from .results import atomic_paths, plot_motion, write_csv
 from .system import BuiltinSystem
 
 STOP = 50.0
@@ -54,17 +55,22 @@ def run_demo(out_dir: Path, build_dir: Path) -> int:
             errors.append(error.max)
             rows.append((label, H, error.max, error.rms, result.wall_s))
         print(f"{label:38s}" + "".join(f"  {e:<11.3e}" for e in errors) + f"  {fitted_order(STEPS, errors):.2f}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    lines = ["scheme,step,error_max,error_rms,wall_s"] + [f"{r[0]},{r[1]!r},{r[2]!r},{r[3]!r},{r[4]:.4f}" for r in rows]
-    (out_dir / "errors.csv").write_text("\n".join(lines) + "\n")
+    with atomic_paths(out_dir / "errors.csv") as (tmp,):
+        with open(tmp, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["scheme", "step", "error_max", "error_rms", "wall_s"])
+            writer.writerows([label, repr(H), repr(e_max), repr(e_rms), f"{wall:.4f}"]
+                             for label, H, e_max, e_rms, wall in rows)
     result = simulate(system, MasterOptions(step=0.05, extrapolation=1), stop=STOP)
     rec = result.recorder
-    write_csv(out_dir / "advection-msd.csv", ["time", *rec.columns], [rec.times, *rec.values.T])
-    plot_motion(out_dir / "advection-msd.png", rec.times, rec.column("body.q"), rec.column("body.qdot"),
-                "advection-msd co-simulation: jacobi, linear extrapolation, H = 0.05")
     times = np.linspace(0.0, STOP, 5001)
     ref = reference.sample(times)
-    write_csv(out_dir / "pde-ode.csv", ["time", "q", "qdot", "u_q"], [times, ref["q"], ref["qdot"], ref["u_q"]])
-    plot_motion(out_dir / "pde-ode.png", times, ref["q"], ref["qdot"], "monolithic pde-ode reference")
+    names = ("advection-msd.csv", "advection-msd.png", "pde-ode.csv", "pde-ode.png")
+    with atomic_paths(*(out_dir / n for n in names)) as (run_csv, run_png, ref_csv, ref_png):
+        write_csv(run_csv, ["time", *rec.columns], [rec.times, *rec.values.T])
+        plot_motion(run_png, rec.times, rec.column("body.q"), rec.column("body.qdot"),
+                    "advection-msd co-simulation: jacobi, linear extrapolation, H = 0.05")
+        write_csv(ref_csv, ["time", "q", "qdot", "u_q"], [times, ref["q"], ref["qdot"], ref["u_q"]])
+        plot_motion(ref_png, times, ref["q"], ref["qdot"], "monolithic pde-ode reference")
     print(f"wrote {out_dir}/errors.csv, advection-msd.csv/.png, pde-ode.csv/.png")
     return 0

@@ -41,17 +41,22 @@ class MasterOptions:
             raise ConfigurationError(f"--step = {self.step!r} must be a finite number > 0")
 
 
-def step_count(start: float, stop: float, step: float) -> int:
-    """Number of macro steps N with start + N * step = stop (error if not a whole number)."""
+def step_count(start: float, stop: float, step: float, step_option: str = "--step") -> int:
+    """Number of steps N with start + N * step = stop (error if not a whole number).
+
+    ``step_option`` names the step in the error messages (the command-line option).
+    """
     for name, value in (("--start", start), ("--stop", stop)):
         if not math.isfinite(value):
             raise ConfigurationError(f"{name} = {value!r} is not a finite number")
+    if not (math.isfinite(step) and step > 0):
+        raise ConfigurationError(f"{step_option} = {step!r} must be a finite number > 0")
     if stop <= start:
         raise ConfigurationError(f"--stop = {stop!r} must be greater than --start = {start!r}")
     n = round((stop - start) / step)
     if n < 1 or abs(start + n * step - stop) > WHOLE_STEPS_TOLERANCE * (stop - start):
         raise ConfigurationError(
-            f"--stop - --start = {stop - start!r} is not a whole number of steps of {step!r} "
+            f"--stop - --start = {stop - start!r} is not a whole number of steps of {step_option} = {step!r} "
             f"(nearest: {max(n, 1)} steps, stop = {start + max(n, 1) * step!r})")
     return n
 

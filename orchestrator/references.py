@@ -63,6 +63,7 @@ __all__ = [
     "ReferenceModel",
     "ReferenceSolution",
     "UnknownParameter",
+    "as_model",
     "parameters",
     "solve",
 ]
@@ -132,14 +133,15 @@ _DEFAULTS: dict[ReferenceModel, Mapping[str, Number]] = {
 }
 
 
-def _as_model(model: ReferenceModel | str) -> ReferenceModel:
+def as_model(model: ReferenceModel | str) -> ReferenceModel:
+    """The model itself, or the one with this public name (ConfigurationError listing them)."""
     if isinstance(model, ReferenceModel):
         return model
     try:
         return ReferenceModel(model)
     except ValueError:
         known = ", ".join(m.value for m in ReferenceModel)
-        raise ValueError(f"unknown reference model {model!r} (known: {known})") from None
+        raise ConfigurationError(f"unknown reference model {model!r} (known: {known})") from None
 
 
 def parameters(model: ReferenceModel | str) -> dict[str, Number]:
@@ -151,7 +153,7 @@ def parameters(model: ReferenceModel | str) -> dict[str, Number]:
     Body (all): m = 1 kg, k = 1 N/m, b = 1 kg/s, h = 1, q_rest = 0.5 m, m_a = 0 kg, gamma = 0 kg/m
     (``underwater``: m_a = 1 kg, gamma = 0.2 kg/m), q0 = 0.5 m, qdot0 = 0 m/s.
     """
-    return dict(_DEFAULTS[_as_model(model)])
+    return dict(_DEFAULTS[as_model(model)])
 
 
 def _coerce(name: str, value: object, default: Number) -> Number:
@@ -312,7 +314,7 @@ def _characteristics(values: Mapping[str, Number], start: float) -> _Problem:
     params, y0 = _body_of(values)
     advection.clamp_position(y0[0], fluid.L, fluid.outside)
     if start < 0.0:
-        raise ValueError(f"start = {start!r}: the characteristics model needs start >= 0 "
+        raise ModelError(f"start = {start!r}: the characteristics model needs start >= 0 "
                          "(exact_field is the field that was zero up to t = 0)")
 
     def field_at(x: float, t: float) -> float:
@@ -551,10 +553,10 @@ def solve(model: ReferenceModel | str, stop: float, start: float = 0.0,
     in q (each grid node for ``pde-ode``, each end of [0, L] for ``characteristics``), so every
     step integrates a smooth right-hand side. Radau and BDF get the pde-ode Jacobian's sparsity.
     """
-    model = _as_model(model)
+    model = as_model(model)
     start, stop = float(start), float(stop)
     if not (math.isfinite(start) and math.isfinite(stop) and stop > start):
-        raise ValueError(f"need finite start < stop, got start = {start!r}, stop = {stop!r}")
+        raise ModelError(f"need finite start < stop, got start = {start!r}, stop = {stop!r}")
     solver_cls = _solver_class(method)
     values = _resolve(model, overrides)
     problem = _BUILDERS[model](values, start)

@@ -14,34 +14,52 @@ from .errors import ConfigurationError
 
 
 @contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """A temporary path beside ``path``; moved onto ``path`` only if the block succeeds."""
-    path = Path(path)
+def atomic_paths(*paths: Path | None) -> Iterator[list[Path | None]]:
+    """Temporary paths beside the targets (None stays None), moved onto them only if the block succeeds.
+
+    Either every target file appears, complete, or none is touched.
+    """
+    targets = [None if p is None else Path(p) for p in paths]
+    temps: list[Path | None] = []
+    try:
+        for path in targets:
+            temps.append(None if path is None else _temporary_beside(path))
+        yield temps
+        for tmp, path in zip(temps, targets):
+            if tmp is not None and path is not None:
+                os.replace(tmp, path)
+    finally:
+        for tmp in temps:
+            if tmp is not None and tmp.exists():
+                tmp.unlink()
+
+
+def _temporary_beside(path: Path) -> Path:
     if path.is_dir():
         raise ConfigurationError(f"{path}: is a folder, not a file name")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     except OSError as error:
-        raise ConfigurationError(f"{path.parent}: cannot create the folder ({error.strerror})") from None
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+        raise ConfigurationError(f"{path}: cannot write here ({error.strerror})") from None
     os.close(fd)
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file gets the usual mode
+    return Path(tmp)
 
 
 def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray]) -> None:
-    """Write equally long columns under ``header`` as CSV, full float precision (repr)."""
+    """Write equally long columns under ``header`` as CSV, full float precision (17 digits).
+
+    Writes ``path`` directly: wrap in ``atomic_paths`` for an all-or-nothing result.
+    """
     data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
-    with atomic_path(path) as tmp:
-        np.savetxt(tmp, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
 
 
 def plot_motion(path: Path, times: np.ndarray, q: np.ndarray, qdot: np.ndarray, title: str) -> None:
-    """Two panels: position q (m) and velocity qdot (m/s) against time (s), as a PNG."""
+    """Two panels: position q (m) and velocity qdot (m/s) against time (s), as a PNG at ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -57,6 +75,5 @@ def plot_motion(path: Path, times: np.ndarray, q: np.ndarray, qdot: np.ndarray, 
     for ax in (ax_q, ax_v):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)

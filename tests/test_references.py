@@ -17,6 +17,7 @@ from scipy import integrate
 
 from fmus.physics import advection, body
 from fmus.physics.errors import ModelError
+from orchestrator.errors import ConfigurationError
 from orchestrator.references import (
     ReferenceModel,
     ReferenceSolution,
@@ -316,7 +317,7 @@ def test_outside_rule_refuses_a_start_outside() -> None:
 
 
 def test_bad_calls() -> None:
-    with pytest.raises(ValueError, match="bogus"):
+    with pytest.raises(ConfigurationError, match="bogus"):
         solve("bogus", 1.0)
     with pytest.raises(ValueError, match="stop"):
         solve(ReferenceModel.TRAVELLING_WAVE, 0.0)

@@ -57,7 +57,7 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
         if outside and not self.warned_outside:
             self.warned_outside = True
-            self.warn(f"q = {self.q!r} at t = {self.time!r} is outside [0, {self.params.L!r}]: "
+            self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
                       f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
         nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
         return advection.interpolate(nodes, self.params.dx, x)

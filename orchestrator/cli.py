@@ -1,4 +1,4 @@
-"""Command line: ``orchestrator build | run | reference | demo`` (also ``python -m orchestrator``).
+"""Command line: ``orchestrator build | run | reference | study | paper | demo`` (or ``python -m orchestrator``).
 
 User errors (bad option, file, variable or value; a failing FMU) end in one line on stderr
 naming the problem and exit status 1; no output file is left behind.
@@ -12,7 +12,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence, TypeVar
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from .results import atomic_paths, plot_motion, write_csv
 from .system import BuiltinSystem, Endpoint, System
 
 log = logging.getLogger("orchestrator")
+T = TypeVar("T")
 
 def parse_number(text: str, what: str) -> float | int:
     """A finite int or float from the command line (ConfigurationError naming ``what``)."""
@@ -133,6 +134,62 @@ def command_reference(args: argparse.Namespace) -> int:
     return 0
 
 
+def parse_list(text: str, option: str, parse: Callable[[str], T]) -> list[T]:
+    """Comma-separated values of one option, each parsed (ConfigurationError naming the option)."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items:
+        raise ConfigurationError(f"{option} {text!r}: give at least one value")
+    result = []
+    for item in items:
+        try:
+            result.append(parse(item))
+        except (ValueError, ConfigurationError):
+            raise ConfigurationError(f"{option}: {item!r} is not valid") from None
+    return result
+
+
+def command_study(args: argparse.Namespace) -> int:
+    from .runners import DaskRunner, LocalRunner
+    from .study import DEFAULT_REFERENCE, StudyConfig, run_study, schemes
+    from .study_report import write_study
+
+    system = resolve_system(args.system, Path(args.build_dir))
+    reference = references.as_model(args.reference) if args.reference else DEFAULT_REFERENCE.get(system.name)
+    if reference is None:
+        raise ConfigurationError(f"system {system.name!r} has no default reference: give --reference")
+    steps = parse_list(args.steps, "--steps", lambda x: float(parse_number(x, "--steps")))
+    config = StudyConfig(
+        system=system, steps=tuple(steps),
+        schemes=schemes(parse_list(args.algorithms, "--algorithms", Algorithm),
+                        parse_list(args.extrapolation, "--extrapolation", _extrapolation_order),
+                        parse_list(args.exchange, "--exchange", ExchangeMode)),
+        reference=reference, start=args.start, stop=args.stop,
+        order=tuple(n.strip() for n in args.order.split(",")) if args.order else None,
+        budget_ns=tuple(parse_list(args.budget_n, "--budget-n", int))
+        if args.budget_n and reference is references.ReferenceModel.PDE_ODE else (),
+    )
+    runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.jobs)
+    result = run_study(config, runner)
+    paths = write_study(result, Path(args.output_dir))
+    failed = sum(1 for r in result.rows if r.failure)
+    print(f"{len(result.rows)} runs ({failed} failed) in {result.wall_s:.1f} s; wrote "
+          + ", ".join(str(p) for p in paths))
+    return 0 if result.reference_failure is None else 1
+
+
+def _extrapolation_order(text: str) -> int:
+    value = int(text)
+    if value not in (0, 1, 2):
+        raise ValueError(text)
+    return value
+
+
+def command_paper(args: argparse.Namespace) -> int:
+    from .paper import run_paper
+
+    return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step)
+
+
 def command_demo(args: argparse.Namespace) -> int:
     """The paper's coupled case: co-simulation errors against the monolithic pde-ode model."""
     from .demo import run_demo
@@ -177,6 +234,29 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--output", required=True, help="CSV file to write")
     f.add_argument("--plot", help="PNG of q and qdot to write")
     f.set_defaults(func=command_reference)
+
+    st = sub.add_parser("study", help="errors of every scheme and macro step against a reference")
+    st.add_argument("system", help="built-in system name (see run)")
+    st.add_argument("--steps", default="0.4,0.2,0.1,0.05,0.025", help="macro steps, comma-separated")
+    st.add_argument("--algorithms", default="jacobi,gauss-seidel", help="comma-separated algorithms")
+    st.add_argument("--extrapolation", default="0,1,2", help="comma-separated extrapolation orders")
+    st.add_argument("--exchange", default="ordered,naive", help="comma-separated exchange modes")
+    st.add_argument("--order", help="Gauss-Seidel component order (default: system order)")
+    st.add_argument("--reference", help="reference model (default: pde-ode for advection-msd, "
+                                        "travelling-wave / underwater for the wave systems)")
+    st.add_argument("--start", type=float, default=0.0, help="start time in s (default 0)")
+    st.add_argument("--stop", type=float, default=50.0, help="stop time in s (default 50)")
+    st.add_argument("--budget-n", default="20,40,80,160",
+                    help="grid sizes of the error budget (pde-ode reference only; '' for none)")
+    st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on instead")
+    st.add_argument("--output-dir", required=True, help="folder for errors.csv, orders.csv, plots, report.md")
+    st.set_defaults(func=command_study)
+
+    pa = sub.add_parser("paper", help="reproduce the paper's figures with our models")
+    pa.add_argument("--output-dir", required=True, help="folder for the figures and report.md")
+    pa.add_argument("--step", type=float, default=0.05, help="co-simulation macro step in s (default 0.05)")
+    pa.set_defaults(func=command_paper)
 
     d = sub.add_parser("demo", help="the paper's coupled case: errors of the master's schemes")
     d.add_argument("--output-dir", default="build/demo", help="folder for the results (default build/demo)")

@@ -1,0 +1,340 @@
+"""Coupling-step studies: every (scheme, step) run against a monolithic reference.
+
+A study co-simulates one system with each combination of algorithm, extrapolation order and
+exchange at each macro step, measures the error of ``body.q`` against the reference at the
+communication points (max and RMS), fits convergence orders over the asymptotic range, and for
+the MOL system adds an error budget: the coupling error (co-simulation against ``pde-ode`` of
+the same n) beside the spatial discretisation error (``pde-ode`` against ``characteristics``)
+for n = 20, 40, 80, 160. Runs are tasks for a ``runners.Runner`` (local processes or Dask).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Iterator, Mapping, Sequence
+
+import numpy as np
+
+from . import references
+from .algorithms import Algorithm
+from .errors import ConfigurationError
+from .exchange import ExchangeMode
+from .execution import MasterOptions, simulate, step_count
+from .references import ReferenceModel
+from .runners import Runner, TaskFailure
+from .system import Component, Endpoint, System
+
+#: The reference each built-in system is compared with by default (by system name).
+DEFAULT_REFERENCE: dict[str, ReferenceModel] = {
+    "advection-msd": ReferenceModel.PDE_ODE,
+    "wave-msd": ReferenceModel.TRAVELLING_WAVE,
+    "wave-underwater-msd": ReferenceModel.UNDERWATER,
+}
+#: Grid (s) on which the budget compares the two references with each other.
+BUDGET_GRID = 0.01
+#: A local order this far from the mean of the range so far ends the asymptotic range.
+ASYMPTOTIC_SPREAD = 0.3
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """A coupling scheme: algorithm, extrapolation order and exchange."""
+
+    algorithm: Algorithm
+    extrapolation: int
+    exchange: ExchangeMode
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``jacobi k=1 ordered``."""
+        return f"{self.algorithm.value} k={self.extrapolation} {self.exchange.value}"
+
+    def options(self, step: float, order: tuple[str, ...] | None) -> MasterOptions:
+        """MasterOptions for this scheme at macro step ``step``."""
+        return MasterOptions(step=step, algorithm=self.algorithm, extrapolation=self.extrapolation,
+                             exchange=self.exchange,
+                             order=order if self.algorithm is Algorithm.GAUSS_SEIDEL else None)
+
+
+# -- tasks -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CosimOutcome:
+    """What a co-simulation task returns: body.q at the communication points, its cost and
+    the FMUs' warnings (kept for the report instead of flooding the terminal)."""
+
+    q: np.ndarray
+    wall_s: float
+    do_steps: int
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class CosimTask:
+    """Co-simulate ``system`` with ``scheme`` at ``step`` (optionally with the fluid's n set)."""
+
+    system: System
+    scheme: Scheme
+    step: float
+    start: float
+    stop: float
+    order: tuple[str, ...] | None = None
+    n: int | None = None
+
+    def run(self) -> CosimOutcome:
+        system = self.system
+        if self.n is not None:
+            system = system.with_parameters({Endpoint("fluid", "n"): self.n})
+        with captured_warnings() as warnings:
+            result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop)
+        return CosimOutcome(result.recorder.column("body.q").copy(), result.wall_s, result.stats.do_steps,
+                            tuple(warnings))
+
+    def fmu_paths(self) -> list[Path]:
+        return [c.fmu for c in self.system.components]
+
+    def with_fmus(self, local: Mapping[str, Path]) -> CosimTask:
+        components = tuple(Component(c.name, local[str(c.fmu)], c.parameters) for c in self.system.components)
+        return replace(self, system=replace(self.system, components=components))
+
+
+@dataclass(frozen=True)
+class ReferenceOutcome:
+    """A reference's q sampled on each requested grid (keyed by grid step) and its cost."""
+
+    q: dict[float, np.ndarray]
+    wall_s: float
+    q_max: float
+
+
+@dataclass(frozen=True)
+class ReferenceTask:
+    """Solve a reference model once and sample q on the grids start + i * h for each h."""
+
+    model: ReferenceModel
+    start: float
+    stop: float
+    grids: tuple[float, ...]
+    overrides: tuple[tuple[str, float | int], ...] = ()
+
+    def run(self) -> ReferenceOutcome:
+        began = time.perf_counter()
+        solution = references.solve(self.model, stop=self.stop, start=self.start, overrides=dict(self.overrides))
+        q = {h: solution.sample(grid(self.start, self.stop, h))["q"] for h in self.grids}
+        return ReferenceOutcome(q, time.perf_counter() - began, solution.q_max)
+
+    def fmu_paths(self) -> list[Path]:
+        return []
+
+    def with_fmus(self, local: Mapping[str, Path]) -> ReferenceTask:
+        return self
+
+
+@contextlib.contextmanager
+def captured_warnings() -> Iterator[list[str]]:
+    """Collect the FMUs' log warnings (logger ``orchestrator.fmu``) instead of printing them."""
+    messages: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            messages.append(record.getMessage())
+
+    fmu_log = logging.getLogger("orchestrator.fmu")
+    handler, propagate = Collect(logging.WARNING), fmu_log.propagate
+    fmu_log.addHandler(handler)
+    fmu_log.propagate = False
+    try:
+        yield messages
+    finally:
+        fmu_log.removeHandler(handler)
+        fmu_log.propagate = propagate
+
+
+def grid(start: float, stop: float, h: float) -> np.ndarray:
+    """Communication points start + i h, i = 0..N (the master's own time rule)."""
+    return start + np.arange(step_count(start, stop, h) + 1) * h
+
+
+# -- configuration and results ---------------------------------------------------------------
+@dataclass(frozen=True)
+class StudyConfig:
+    """What a study runs."""
+
+    system: System
+    steps: tuple[float, ...]
+    schemes: tuple[Scheme, ...]
+    reference: ReferenceModel
+    start: float = 0.0
+    stop: float = 50.0
+    order: tuple[str, ...] | None = None
+    budget_ns: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.steps or not self.schemes:
+            raise ConfigurationError("a study needs at least one step and one scheme")
+        for h in self.steps:
+            step_count(self.start, self.stop, h)
+        for n in self.budget_ns:
+            if n < 2:
+                raise ConfigurationError(f"--budget-n {n!r}: n must be >= 2")
+
+
+@dataclass(frozen=True)
+class RunRow:
+    """One co-simulation run of the study (``failure`` set when it did not finish)."""
+
+    scheme: Scheme
+    step: float
+    error_max: float = math.nan
+    error_rms: float = math.nan
+    wall_s: float = math.nan
+    do_steps: int = 0
+    failure: str | None = None
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class OrderFit:
+    """Least-squares order of log(error_max) on log(step) over the asymptotic range."""
+
+    scheme: Scheme
+    order: float | None
+    steps_used: tuple[float, ...]
+    local_orders: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class BudgetRow:
+    """Coupling beside spatial discretisation error for one n, scheme and step."""
+
+    n: int
+    scheme: Scheme
+    step: float
+    coupling: float
+    discretisation: float
+    total: float
+    failure: str | None = None
+
+    @property
+    def dominant(self) -> str:
+        """Which error is larger."""
+        if self.failure or math.isnan(self.coupling):
+            return "failed"
+        return "coupling" if self.coupling > self.discretisation else "discretisation"
+
+
+@dataclass
+class StudyResult:
+    """Everything a study measured."""
+
+    config: StudyConfig
+    rows: list[RunRow]
+    orders: list[OrderFit]
+    budget: list[BudgetRow]
+    reference_wall_s: float
+    reference_q_max: float
+    discretisation: dict[int, float] = field(default_factory=dict)
+    wall_s: float = 0.0
+    reference_failure: str | None = None
+
+
+def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[float | None, tuple[float, ...], tuple[float, ...]]:
+    """(order, steps used, local orders) from the smallest steps up while the order is steady.
+
+    The range starts with the two smallest steps with a finite, positive error and grows
+    towards larger steps while each new local order is within ``ASYMPTOTIC_SPREAD`` of the
+    mean of the range's local orders; the order is the least-squares slope over that range.
+    """
+    points = sorted((h, e) for h, e in zip(steps, errors) if math.isfinite(e) and e > 0)
+    if len(points) < 2:
+        return None, tuple(h for h, _ in points), ()
+    h = np.log([p[0] for p in points])
+    e = np.log([p[1] for p in points])
+    local = np.diff(e) / np.diff(h)  # local[j] between points j and j+1 (ascending steps)
+    end = 1
+    while end < len(local) and abs(local[end] - local[:end].mean()) <= ASYMPTOTIC_SPREAD:
+        end += 1
+    used = slice(0, end + 1)
+    slope = float(np.polyfit(h[used], e[used], 1)[0])
+    return slope, tuple(p[0] for p in points[used]), tuple(float(x) for x in local)
+
+
+def _error(q: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    diff = q - reference
+    return float(np.max(np.abs(diff))), float(np.sqrt(np.mean(diff**2)))
+
+
+def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
+    """Run every task of the study on ``runner`` and compute errors, orders and budget."""
+    began = time.perf_counter()
+    c = config
+    tasks: list[object] = [ReferenceTask(c.reference, c.start, c.stop, c.steps)]
+    cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order) for s in c.schemes for h in c.steps]
+    tasks += cosims
+    budget_schemes = [s for s in c.schemes if s.exchange is ExchangeMode.ORDERED
+                      and s.algorithm is c.schemes[0].algorithm]
+    budget_grids = tuple(sorted(set(c.steps) | {BUDGET_GRID}))
+    budget_refs = {n: ReferenceTask(ReferenceModel.PDE_ODE, c.start, c.stop, budget_grids, (("n", n),))
+                   for n in c.budget_ns}
+    exact_field = ReferenceTask(ReferenceModel.CHARACTERISTICS, c.start, c.stop, budget_grids)
+    budget_runs = [CosimTask(c.system, s, h, c.start, c.stop, c.order, n)
+                   for n in c.budget_ns for s in budget_schemes for h in c.steps]
+    if c.budget_ns:
+        tasks += [exact_field, *budget_refs.values(), *budget_runs]
+    results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
+
+    reference = results[id(tasks[0])]
+    reference_failure = reference.message if isinstance(reference, TaskFailure) else None
+    rows = []
+    for task in cosims:
+        rows.append(_row(task, results[id(task)], reference))
+    orders = []
+    for s in c.schemes:
+        mine = [r for r in rows if r.scheme == s]
+        order, used, local = asymptotic_fit([r.step for r in mine], [r.error_max for r in mine])
+        orders.append(OrderFit(s, order, used, local))
+
+    budget, discretisation = [], {}
+    if c.budget_ns:
+        exact = results[id(exact_field)]
+        for n, ref_task in budget_refs.items():
+            ref = results[id(ref_task)]
+            if isinstance(ref, TaskFailure) or isinstance(exact, TaskFailure):
+                why = (ref if isinstance(ref, TaskFailure) else exact).message
+                budget += [BudgetRow(n, s, h, math.nan, math.nan, math.nan, f"reference failed: {why}")
+                           for s in budget_schemes for h in c.steps]
+                continue
+            discretisation[n] = _error(ref.q[BUDGET_GRID], exact.q[BUDGET_GRID])[0]
+            for task in (t for t in budget_runs if t.n == n):
+                out = results[id(task)]
+                if isinstance(out, TaskFailure):
+                    budget.append(BudgetRow(n, task.scheme, task.step, math.nan, discretisation[n], math.nan,
+                                            out.message))
+                else:
+                    budget.append(BudgetRow(n, task.scheme, task.step, _error(out.q, ref.q[task.step])[0],
+                                            discretisation[n], _error(out.q, exact.q[task.step])[0]))
+    ok = not isinstance(reference, TaskFailure)
+    return StudyResult(c, rows, orders, budget, reference.wall_s if ok else math.nan,
+                       reference.q_max if ok else math.nan, discretisation, time.perf_counter() - began,
+                       reference_failure)
+
+
+def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:
+    if isinstance(outcome, TaskFailure):
+        return RunRow(task.scheme, task.step, failure=f"{outcome.kind}: {outcome.message}")
+    assert isinstance(outcome, CosimOutcome)
+    if isinstance(reference, TaskFailure):
+        return RunRow(task.scheme, task.step, wall_s=outcome.wall_s, do_steps=outcome.do_steps,
+                      failure=f"reference failed: {reference.message}", warnings=outcome.warnings)
+    e_max, e_rms = _error(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
+    return RunRow(task.scheme, task.step, e_max, e_rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings)
+
+
+def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int],
+            exchanges: Sequence[ExchangeMode]) -> tuple[Scheme, ...]:
+    """Every combination, in the order given."""
+    return tuple(Scheme(a, k, x) for a in algorithms for k in extrapolations for x in exchanges)

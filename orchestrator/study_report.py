@@ -1,0 +1,314 @@
+"""Writes a study's files: errors.csv, orders.csv, budget.csv, the plots and report.md.
+
+All files of one study are written together (``atomic_paths``): either the folder gets the
+complete set or nothing is touched. The report's statements are computed from the numbers.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import platform
+from datetime import date
+from pathlib import Path
+from typing import Sequence
+
+from .algorithms import Algorithm
+from .exchange import ExchangeMode
+from .results import atomic_paths
+from .study import BUDGET_GRID, BudgetRow, RunRow, Scheme, StudyResult
+
+ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
+                 "do_steps", "status", "message"]
+ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders"]
+BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
+                 "discretisation_error", "total_error", "dominant"]
+#: A measured order this close to the theory's counts as agreeing.
+ORDER_AGREEMENT = 0.3
+
+
+def theory_order(scheme: Scheme) -> int:
+    """Expected global order with direct feedthrough and inputs held in a step.
+
+    Ordered exchange: O(H^(k+1)), capped at 2 by the constant inputs (design.md section 2).
+    Naive exchange with Jacobi: the feedthrough output is read with last step's input, an O(H)
+    lag: 1. With Gauss-Seidel the master sets a stepped component's inputs to the newest known
+    or order-k predicted end values before the exchange reads it, so naive keeps min(k+1, 2).
+    """
+    if scheme.exchange is ExchangeMode.NAIVE and scheme.algorithm is Algorithm.JACOBI:
+        return 1
+    return min(scheme.extrapolation + 1, 2)
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
+
+
+def _csv_text(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def errors_rows(rows: Sequence[RunRow]) -> list[list[object]]:
+    return [[r.scheme.algorithm.value, r.scheme.extrapolation, r.scheme.exchange.value, repr(r.step),
+             repr(r.error_max), repr(r.error_rms), f"{r.wall_s:.4f}", r.do_steps,
+             "failed" if r.failure else "ok", r.failure or ""] for r in rows]
+
+
+def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
+    """Write every file of the study into ``out_dir``; return their paths."""
+    names = ["errors.csv", "orders.csv", "error_vs_step.png", "error_vs_cost.png", "report.md"]
+    if result.budget:
+        names[2:2] = ["budget.csv", "error_budget.png"]
+    paths = [out_dir / n for n in names]
+    with atomic_paths(*paths) as temps:
+        tmp = dict(zip(names, temps))
+        tmp["errors.csv"].write_text(_csv_text(ERRORS_HEADER, errors_rows(result.rows)))
+        tmp["orders.csv"].write_text(_csv_text(ORDERS_HEADER, [
+            [o.scheme.algorithm.value, o.scheme.extrapolation, o.scheme.exchange.value, _fmt(o.order, 4),
+             theory_order(o.scheme), ";".join(repr(h) for h in o.steps_used),
+             ";".join(f"{x:.3f}" for x in o.local_orders)] for o in result.orders]))
+        if result.budget:
+            tmp["budget.csv"].write_text(_csv_text(BUDGET_HEADER, [
+                [b.n, b.scheme.algorithm.value, b.scheme.extrapolation, b.scheme.exchange.value, repr(b.step),
+                 repr(b.coupling), repr(b.discretisation), repr(b.total), b.dominant] for b in result.budget]))
+            plot_budget(result.budget, tmp["error_budget.png"])
+        plot_error_vs_step(result, tmp["error_vs_step.png"])
+        plot_error_vs_cost(result, tmp["error_vs_cost.png"])
+        tmp["report.md"].write_text(report_markdown(result))
+    return paths
+
+
+# -- plots ------------------------------------------------------------------------------------
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _series(result: StudyResult) -> dict[Scheme, list[RunRow]]:
+    series: dict[Scheme, list[RunRow]] = {}
+    for r in result.rows:
+        if not r.failure and r.error_max > 0:
+            series.setdefault(r.scheme, []).append(r)
+    return series
+
+
+def plot_error_vs_step(result: StudyResult, path: Path) -> None:
+    """Log-log max error of body.q against H, one line per scheme, with slopes 1 and 2."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8.5, 6))
+    series = _series(result)
+    for scheme, rows in series.items():
+        style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
+        ax.loglog([r.step for r in rows], [r.error_max for r in rows], style, marker="o", ms=4, label=scheme.label)
+    steps = sorted(result.config.steps)
+    if series:
+        errors = [r.error_max for rows in series.values() for r in rows]
+        anchor = math.exp(sum(math.log(e) for e in errors) / len(errors))
+        mid = math.sqrt(steps[0] * steps[-1])
+        for p in (1, 2):
+            ax.loglog(steps, [anchor * (h / mid) ** p for h in steps], ":", color="grey", lw=1)
+            ax.annotate(f"slope {p}", (steps[-1], anchor * (steps[-1] / mid) ** p), fontsize=8, color="grey")
+    ax.set_xlabel("macro step H (s)")
+    ax.set_ylabel(f"max |q - q_ref| (m), reference {result.config.reference.value}")
+    ax.set_title(f"{result.config.system.name}: coupling error against the macro step")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
+    """Max error against wall time per run: accuracy per cost."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8.5, 6))
+    for scheme, rows in _series(result).items():
+        style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
+        ax.loglog([r.wall_s for r in rows], [r.error_max for r in rows], style, marker="o", ms=4, label=scheme.label)
+    ax.set_xlabel("wall time of the run (s)")
+    ax.set_ylabel("max |q - q_ref| (m)")
+    ax.set_title(f"{result.config.system.name}: error against cost")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def plot_budget(budget: Sequence[BudgetRow], path: Path) -> None:
+    """Coupling error against H for each n and scheme, with each n's discretisation error."""
+    plt = _pyplot()
+    ns = sorted({b.n for b in budget})
+    fig, axes = plt.subplots(1, len(ns), figsize=(4 * len(ns), 4.5), sharey=True, squeeze=False)
+    for ax, n in zip(axes[0], ns):
+        mine = [b for b in budget if b.n == n and not b.failure]
+        for scheme in dict.fromkeys(b.scheme for b in mine):
+            rows = sorted((b for b in mine if b.scheme == scheme), key=lambda b: b.step)
+            ax.loglog([b.step for b in rows], [b.coupling for b in rows], marker="o", ms=4,
+                      label=f"coupling, k={scheme.extrapolation}")
+        if mine:
+            ax.axhline(mine[0].discretisation, color="black", ls="--", label="discretisation (MOL)")
+        ax.set_title(f"n = {n}")
+        ax.set_xlabel("H (s)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("max error in q (m)")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+# -- report ------------------------------------------------------------------------------------
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _smallest_common(result: StudyResult, a: Scheme, b: Scheme) -> tuple[float, float, float] | None:
+    """(step, error of a, error of b) at the smallest step where both finished."""
+    err = {(r.scheme, r.step): r.error_max for r in result.rows if not r.failure}
+    common = [h for h in sorted(result.config.steps) if (a, h) in err and (b, h) in err]
+    if not common:
+        return None
+    h = common[0]
+    return h, err[(a, h)], err[(b, h)]
+
+
+def _comparisons(result: StudyResult, field: str, left: object, right: object) -> list[str]:
+    """Lines comparing schemes that differ only in ``field`` (right / left error ratio)."""
+    lines = []
+    for a in result.config.schemes:
+        if getattr(a, field) != left:
+            continue
+        b = Scheme(**{**a.__dict__, field: right})
+        if b not in result.config.schemes:
+            continue
+        found = _smallest_common(result, a, b)
+        if found is None:
+            continue
+        h, ea, eb = found
+        if ea > 0 and eb > 0:
+            verdict = ("the two are equal (within 1 %)" if abs(eb / ea - 1) <= 0.01
+                       else f"{a.label if ea < eb else b.label} is better")
+            lines.append(f"- {a.label} vs {b.label}: at H = {h:g} the errors are {ea:.3g} and {eb:.3g} "
+                         f"(ratio {eb / ea:.3g}); {verdict}.")
+    return lines
+
+
+def report_markdown(result: StudyResult) -> str:
+    """The study's report: what was run, the tables and plots, and what they show."""
+    c = result.config
+    failed = [r for r in result.rows if r.failure]
+    out = [f"# Coupling-step study: {c.system.name}", ""]
+    out += [f"Run on {date.today().isoformat()}, {platform.node()} ({os.cpu_count()} cores), "
+            f"{result.wall_s:.1f} s in all.", ""]
+    out += ["## What was run", "",
+            f"- System `{c.system.name}`: " + ", ".join(f"`{x.name}` ({x.fmu.name})" for x in c.system.components) + ".",
+            f"- Interval [{c.start:g}, {c.stop:g}] s; macro steps H = " + ", ".join(f"{h:g}" for h in c.steps) + " s.",
+            f"- Schemes: " + ", ".join(f"`{s.label}`" for s in c.schemes)
+            + (f"; Gauss-Seidel order {','.join(c.order)}" if c.order else "; Gauss-Seidel in system order") + ".",
+            f"- Error: max and RMS over the communication points of |body.q - q| against the monolithic "
+            f"`{c.reference.value}` reference (scipy solve_ivp, rtol 1e-10; solved in {_fmt(result.reference_wall_s)} s). "
+            f"The body reaches q = {_fmt(result.reference_q_max, 4)} m.",
+            f"- {len(result.rows)} runs, {len(failed)} failed.", *_warnings_lines(result.rows), ""]
+    if result.reference_failure:
+        out += [f"**The reference failed**: {result.reference_failure}. No errors could be computed.", ""]
+    out += ["## Errors", "", "![error against step](error_vs_step.png)", "",
+            "![error against cost](error_vs_cost.png)", ""]
+    steps = sorted(c.steps, reverse=True)
+    err = {(r.scheme, r.step): r for r in result.rows}
+    out += [_table(["scheme", *[f"H = {h:g}" for h in steps]],
+                   [[s.label, *[("FAILED" if err[(s, h)].failure else _fmt(err[(s, h)].error_max))
+                                for h in steps]] for s in c.schemes]), ""]
+    out += ["## Convergence orders", "",
+            "Least-squares slope of log(max error) on log(H) over the asymptotic range (from the "
+            "smallest steps up, while the local orders stay within 0.3 of their mean). Theory with "
+            "direct feedthrough: O(H^(k+1)) for extrapolation order k, capped at 2 because the FMUs "
+            "hold inputs constant within a step; with the naive exchange under Jacobi the feedthrough "
+            "output lags one step, so 1 (Gauss-Seidel: see below).", ""]
+    rows, agree = [], 0
+    for o in result.orders:
+        theory = theory_order(o.scheme)
+        verdict = "-" if o.order is None else ("agrees" if abs(o.order - theory) <= ORDER_AGREEMENT else "differs")
+        agree += verdict == "agrees"
+        rows.append([o.scheme.label, _fmt(o.order, 3), str(theory), verdict,
+                     ", ".join(f"{h:g}" for h in o.steps_used)])
+    out += [_table(["scheme", "measured", "theory", "", "steps used"], rows), "",
+            f"{agree} of {len(result.orders)} fitted orders agree with the theory within {ORDER_AGREEMENT}.", ""]
+    exchange_lines = _comparisons(result, "exchange", ExchangeMode.ORDERED, ExchangeMode.NAIVE)
+    if exchange_lines:
+        out += ["## Exchange: ordered against naive", "",
+                "The ordered exchange reads the fluid's u_q after setting its q; the naive one "
+                "(FMPy's simulate_ssp, libcosim) reads it first, so with Jacobi u_q is evaluated at the "
+                "previous q. Gauss-Seidel sets each stepped component's inputs to the newest known or "
+                "predicted values before the exchange, so there the naive read costs much less.", "",
+                *exchange_lines, ""]
+    ordering_lines = _comparisons(result, "algorithm", Algorithm.JACOBI, Algorithm.GAUSS_SEIDEL)
+    if ordering_lines:
+        order = ",".join(c.order) if c.order else ",".join(x.name for x in c.system.components)
+        out += ["## Ordering: Jacobi against Gauss-Seidel", "",
+                f"Gauss-Seidel steps the components in the order {order}. The fluid's state does not "
+                "depend on q, so the ordering acts only through the values exchanged: fluid first, the "
+                "body is held at u(q_hat, t_k+1) with q_hat predicted; body first, the result equals "
+                "Jacobi's.", "", *ordering_lines, ""]
+    if result.budget:
+        out += budget_section(result)
+    if failed:
+        out += ["## Failed runs", "", _table(["scheme", "H", "why"],
+                                             [[r.scheme.label, f"{r.step:g}", r.failure or ""] for r in failed]), ""]
+    out += ["## Files", "", "- `errors.csv`: one row per run (`status`, `message` say why a run failed).",
+            "- `orders.csv`: fitted order per scheme, with the theory, the steps used and the local orders."]
+    if result.budget:
+        out += ["- `budget.csv`: coupling and discretisation error per n, scheme and step."]
+    return "\n".join(out) + "\n"
+
+
+def _warnings_lines(rows: Sequence[RunRow]) -> list[str]:
+    """How many runs had FMU warnings, with one example."""
+    warned = [r for r in rows if r.warnings]
+    if not warned:
+        return []
+    return [f"- {len(warned)} runs logged FMU warnings, e.g. `{warned[0].warnings[0]}`."]
+
+
+def budget_section(result: StudyResult) -> list[str]:
+    """The error budget: coupling error beside the MOL's spatial error, per n."""
+    ns = sorted(result.discretisation)
+    steps = sorted(result.config.steps, reverse=True)
+    out = ["## Error budget", "",
+           "Coupling error: co-simulation against `pde-ode` with the same n. Discretisation error: "
+           f"`pde-ode` against `characteristics` (the exact field), max over a {BUDGET_GRID:g} s grid. "
+           "Both in max |q error| (m).", "", "![error budget](error_budget.png)", ""]
+    schemes = list(dict.fromkeys(b.scheme for b in result.budget))
+    cell = {(b.n, b.scheme, b.step): b for b in result.budget}
+    rows = []
+    for n in ns:
+        for s in schemes:
+            rows.append([str(n), _fmt(result.discretisation[n]), s.label,
+                         *[_fmt(cell[(n, s, h)].coupling) if (n, s, h) in cell else "-" for h in steps]])
+    out += [_table(["n", "discretisation", "scheme", *[f"coupling, H = {h:g}" for h in steps]], rows), ""]
+    if len(ns) >= 2:
+        ratios = [result.discretisation[a] / result.discretisation[b] for a, b in zip(ns, ns[1:])
+                  if result.discretisation[b] > 0]
+        out += [f"The discretisation error falls by " + ", ".join(f"{r:.2f}" for r in ratios)
+                + " per doubling of n (first-order upwind: 2).", ""]
+    for s in schemes:
+        for n in ns:
+            crossing = [h for h in steps if (n, s, h) in cell and not cell[(n, s, h)].failure
+                        and cell[(n, s, h)].coupling < result.discretisation[n]]
+            if crossing:
+                out.append(f"- {s.label}, n = {n}: the discretisation error dominates for H <= {crossing[0]:g}.")
+            else:
+                out.append(f"- {s.label}, n = {n}: the coupling error dominates at every step studied.")
+    return out + [""]

@@ -1,0 +1,138 @@
+"""`orchestrator study`: the sweep, the fitted orders, the error budget, failures, Dask."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.algorithms import Algorithm
+from orchestrator.exchange import ExchangeMode
+from orchestrator.references import ReferenceModel
+from orchestrator.runners import LocalRunner, TaskFailure, run_task
+from orchestrator.study import CosimTask, Scheme, StudyConfig, asymptotic_fit, run_study, schemes
+from orchestrator.study_report import write_study
+from orchestrator.system import BuiltinSystem, Endpoint
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+STEPS = (0.2, 0.1, 0.05)
+
+
+def config(fmu_dir: Path, **changes) -> StudyConfig:
+    base = StudyConfig(system=BuiltinSystem.ADVECTION_MSD.build(fmu_dir), steps=STEPS,
+                       schemes=schemes([Algorithm.JACOBI], [0, 1], [ExchangeMode.ORDERED]),
+                       reference=ReferenceModel.PDE_ODE, stop=20.0, budget_ns=(20, 40, 80))
+    return replace(base, **changes)
+
+
+@pytest.fixture(scope="module")
+def study(fmu_dir):
+    return run_study(config(fmu_dir), LocalRunner(jobs=2))
+
+
+def test_fitted_orders_are_one_and_two(study):
+    order = {o.scheme.extrapolation: o.order for o in study.orders}
+    # theory: hold 1, step-averaged linear 2; measured 0.99 and 2.00 on [0, 20] (bands +-0.15)
+    assert 0.85 <= order[0] <= 1.15
+    assert 1.85 <= order[1] <= 2.15
+
+
+def test_error_budget_discretisation_falls_with_n(study):
+    d = study.discretisation
+    assert d[20] > d[40] > d[80]
+    # first-order upwind: halves per doubling of n (measured 2.02, 2.01); band 1.7..2.3
+    for a, b in ((20, 40), (40, 80)):
+        assert 1.7 <= d[a] / d[b] <= 2.3
+    # the coupling error hardly depends on n: the same scheme and step within 20 % across n
+    by_n = {(b.n, b.scheme.extrapolation, b.step): b.coupling for b in study.budget}
+    for k in (0, 1):
+        for h in STEPS:
+            assert by_n[(80, k, h)] == pytest.approx(by_n[(20, k, h)], rel=0.2)
+
+
+def test_files_of_a_study(study, tmp_path):
+    paths = write_study(study, tmp_path)
+    names = {p.name for p in paths}
+    assert names == {"errors.csv", "orders.csv", "budget.csv", "error_vs_step.png", "error_vs_cost.png",
+                     "error_budget.png", "report.md"}
+    for p in paths:
+        if p.suffix == ".png":
+            data = p.read_bytes()
+            assert data.startswith(PNG_MAGIC) and len(data) > 20_000
+    with (tmp_path / "errors.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[:7] == ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s"]
+    assert len(rows) == 2 * len(STEPS) and all(r["status"] == "ok" for r in rows)
+    report = (tmp_path / "report.md").read_text()
+    first = study.rows[0]
+    assert f"{first.error_max:.3g}" in report  # the report's numbers come from the run
+    assert "discretisation error falls by" in report
+
+
+def test_asymptotic_range_drops_the_pre_asymptotic_step():
+    steps = [0.8, 0.4, 0.2, 0.1, 0.05]
+    errors = [5.0, 0.5 * 0.4**2 * 1.8, 0.5 * 0.2**2, 0.5 * 0.1**2, 0.5 * 0.05**2]  # the two largest are off
+    order, used, local = asymptotic_fit(steps, errors)
+    assert order == pytest.approx(2.0, abs=1e-12)
+    assert used == (0.05, 0.1, 0.2)
+    assert asymptotic_fit([0.1], [1e-3])[0] is None
+
+
+class FailingOne(LocalRunner):
+    """Runs the study's tasks, but one co-simulation gets an FMU that fails (fluid n = 1)."""
+
+    def __init__(self, victim: tuple[Scheme, float]) -> None:
+        super().__init__(jobs=1)
+        self.victim = victim
+
+    def map(self, tasks, label):
+        broken = [replace(t, system=t.system.with_parameters({Endpoint("fluid", "n"): 1}))
+                  if isinstance(t, CosimTask) and (t.scheme, t.step) == self.victim and t.n is None else t
+                  for t in tasks]
+        return super().map(broken, label)
+
+
+def test_a_failing_run_is_reported_and_the_others_finish(fmu_dir, tmp_path):
+    cfg = config(fmu_dir, budget_ns=())
+    victim = (cfg.schemes[1], 0.1)
+    result = run_study(cfg, FailingOne(victim))
+    failed = [r for r in result.rows if r.failure]
+    assert [(r.scheme, r.step) for r in failed] == [victim]
+    assert "n = 1 must be an integer >= 2" in failed[0].failure
+    assert all(np.isfinite(r.error_max) for r in result.rows if not r.failure)
+    write_study(result, tmp_path)
+    with (tmp_path / "errors.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(cfg.schemes) * len(STEPS)
+    bad = [r for r in rows if r["status"] == "failed"]
+    assert len(bad) == 1 and "n = 1" in bad[0]["message"]
+    report = (tmp_path / "report.md").read_text()
+    assert "## Failed runs" in report and "n = 1 must be an integer" in report
+    # the order of the broken scheme is fitted on the two steps that finished
+    fit = next(o for o in result.orders if o.scheme == victim[0])
+    assert fit.steps_used == (0.05, 0.2)
+
+
+def test_run_task_turns_exceptions_into_failures():
+    class Boom:
+        def run(self):
+            raise RuntimeError("boom")
+
+    assert run_task(Boom()) == TaskFailure("RuntimeError", "boom")
+
+
+def test_dask_cluster_gives_the_same_table(fmu_dir):
+    distributed = pytest.importorskip("distributed", reason="the distributed extra is not installed")
+    from orchestrator.runners import DaskRunner
+
+    cfg = config(fmu_dir, steps=(0.2, 0.1), budget_ns=(), stop=10.0)
+    local = run_study(cfg, LocalRunner(jobs=1))
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        remote = run_study(cfg, DaskRunner(client))
+    # same runs, same deterministic numbers: identical errors (wall times differ)
+    assert [(r.scheme, r.step, r.error_max, r.error_rms) for r in remote.rows] == \
+           [(r.scheme, r.step, r.error_max, r.error_rms) for r in local.rows]

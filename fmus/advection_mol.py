@@ -51,9 +51,6 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         return float(advection.inflow(self.time, self.params.A, self.params.omega))
 
     def _u_q(self):
-        return self.output_value(self._field_at_q)
-
-    def _field_at_q(self):
         x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
         if outside and not self.warned_outside:
             self.warned_outside = True

@@ -63,11 +63,14 @@ class ProjectSlave(Fmi2Slave):
         self.register_variable(Real(name, causality=Fmi2Causality.input,
                                     variability=Fmi2Variability.continuous, description=description))
 
-    def output(self, name: str, getter: Callable[[], float], description: str) -> None:
-        """Register a continuous Real output computed by ``getter`` whenever it is read."""
+    def output(self, name: str, compute: Callable[[], float], description: str) -> None:
+        """Register a continuous Real output computed by ``compute`` whenever it is read.
+
+        A failure to compute it, or a broken instance, reads as NaN (see ``output_value``).
+        """
         self.register_variable(Real(name, causality=Fmi2Causality.output,
                                     variability=Fmi2Variability.continuous,
-                                    initial=Fmi2Initial.exact, getter=getter,
+                                    initial=Fmi2Initial.exact, getter=lambda: self.output_value(compute),
                                     description=description))
 
     # -- model description ---------------------------------------------------------------
@@ -125,7 +128,9 @@ class ProjectSlave(Fmi2Slave):
         return _FAILED
 
     def output_value(self, compute: Callable[[], float]) -> float:
-        """An output's value, or NaN after logging the error if it cannot be computed."""
+        """An output's value; NaN if the instance is broken, or after logging why it failed."""
+        if self.broken:
+            return math.nan
         value = self._guarded(compute)
         return math.nan if value is _FAILED else float(value)
 
@@ -151,7 +156,9 @@ class ProjectSlave(Fmi2Slave):
         return {} if state is _FAILED else state
 
     def _state_dict(self) -> dict[str, Any]:
-        state = super()._get_fmu_state()
+        # registered variables except outputs, which are computed from the rest: reading them
+        # here (as pythonfmu's own _get_fmu_state does) could log an error or a warning
+        state = {v.name: v.getter() for v in self.vars.values() if v.causality != Fmi2Causality.output}
         state["__time"] = self.time
         state["__initialised"] = self.initialised
         for name in self.saved_attributes:

@@ -36,7 +36,7 @@ class TravellingWave(_support.slave_base.ProjectSlave):
         pass
 
     def _u_q(self):
-        return self.output_value(lambda: wave.travelling_wave(require_finite("q", self.q), self.time, self.params))
+        return wave.travelling_wave(require_finite("q", self.q), self.time, self.params)
 
     def step(self, t, H):
         require_finite("q", self.q)

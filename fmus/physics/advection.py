@@ -37,6 +37,20 @@ class Outside(IntEnum):
     ERROR = 1  #: refuse: raise ModelError
 
 
+def _whole(value: float) -> int | None:
+    """``value`` as an int if it is a finite whole number, else None."""
+    value = float(value)
+    return int(value) if math.isfinite(value) and value.is_integer() else None
+
+
+def _member(kind: type[IntEnum], name: str, value: float, known: str) -> IntEnum:
+    """The enum member numbered ``value`` (ModelError naming ``name`` for anything else)."""
+    number = _whole(value)
+    if number is None or number not in {m.value for m in kind}:
+        raise ModelError(f"{name} = {value!r} is unknown (known: {known})")
+    return kind(number)
+
+
 def inflow(t: float | np.ndarray, A: float, omega: float) -> float | np.ndarray:
     """Inflow boundary value U(t) = A sin(-omega t) (the travelling wave at x = 0)."""
     return A * np.sin(-omega * t)
@@ -68,18 +82,12 @@ class AdvectionParams:
             raise ModelError(f"v = {self.v!r} must be > 0 (inflow at x = 0 needs flow towards +x)")
         if self.L <= 0:
             raise ModelError(f"L = {self.L!r} must be > 0")
-        if int(self.n) != self.n or self.n < 2:
+        if _whole(self.n) is None or self.n < 2:
             raise ModelError(f"n = {self.n!r} must be an integer >= 2")
-        try:
-            object.__setattr__(self, "scheme", Scheme(int(self.scheme)))
-        except ValueError:
-            known = ", ".join(f"{s.value} = {s.name.lower()}" for s in Scheme)
-            raise ModelError(f"scheme = {self.scheme!r} is unknown (known: {known})") from None
-        try:
-            object.__setattr__(self, "outside", Outside(int(self.outside)))
-        except ValueError:
-            raise ModelError(f"outside = {self.outside!r} is unknown (0 = clamp, 1 = error)") from None
-        object.__setattr__(self, "n", int(self.n))
+        object.__setattr__(self, "n", _whole(self.n))
+        known = ", ".join(f"{s.value} = {s.name.lower()}" for s in Scheme)
+        object.__setattr__(self, "scheme", _member(Scheme, "scheme", self.scheme, known))
+        object.__setattr__(self, "outside", _member(Outside, "outside", self.outside, "0 = clamp, 1 = error"))
 
     @property
     def dx(self) -> float:

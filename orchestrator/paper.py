@@ -1,0 +1,228 @@
+"""``orchestrator paper``: the paper's numerical section (figures 5-11) with our models.
+
+Each of the paper's models is solved monolithically (the references, rtol 1e-10) and
+co-simulated from our FMUs (Jacobi, ordered exchange, step-averaged linear extrapolation, a
+stated macro step) on [0, 200] s with the paper's parameters. The figures overlay both; the
+report gives the parameters, the steady-state amplitudes and phases, the body's excursion
+outside the PDE domain, and the computation time of each model (the paper's own criterion).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import platform
+from dataclasses import dataclass
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+from . import references
+from .execution import MasterOptions, simulate
+from .fmu_store import fmu_dir
+from .references import ReferenceModel
+from .results import atomic_paths
+from .study import captured_warnings, grid
+from .system import BuiltinSystem, Endpoint
+
+STOP = 200.0
+TRANSIENT = (0.0, 30.0)
+STEADY = (150.0, 200.0)
+OMEGA = 1.0  # rad/s, the forcing frequency of every model
+
+
+@dataclass(frozen=True)
+class PaperModel:
+    """One of the paper's models: its reference, its co-simulation and its figure label."""
+
+    key: str
+    label: str
+    reference: ReferenceModel
+    system: BuiltinSystem
+    reference_overrides: tuple[tuple[str, float], ...] = ()
+    system_overrides: tuple[tuple[str, float], ...] = ()
+
+
+MODELS = (
+    PaperModel("pde-ode", "coupled PDE-ODE (MOL, n = 20)", ReferenceModel.PDE_ODE, BuiltinSystem.ADVECTION_MSD),
+    PaperModel("sine", "sine-forced MSD (eq. 10)", ReferenceModel.TRAVELLING_WAVE, BuiltinSystem.WAVE_MSD),
+    PaperModel("underwater", "underwater MSD, no drag (m_a = 1)", ReferenceModel.UNDERWATER,
+               BuiltinSystem.WAVE_UNDERWATER_MSD, (("gamma", 0.0),), (("body.gamma", 0.0),)),
+    PaperModel("drag", "underwater MSD with drag (gamma = 0.2)", ReferenceModel.UNDERWATER,
+               BuiltinSystem.WAVE_UNDERWATER_MSD),
+)
+
+
+@dataclass
+class Solved:
+    """A model's monolithic and co-simulated q, qdot, u_q on the communication grid."""
+
+    model: PaperModel
+    mono: dict[str, np.ndarray]
+    cosim: dict[str, np.ndarray]
+    mono_wall_s: float
+    cosim_wall_s: float
+    q_max: float
+    time_outside: float
+    warnings: int
+
+
+def solve_all(step: float, build_dir: Path) -> tuple[np.ndarray, dict[str, Solved]]:
+    """Every model, monolithic and co-simulated at ``step``, sampled at 0, step, ..., STOP."""
+    times = grid(0.0, STOP, step)
+    folder = fmu_dir(build_dir)
+    solved = {}
+    for m in MODELS:
+        ref = references.solve(m.reference, stop=STOP, overrides=dict(m.reference_overrides))
+        system = m.system.build(folder).with_parameters(
+            {Endpoint.parse(k): v for k, v in m.system_overrides})
+        with captured_warnings() as warnings:
+            run = simulate(system, MasterOptions(step=step, extrapolation=1), stop=STOP)
+        rec = run.recorder
+        field = "fluid.u_q" if "fluid.u_q" in rec.columns else "wave.u_q"
+        solved[m.key] = Solved(m, ref.sample(times),
+                               {"q": rec.column("body.q"), "qdot": rec.column("body.qdot"), "u_q": rec.column(field)},
+                               ref.wall_s, run.wall_s, ref.q_max, ref.time_outside, len(warnings))
+    return times, solved
+
+
+def steady_state(times: np.ndarray, x: np.ndarray, window: tuple[float, float] = STEADY) -> tuple[float, float, float]:
+    """(offset, amplitude, phase in rad) of x ~ c + a cos(omega t) + b sin(omega t) on the window."""
+    sel = (times >= window[0]) & (times <= window[1])
+    t = times[sel]
+    basis = np.column_stack([np.ones_like(t), np.cos(OMEGA * t), np.sin(OMEGA * t)])
+    (c, a, b), *_ = np.linalg.lstsq(basis, x[sel], rcond=None)
+    return float(c), float(math.hypot(a, b)), float(math.atan2(-b, a))
+
+
+# -- figures -----------------------------------------------------------------------------------
+FIGURES = {
+    "fig05_input.png": "Fig. 5: the input: inflow U(t) and the field felt by the body",
+    "fig06_position_transient.png": "Fig. 6: position, transient",
+    "fig07_velocity_transient.png": "Fig. 7: velocity, transient",
+    "fig08_position_steady.png": "Fig. 8: position, steady state",
+    "fig09_velocity_steady.png": "Fig. 9: velocity, steady state",
+    "fig10_position_drag.png": "Fig. 10: position with drag",
+    "fig11_velocity_drag.png": "Fig. 11: velocity with drag",
+}
+
+
+def _figure(path: Path, title: str, ylabel: str, window: tuple[float, float], times: np.ndarray,
+            curves: list[tuple[str, np.ndarray, np.ndarray]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sel = (times >= window[0]) & (times <= window[1])
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    for i, (label, mono, cosim) in enumerate(curves):
+        color = f"C{i}"
+        ax.plot(times[sel], mono[sel], color=color, lw=1.6, label=f"{label}, monolithic")
+        if cosim is not None:
+            ax.plot(times[sel], cosim[sel], color=color, lw=0.9, ls="--", label=f"{label}, co-simulation")
+    ax.set_title(title)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def draw_figures(times: np.ndarray, solved: dict[str, Solved], paths: dict[str, Path], step: float) -> None:
+    """Write the seven figures to ``paths`` (name -> temporary path)."""
+    lumped = ("pde-ode", "sine", "underwater")
+    note = f" (co-simulation: H = {step:g} s, Jacobi, linear extrapolation)"
+    inflow = 0.5 * np.sin(-OMEGA * times)
+    _figure(paths["fig05_input.png"], FIGURES["fig05_input.png"], "u", (0.0, 50.0), times,
+            [("inflow U(t) = A sin(-omega t)", inflow, None)]
+            + [(f"felt by the body: {solved[k].model.label}", solved[k].mono["u_q"], solved[k].cosim["u_q"])
+               for k in ("pde-ode", "sine")])
+    for name, var, window, keys, unit in (
+        ("fig06_position_transient.png", "q", TRANSIENT, lumped, "position q (m)"),
+        ("fig07_velocity_transient.png", "qdot", TRANSIENT, lumped, "velocity qdot (m/s)"),
+        ("fig08_position_steady.png", "q", STEADY, lumped, "position q (m)"),
+        ("fig09_velocity_steady.png", "qdot", STEADY, lumped, "velocity qdot (m/s)"),
+        ("fig10_position_drag.png", "q", (0.0, STOP), ("underwater", "drag"), "position q (m)"),
+        ("fig11_velocity_drag.png", "qdot", (0.0, STOP), ("underwater", "drag"), "velocity qdot (m/s)"),
+    ):
+        _figure(paths[name], FIGURES[name] + note, unit, window, times,
+                [(solved[k].model.label, solved[k].mono[var], solved[k].cosim[var]) for k in keys])
+
+
+# -- report --------------------------------------------------------------------------------------
+def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float) -> str:
+    """The paper reproduction report; every number comes from this run."""
+    fits = {k: steady_state(times, s.mono["q"]) for k, s in solved.items()}
+    vfits = {k: steady_state(times, s.mono["qdot"]) for k, s in solved.items()}
+    out = ["# The paper's numerical experiments, reproduced", "",
+           f"Run on {date.today().isoformat()}, {platform.node()}. Monolithic: scipy solve_ivp (DOP853, "
+           f"rtol 1e-10). Co-simulation: our FMUs, Jacobi, ordered exchange, step-averaged linear "
+           f"extrapolation, H = {step:g} s. Interval [0, {STOP:g}] s.", "",
+           "## Parameters", "",
+           "| | value |", "|---|---|",
+           "| body | m = 1 kg, k = 1 N/m, b = 1 kg/s, h = 1, q_rest = 0.5 m, q0 = 0.5 m, qdot0 = 0 |",
+           "| fluid | v = 0.5 m/s, L = 1 m, n = 20, A = 0.5, omega = 1 rad/s, inflow at x = 0, clamp outside [0, L] |",
+           "| travelling wave (eq. 10) | A = 0.5, omega = 1 rad/s, kappa = 1 rad/m (the exact advection wave has omega/v = 2) |",
+           "| underwater (eq. 11) | m_a = 1 kg; gamma = 0 (Figs. 6-9) or 0.2 kg/m (Figs. 10-11) |", "",
+           "## Figures", ""]
+    out += [f"![{title}]({name})" for name, title in FIGURES.items()] + [""]
+    out += ["## Steady state (least-squares fit of c + a cos t + b sin t on t in [150, 200] s)", "",
+            "| model | mean q (m) | amplitude of q (m) | phase of q (rad) | amplitude of qdot (m/s) |",
+            "|---|---|---|---|---|"]
+    for k, s in solved.items():
+        c, a, phi = fits[k]
+        out.append(f"| {s.model.label} | {c:.4f} | {a:.4f} | {phi:.3f} | {vfits[k][1]:.4f} |")
+    amp = {k: fits[k][1] for k in solved}
+    spread = max(amp[k] for k in ("pde-ode", "sine", "underwater")) / min(amp[k] for k in ("pde-ode", "sine", "underwater"))
+    phase_gap = abs(_wrap(fits["pde-ode"][2] - fits["sine"][2]))
+    out += ["", "## What matches the paper and what does not", "",
+            f"- Paper: the three representations are 'very similar in steady-state response'. Measured: the "
+            f"steady amplitudes of q differ by a factor {spread:.2f} (largest / smallest), and the coupled "
+            f"PDE-ODE and the sine-forced MSD differ in phase by {phase_gap:.2f} rad. The added mass halves "
+            f"the underwater MSD's stiffness-to-inertia ratio, so at omega = 1 its response is not the "
+            f"sine-forced one: amplitude {amp['underwater']:.3f} m against {amp['sine']:.3f} m. "
+            + ("So 'very similar' holds only loosely." if spread > 1.2 else "So they are indeed similar."),
+            f"- Paper: with drag the behaviour is 'very different'. Measured: drag reduces the steady "
+            f"amplitude from {amp['underwater']:.3f} m to {amp['drag']:.3f} m "
+            f"({100 * (1 - amp['drag'] / amp['underwater']):.0f} % less).",
+            "- Paper: the PDE-ODE's transient 'looks more like a sine'. In our model the body feels no "
+            "force until the wave front reaches it (x/v = 1 s for q = 0.5 m), and the upwind MOL smooths "
+            "the front; the wave models are forced from t = 0. See Figs. 6-7.",
+            "- The paper's eq. 10 uses wavenumber 1; the exact advection wave has omega/v = 2, so the "
+            "sine-forced MSD is not the PDE's solution read at q, only a model of the same kind.", "",
+            "## The body outside the PDE domain", ""]
+    for k in ("pde-ode",):
+        s = solved[k]
+        out.append(f"- {s.model.label}: the body reaches q = {s.q_max:.4f} m > L = 1 m and spends "
+                   f"{s.time_outside:.1f} s of {STOP:g} s outside [0, L], where the field is read at x = L "
+                   "(clamp" + ("; the fluid FMU's log says so)." if s.warnings else ")."))
+    out += ["", "## Computation time (the paper's comparison criterion)", "",
+            "| model | monolithic (s) | co-simulation (s) | max abs(q_cosim - q_mono) (m) |", "|---|---|---|---|"]
+    for s in solved.values():
+        diff = float(np.max(np.abs(s.cosim["q"] - s.mono["q"])))
+        out.append(f"| {s.model.label} | {s.mono_wall_s:.2f} | {s.cosim_wall_s:.2f} | {diff:.2e} |")
+    out += ["", "The co-simulation differs from its monolithic model by the coupling error only (the "
+            "FMUs integrate their own equations exactly or at rtol 1e-12); see `orchestrator study`."]
+    return "\n".join(out) + "\n"
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
+    """Solve every model, write the figures and the report into ``out_dir``."""
+    MasterOptions(step=step)  # validates the step before any work
+    logging.getLogger("orchestrator").info("solving the paper's models")
+    times, solved = solve_all(step, build_dir)
+    names = [*FIGURES, "report.md"]
+    with atomic_paths(*(out_dir / n for n in names)) as temps:
+        paths = dict(zip(names, temps))
+        draw_figures(times, solved, paths, step)
+        paths["report.md"].write_text(report_markdown(times, solved, step))
+    print(f"wrote {len(FIGURES)} figures and report.md to {out_dir}")
+    return 0

@@ -1,0 +1,150 @@
+"""Test helper: drive one of the project's FMUs through fmpy's low-level ``FMU2Slave``.
+
+``Fmu`` extracts an FMU, instantiates it with logging on and its own logger callback that
+records every message (status, category, text), and offers name-based get/set plus the
+lifecycle calls the tests need. No master logic here: the tests call ``do_step`` themselves;
+the FMI functions not wrapped here are called on ``Fmu.slave`` directly.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+# Import scipy's compiled modules in the host before any FMU loads them. Measured on this
+# machine: when a pythonfmu FMU is the first to import scipy (which the FMUs' physics does),
+# the process aborts at exit in 5-40 % of runs ("corrupted double-linked list" in
+# libgfortran's finaliser), even for a trivial FMU that only imports scipy; importing scipy in
+# the host first made 0 of 100 runs crash.
+import scipy.integrate  # noqa: F401
+import scipy.linalg  # noqa: F401
+import scipy.signal  # noqa: F401
+import scipy.stats  # noqa: F401
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.model_description import ModelDescription
+
+#: FMI 2.0 status codes (fmi2OK .. fmi2Fatal) by value, for readable assertions.
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class LogRecord:
+    """One message the FMU sent to the logger callback."""
+
+    status: int
+    category: str
+    message: str
+
+
+class Fmu:
+    """One instance of an FMU, loaded through fmpy's ``FMU2Slave`` with a recording logger."""
+
+    def __init__(self, path: Path, instance_name: str = "instance") -> None:
+        self.path = Path(path)
+        self.instance_name = instance_name
+        self.logs: list[LogRecord] = []
+        self._freed = False
+        self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"fmu_{self.path.stem}_"))
+        extract(str(self.path), str(self.unzip_dir))
+        self.description: ModelDescription = read_model_description(str(self.unzip_dir))
+        self.variables = {v.name: v for v in self.description.modelVariables}
+
+        def logger(_env: int | None, _instance: bytes | None, status: int, category: bytes | None,
+                   message: bytes | None) -> None:
+            self.logs.append(LogRecord(int(status), _text(category), _text(message)))
+
+        # Our own callbacks, WITHOUT fmpy.logging.addLoggerProxy: that native proxy keeps one
+        # Python logger per process (a C static, the last one registered), so with it every
+        # instance's messages would reach whichever logger was registered last (measured: two
+        # instances, all messages in the second one's list), and any other code in the
+        # process calling it (the orchestrator does) would steal them. The proxy only exists
+        # to expand printf arguments; pythonfmu passes each message as the whole format
+        # string, without arguments, so the plain ctypes callback receives it intact.
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.slave = FMU2Slave(
+            guid=self.description.guid,
+            unzipDirectory=str(self.unzip_dir),
+            modelIdentifier=self.description.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def initialise(self, parameters: dict[str, float] | None = None, start_time: float = 0.0) -> None:
+        """setupExperiment, set the parameters in initialisation mode, exitInitializationMode."""
+        self.slave.setupExperiment(startTime=start_time)
+        self.slave.enterInitializationMode()
+        for name, value in (parameters or {}).items():
+            self.set(name, value)
+        self.slave.exitInitializationMode()
+
+    @property
+    def fatal(self) -> bool:
+        """True once the FMU reported fmi2Fatal (pythonfmu logs a status-fatal message first)."""
+        return any(r.status == FATAL for r in self.logs)
+
+    def free(self) -> None:
+        """freeInstance (also unloads the library) and remove the extracted files; idempotent.
+
+        After fmi2Fatal the instance is abandoned instead (left allocated, never called
+        again): FMI 2.0 allows no further call on any instance after fmi2Fatal, and with
+        pythonfmu 0.7.0 it is not only a rule: its exception handler already released the
+        slave's Python objects (``cleanPyObject`` in ``handle_py_exception``) and
+        fmi2FreeInstance releases them a second time, which corrupts the interpreter's heap
+        and crashes the process later (measured: every run of 10 such cycles died).
+        """
+        if self._freed:
+            return
+        self._freed = True
+        if not self.fatal:
+            self.slave.freeInstance()
+        shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+    def __enter__(self) -> Fmu:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.free()
+
+    # -- variables -------------------------------------------------------------------------
+    def vr(self, name: str) -> int:
+        """Value reference of the variable called ``name``."""
+        return self.variables[name].valueReference
+
+    def set(self, name: str, value: float) -> None:
+        """Set a Real or Integer variable by name."""
+        variable = self.variables[name]
+        if variable.type == "Integer":
+            self.slave.setInteger([variable.valueReference], [int(value)])
+        else:
+            self.slave.setReal([variable.valueReference], [float(value)])
+
+    def get(self, name: str) -> float:
+        """Read one Real variable by name."""
+        return self.slave.getReal([self.vr(name)])[0]
+
+    def do_step(self, t: float, H: float) -> None:
+        """fmi2DoStep from t over H (raises FMICallException on a status other than OK/warning)."""
+        self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=H)
+
+    def messages(self, status: int) -> list[str]:
+        """Texts of the recorded log messages of the given status."""
+        return [r.message for r in self.logs if r.status == status]
+
+
+def _text(value: bytes | None) -> str:
+    return value.decode("utf-8", "replace") if value else ""

@@ -1,0 +1,376 @@
+"""Tests of the plain-numpy physics core (fmus/physics), each against an independent reference.
+
+References used: the exact characteristic solution of the advection PDE, scipy's DOP853 on the
+semi-discrete ODEs, the closed-form solution of the linear oscillator derived below, scipy's
+Radau (an implicit method, unlike the DOP853 inside BodyPropagator) on the drag equation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from fmus.physics import advection, body
+from fmus.physics.advection import (
+    AdvectionParams,
+    Outside,
+    Upwind1,
+    clamp_position,
+    exact_field,
+    interpolate,
+    nodes_with_inflow,
+)
+from fmus.physics.body import BodyParams, BodyPropagator
+from fmus.physics.errors import ModelError
+from fmus.physics.wave import WaveParams, travelling_wave
+
+NAN, INF = float("nan"), float("inf")
+
+
+# ---------------------------------------------------------------------------------------------
+# Advection MOL
+# ---------------------------------------------------------------------------------------------
+
+def mol_max_error(n: int, t_end: float = 10.0, H: float = 1.0) -> tuple[float, float]:
+    """(dx, max over the grid nodes of |MOL - exact|) at t_end, stepping with the exact propagator."""
+    p = AdvectionParams(n=n)
+    scheme = Upwind1(p)
+    states = p.initial_states()
+    steps = round(t_end / H)
+    for k in range(steps):
+        states = scheme.propagate(states, k * H, H)
+    nodes = nodes_with_inflow(states, steps * H, p)
+    exact = exact_field(p.grid, steps * H, p.v, p.A, p.omega)
+    return p.dx, float(np.max(np.abs(nodes - exact)))
+
+
+def test_mol_error_falls_at_first_order_in_dx() -> None:
+    # t = 10: the front (x = v t = 5) left the domain at t = 2, and the start-up transient has
+    # decayed (Poisson weights of mean c t >= 95 at lags <= 19), so what is left is the
+    # periodic discretisation error of upwind-1. Its leading term (expand r^i, r = 1/(1 + i eps),
+    # eps = omega dx / v) is an amplitude loss A x omega^2 dx / (2 v^2), largest at x = L, so
+    # max error ~ C dx with C = A L omega^2 / (2 v^2) = 1 for the paper's values; the next
+    # term is O(dx^2) (a phase error), about 5 % of the first at n = 20.
+    ns = [20, 40, 80, 160, 320]
+    dx, err = np.array([mol_max_error(n) for n in ns]).T
+    order, _ = np.polyfit(np.log(dx), np.log(err), 1)
+    pairwise = np.diff(np.log(err)) / np.diff(np.log(dx))
+    # Band: the O(dx^2) term bends the fit by ~dx/2 at the coarse end (measured 0.985).
+    assert 0.9 <= order <= 1.1, f"fitted order {order:.3f}, errors {err}"
+    # The finest pair is deep in the asymptotic range: its rate is 1 to within ~dx.
+    assert abs(pairwise[-1] - 1.0) < 0.02, f"pairwise rates {pairwise}"
+    # The constant, not only the slope: C = A L omega^2 / (2 v^2) = 1; finite-dx terms make
+    # the measured err/dx approach it from below (0.94 at n = 20, 0.99 at n = 320).
+    p = AdvectionParams()
+    C = p.A * p.L * p.omega**2 / (2 * p.v**2)
+    assert np.all((0.9 * C < err / dx) & (err / dx < 1.02 * C)), err / dx
+
+
+def test_one_long_step_equals_many_short_steps() -> None:
+    # The propagator is exact, so the step size must not matter (up to rounding, ~1e-15).
+    p = AdvectionParams(n=40)
+    scheme = Upwind1(p)
+    one = scheme.propagate(p.initial_states(), 0.0, 10.0)
+    many = p.initial_states()
+    for k in range(100):
+        many = scheme.propagate(many, k * 0.1, 0.1)
+    assert np.max(np.abs(one - many)) < 1e-12
+
+
+@pytest.mark.parametrize("n", [2, 20, 2000])
+@pytest.mark.parametrize("H", [0.001, 0.1, 5.0])
+def test_exact_propagator_matches_dop853_on_the_semi_discrete_odes(n: int, H: float) -> None:
+    # Independent solve of the same ODEs du/dt = rates(nodes_with_inflow(u, t)) from a
+    # non-trivial state (smooth + random, so every Poisson diagonal of exp(M H) matters) at
+    # t0 = 0.3 (so the phase of the forced part matters). DOP853 at rtol = atol = 1e-12 is
+    # accurate to ~1e-11 here (measured); 1e-8 leaves three orders of margin either way.
+    p = AdvectionParams(n=n)
+    scheme = Upwind1(p)
+    rng = np.random.default_rng(n)
+    t0 = 0.3
+    start = 0.5 * np.sin(3.0 * p.grid[1:]) + 0.1 * rng.standard_normal(n - 1)
+    sol = solve_ivp(lambda t, y: scheme.rates(nodes_with_inflow(y, t, p)), (t0, t0 + H), start,
+                    method="DOP853", rtol=1e-12, atol=1e-12)
+    assert sol.success, sol.message
+    exact = scheme.propagate(start, t0, H)
+    assert np.max(np.abs(exact - sol.y[:, -1])) < 1e-8
+
+
+def test_rates_are_the_upwind_stencil() -> None:
+    p = AdvectionParams(n=5, L=2.0, v=0.8)
+    nodes = np.array([1.0, 3.0, 2.0, 2.0, -1.0])
+    c = p.v / p.dx
+    expected = [-c * (3 - 1), -c * (2 - 3), -c * (2 - 2), -c * (-1 - 2)]
+    np.testing.assert_allclose(Upwind1(p).rates(nodes), expected, rtol=1e-15)
+
+
+def test_nodes_with_inflow_prepends_the_boundary_value() -> None:
+    p = AdvectionParams(n=4, A=0.7, omega=2.0)
+    nodes = nodes_with_inflow(np.array([1.0, 2.0, 3.0]), 0.4, p)
+    assert nodes[0] == 0.7 * math.sin(-2.0 * 0.4)
+    assert list(nodes[1:]) == [1.0, 2.0, 3.0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Body
+# ---------------------------------------------------------------------------------------------
+
+def oscillator_closed_form(q0: float, v0: float, u: float, t: float, p: BodyParams) -> tuple[float, float]:
+    """Exact (q, q') at t of M q'' = -k (q - q_rest) - b q' + h u (u constant, gamma = 0).
+
+    With y = q - q_eq, q_eq = q_rest + h u / k: y'' + 2 alpha y' + w0^2 y = 0, alpha = b / 2M,
+    w0^2 = k / M. Underdamped (w0 > alpha), wd = sqrt(w0^2 - alpha^2):
+        y = e^{-alpha t} (y0 cos wd t + (v0 + alpha y0) / wd sin wd t)
+        y' = e^{-alpha t} (v0 cos wd t - (alpha (v0 + alpha y0) / wd + wd y0) sin wd t)
+    (m = k = b = 1: alpha = 1/2, wd = sqrt(3)/2). Overdamped: y = C1 e^{r1 t} + C2 e^{r2 t},
+    r = -alpha +- sqrt(alpha^2 - w0^2), C1 = (v0 - r2 y0) / (r1 - r2), C2 = y0 - C1.
+    """
+    M = p.m + p.m_a
+    q_eq = p.q_rest + p.h * u / p.k
+    y0 = q0 - q_eq
+    alpha = p.b / (2 * M)
+    disc = p.k / M - alpha**2
+    if disc > 0:
+        wd = math.sqrt(disc)
+        c2 = (v0 + alpha * y0) / wd
+        decay = math.exp(-alpha * t)
+        y = decay * (y0 * math.cos(wd * t) + c2 * math.sin(wd * t))
+        ydot = decay * (v0 * math.cos(wd * t) - (alpha * c2 + wd * y0) * math.sin(wd * t))
+    elif disc < 0:
+        root = math.sqrt(-disc)
+        r1, r2 = -alpha + root, -alpha - root
+        c1 = (v0 - r2 * y0) / (r1 - r2)
+        c2 = y0 - c1
+        y = c1 * math.exp(r1 * t) + c2 * math.exp(r2 * t)
+        ydot = c1 * r1 * math.exp(r1 * t) + c2 * r2 * math.exp(r2 * t)
+    else:  # pragma: no cover - not used
+        raise NotImplementedError("critically damped")
+    return q_eq + y, ydot
+
+
+LINEAR_BODIES = {
+    "paper": BodyParams(),                                 # m = k = b = h = 1: underdamped
+    "added-mass": BodyParams(m_a=1.0),                     # inertia m + m_a = 2 on the linear path
+    "overdamped": BodyParams(b=3.0, k=2.0, h=0.5, q_rest=0.2),
+}
+
+
+@pytest.mark.parametrize("body_name", list(LINEAR_BODIES))
+@pytest.mark.parametrize("H", [0.001, 1.0, 5.0])
+@pytest.mark.parametrize("q0, v0, u", [(0.5, 0.0, 0.0), (0.5, 0.0, 0.3), (0.8, -0.3, -0.45)])
+def test_linear_body_matches_closed_form(body_name: str, H: float, q0: float, v0: float, u: float) -> None:
+    # The linear step is a 4x4 matrix exponential: error a few ulp times ||A H|| <= ~10, and
+    # ten composed steps (t up to 50) keep it ~1e-14; 1e-10 is far above rounding and far
+    # below any modelling mistake (a wrong inertia or sign is O(0.1)).
+    p = LINEAR_BODIES[body_name]
+    prop = BodyPropagator(p)
+    q, v = prop.advance(q0, v0, u, H)
+    q_ref, v_ref = oscillator_closed_form(q0, v0, u, H, p)
+    assert abs(q - q_ref) < 1e-10 and abs(v - v_ref) < 1e-10
+    q, v = q0, v0
+    for _ in range(10):
+        q, v = prop.advance(q, v, u, H)
+    q_ref, v_ref = oscillator_closed_form(q0, v0, u, 10 * H, p)
+    assert abs(q - q_ref) < 1e-10 and abs(v - v_ref) < 1e-10
+
+
+def test_body_at_rest_at_equilibrium_stays_there() -> None:
+    # q0 = q_rest = 0.5, u = 0: the paper's start is an equilibrium (design note 1).
+    q, v = BodyPropagator(BodyParams()).advance(0.5, 0.0, 0.0, 3.0)
+    assert abs(q - 0.5) < 1e-15 and abs(v) < 1e-15
+
+
+@pytest.mark.parametrize("H", [0.001, 1.0, 5.0])
+@pytest.mark.parametrize("q0, v0, u", [(0.5, 0.0, 0.4), (0.2, 1.5, -0.3)])
+def test_drag_body_matches_radau(H: float, q0: float, v0: float, u: float) -> None:
+    # Underwater body (m_a = 1, gamma = 0.2): BodyPropagator uses DOP853 at rtol 1e-12; the
+    # reference is Radau (implicit, a different family) at rtol 1e-12, atol 1e-14. Measured
+    # disagreement <= 3e-13; 1e-8 is the accuracy the physics promises (docstring of body.py).
+    p = BodyParams(m_a=1.0, gamma=0.2)
+    M = p.m + p.m_a
+
+    def rhs(_t: float, y: np.ndarray) -> list[float]:
+        return [y[1], float(body.acceleration(y[0], y[1], u, p))]
+
+    def jac(_t: float, y: np.ndarray) -> list[list[float]]:
+        return [[0.0, 1.0], [-p.k / M, -(p.b + 2 * p.gamma * abs(y[1])) / M]]
+
+    sol = solve_ivp(rhs, (0.0, H), (q0, v0), method="Radau", jac=jac, rtol=1e-12, atol=1e-14)
+    assert sol.success, sol.message
+    q, v = BodyPropagator(p).advance(q0, v0, u, H)
+    assert abs(q - sol.y[0, -1]) < 1e-8 and abs(v - sol.y[1, -1]) < 1e-8
+    # The drag matters at this size: the same body without drag lands elsewhere (> 1e-4),
+    # so the comparison above could not pass with gamma ignored (except over the tiny step).
+    if H >= 1.0:
+        q_lin, _ = BodyPropagator(BodyParams(m_a=1.0)).advance(q0, v0, u, H)
+        assert abs(q_lin - q) > 1e-4
+
+
+def test_acceleration_formula() -> None:
+    p = BodyParams(m=2.0, k=3.0, b=0.5, h=1.5, q_rest=0.1, m_a=0.5, gamma=0.2)
+    q, qdot, u = 0.7, -1.2, 0.3
+    force = -3.0 * (0.7 - 0.1) - 0.5 * (-1.2) + 1.5 * 0.3 - 0.2 * (-1.2) * 1.2
+    assert body.acceleration(q, qdot, u, p) == pytest.approx(force / 2.5, rel=1e-15)
+
+
+# ---------------------------------------------------------------------------------------------
+# Travelling wave
+# ---------------------------------------------------------------------------------------------
+
+def test_travelling_wave_formula_and_broadcasting() -> None:
+    p = WaveParams(A=0.3, omega=1.7, kappa=0.9)
+    q = np.linspace(-0.5, 1.5, 7)[:, None]
+    t = np.linspace(0.0, 20.0, 5)[None, :]
+    np.testing.assert_allclose(travelling_wave(q, t, p), 0.3 * np.sin(0.9 * q - 1.7 * t), rtol=0, atol=1e-15)
+    assert travelling_wave(0.25, 2.0, WaveParams()) == pytest.approx(0.5 * math.sin(0.25 - 2.0), abs=1e-16)
+
+
+def test_travelling_wave_with_kappa_omega_over_v_is_the_exact_advection_field() -> None:
+    # Independent cross-check of two modules (design note 1): U(t - x/v) = A sin(omega x / v -
+    # omega t) once the wave has arrived (t >= x / v); before that the exact field is 0.
+    a = AdvectionParams()
+    w = WaveParams(A=a.A, omega=a.omega, kappa=a.omega / a.v)
+    x = a.grid
+    for t in (2.0, 7.3, 31.0):
+        np.testing.assert_allclose(exact_field(x, t, a.v, a.A, a.omega), travelling_wave(x, t, w),
+                                   rtol=0, atol=1e-13)
+    early = exact_field(x, 0.5, a.v, a.A, a.omega)
+    assert np.all(early[x > 0.5 * a.v] == 0.0) and np.any(early[x < 0.5 * a.v] != 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameter validation
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"n": 1}, "n = 1"),
+    ({"n": 0}, "n = 0"),
+    ({"n": 2.5}, "n = 2.5"),
+    ({"L": 0.0}, "L = 0.0"),
+    ({"L": -1.0}, "L = -1.0"),
+    ({"v": 0.0}, "v = 0.0"),
+    ({"v": -1.0}, "v = -1.0"),
+    ({"v": NAN}, "v = nan"),
+    ({"L": INF}, "L = inf"),
+    ({"A": NAN}, "A = nan"),
+    ({"A": -INF}, "A = -inf"),
+    ({"omega": NAN}, "omega = nan"),
+    ({"scheme": 7}, "scheme = 7"),
+    ({"scheme": 0}, "scheme = 0"),
+    ({"scheme": NAN}, "scheme = nan"),
+    ({"outside": 2}, "outside = 2"),
+])
+def test_advection_params_reject_bad_values_naming_them(kwargs: dict[str, float], named: str) -> None:
+    with pytest.raises(ModelError) as info:
+        AdvectionParams(**kwargs)
+    assert named in str(info.value)
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"n": NAN}, "n = nan"),
+    ({"n": INF}, "n = inf"),
+    ({"scheme": INF}, "scheme = inf"),
+    ({"outside": INF}, "outside = inf"),
+])
+def test_advection_params_reject_non_finite_integers_naming_them(kwargs: dict[str, float], named: str) -> None:
+    with pytest.raises(ModelError) as info:
+        AdvectionParams(**kwargs)
+    assert named in str(info.value)
+
+
+@pytest.mark.parametrize("kwargs", [{"scheme": 1.5}, {"outside": 0.7}])
+def test_advection_params_reject_non_integer_codes(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ModelError):
+        AdvectionParams(**kwargs)
+
+
+def test_advection_params_accept_good_values() -> None:
+    p = AdvectionParams(n=2, L=3.0, v=2.0, scheme=1, outside=1)
+    assert p.n == 2 and p.dx == 3.0 and p.scheme is advection.Scheme.UPWIND1
+    assert p.outside is Outside.ERROR
+    assert list(p.grid) == [0.0, 3.0] and list(p.initial_states()) == [0.0]
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"m": 0.0, "m_a": 0.0}, "m + m_a = 0.0 + 0.0"),
+    ({"m": 1.0, "m_a": -1.0}, "m + m_a = 1.0 + -1.0"),
+    ({"m": -2.0, "m_a": 1.0}, "m + m_a = -2.0 + 1.0"),
+    ({"m": NAN}, "m = nan"),
+    ({"k": INF}, "k = inf"),
+    ({"b": NAN}, "b = nan"),
+    ({"h": -INF}, "h = -inf"),
+    ({"q_rest": NAN}, "q_rest = nan"),
+    ({"m_a": NAN}, "m_a = nan"),
+    ({"gamma": INF}, "gamma = inf"),
+])
+def test_body_params_reject_bad_values_naming_them(kwargs: dict[str, float], named: str) -> None:
+    with pytest.raises(ModelError) as info:
+        BodyParams(**kwargs)
+    assert named in str(info.value)
+
+
+def test_body_params_accept_zero_mass_with_added_mass() -> None:
+    assert BodyParams(m=0.0, m_a=1.0).inertia == 1.0
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"A": NAN}, "A = nan"), ({"omega": INF}, "omega = inf"), ({"kappa": NAN}, "kappa = nan"),
+])
+def test_wave_params_reject_non_finite_values_naming_them(kwargs: dict[str, float], named: str) -> None:
+    with pytest.raises(ModelError) as info:
+        WaveParams(**kwargs)
+    assert named in str(info.value)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading the field: clamp and interpolate
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("rule", list(Outside))
+@pytest.mark.parametrize("q", [0.0, 0.37, 1.0])
+def test_clamp_position_inside_is_identity(rule: Outside, q: float) -> None:
+    assert clamp_position(q, 1.0, rule) == (q, False)
+
+
+@pytest.mark.parametrize("q, where", [(-0.2, 0.0), (2.5, 2.0), (2.0 + 1e-12, 2.0), (1e9, 2.0), (-1e-12, 0.0)])
+def test_clamp_position_clamps_outside(q: float, where: float) -> None:
+    assert clamp_position(q, 2.0, Outside.CLAMP) == (where, True)
+
+
+@pytest.mark.parametrize("q", [-0.2, 1.5, 1.0 + 1e-12])
+def test_clamp_position_error_rule_raises_naming_q(q: float) -> None:
+    with pytest.raises(ModelError) as info:
+        clamp_position(q, 1.0, Outside.ERROR)
+    assert f"q = {q!r}" in str(info.value)
+
+
+@pytest.mark.parametrize("rule", list(Outside))
+@pytest.mark.parametrize("q", [NAN, INF, -INF])
+def test_clamp_position_rejects_non_finite_q(rule: Outside, q: float) -> None:
+    with pytest.raises(ModelError) as info:
+        clamp_position(q, 1.0, rule)
+    assert f"q = {q!r}" in str(info.value)
+
+
+@pytest.mark.parametrize("n, L", [(2, 1.0), (20, 1.0), (7, 2.5)])
+def test_interpolate_reproduces_a_linear_field(n: int, L: float) -> None:
+    # Linear interpolation is exact for a linear field: only rounding (~1e-15) remains.
+    p = AdvectionParams(n=n, L=L)
+    nodes = 0.3 - 1.7 * p.grid
+    xs = np.concatenate([[0.0, L], p.grid, np.random.default_rng(0).uniform(0.0, L, 50)])
+    for x in xs:
+        assert abs(interpolate(nodes, p.dx, float(x)) - (0.3 - 1.7 * x)) < 1e-14
+
+
+def test_interpolate_is_piecewise_linear_not_smoothing() -> None:
+    # A kinked field: at the midpoint between nodes i, i+1 the value is their mean, and at a
+    # node it is the node value (a spline or a wider stencil would not give these).
+    p = AdvectionParams(n=5)
+    nodes = np.array([0.0, 1.0, -1.0, 4.0, 2.0])
+    assert interpolate(nodes, p.dx, 0.375) == pytest.approx(0.0, abs=1e-15)    # mid of 1, -1
+    assert interpolate(nodes, p.dx, 0.625) == pytest.approx(1.5, abs=1e-15)    # mid of -1, 4
+    assert interpolate(nodes, p.dx, 0.5) == pytest.approx(-1.0, abs=1e-15)
+    assert interpolate(nodes, p.dx, 1.0) == pytest.approx(2.0, abs=1e-15)

@@ -22,7 +22,9 @@ $(FMUS) &: $(STAMP) $(SOURCES)
 	$(PY) -m fmus.build build/fmus
 
 demo: build
-	$(PY) -m orchestrator demo
+	$(PY) -m orchestrator paper --output-dir build/paper
+	$(PY) -m orchestrator study advection-msd --steps 0.2,0.1,0.05 --stop 50 --output-dir build/study
+	@echo "Results: build/paper/report.md (figures 5-11), build/study/report.md (errors, orders, budget)"
 
 test: build
 	$(PY) -m pytest -q

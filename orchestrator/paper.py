@@ -22,7 +22,7 @@ from . import references
 from .execution import MasterOptions, simulate
 from .fmu_store import fmu_dir
 from .references import ReferenceModel
-from .results import atomic_paths
+from .results import atomic_paths, pyplot, save_figure
 from .study import captured_warnings, grid
 from .system import BuiltinSystem, Endpoint
 
@@ -110,13 +110,8 @@ FIGURES = {
 
 def _figure(path: Path, title: str, ylabel: str, window: tuple[float, float], times: np.ndarray,
             curves: list[tuple[str, np.ndarray, np.ndarray]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     sel = (times >= window[0]) & (times <= window[1])
-    fig, ax = plt.subplots(figsize=(9, 4.8))
+    fig, ax = pyplot().subplots(figsize=(9, 4.8))
     for i, (label, mono, cosim) in enumerate(curves):
         color = f"C{i}"
         ax.plot(times[sel], mono[sel], color=color, lw=1.6, label=f"{label}, monolithic")
@@ -125,11 +120,7 @@ def _figure(path: Path, title: str, ylabel: str, window: tuple[float, float], ti
     ax.set_title(title)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def draw_figures(times: np.ndarray, solved: dict[str, Solved], paths: dict[str, Path], step: float) -> None:

@@ -6,7 +6,7 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -58,22 +58,34 @@ def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray]) 
     np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
 
 
-def plot_motion(path: Path, times: np.ndarray, q: np.ndarray, qdot: np.ndarray, title: str) -> None:
-    """Two panels: position q (m) and velocity qdot (m/s) against time (s), as a PNG at ``path``."""
+def pyplot() -> Any:
+    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_q, ax_v) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
+    return plt
+
+
+def save_figure(fig: Any, path: Path, legend_size: int = 7) -> None:
+    """Grid and legend on every axis that has labelled lines, then write the PNG and close."""
+    for ax in fig.axes:
+        ax.grid(alpha=0.3, which="both")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=legend_size)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    pyplot().close(fig)
+
+
+def plot_motion(path: Path, times: np.ndarray, q: np.ndarray, qdot: np.ndarray, title: str) -> None:
+    """Two panels: position q (m) and velocity qdot (m/s) against time (s), as a PNG at ``path``."""
+    fig, (ax_q, ax_v) = pyplot().subplots(2, 1, sharex=True, figsize=(8, 5.5))
     ax_q.plot(times, q, lw=1.2)
     ax_q.set_ylabel("position q (m)")
     ax_q.set_title(title)
     ax_v.plot(times, qdot, lw=1.2, color="tab:orange")
     ax_v.set_ylabel("velocity qdot (m/s)")
     ax_v.set_xlabel("time (s)")
-    for ax in (ax_q, ax_v):
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)

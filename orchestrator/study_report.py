@@ -17,7 +17,7 @@ from typing import Sequence
 
 from .algorithms import Algorithm
 from .exchange import ExchangeMode
-from .results import atomic_paths
+from .results import atomic_paths, pyplot, save_figure
 from .study import BUDGET_GRID, BudgetRow, RunRow, Scheme, StudyResult
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
@@ -85,15 +85,6 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
 
 
 # -- plots ------------------------------------------------------------------------------------
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _series(result: StudyResult) -> dict[Scheme, list[RunRow]]:
     series: dict[Scheme, list[RunRow]] = {}
     for r in result.rows:
@@ -104,7 +95,7 @@ def _series(result: StudyResult) -> dict[Scheme, list[RunRow]]:
 
 def plot_error_vs_step(result: StudyResult, path: Path) -> None:
     """Log-log max error of body.q against H, one line per scheme, with slopes 1 and 2."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8.5, 6))
     series = _series(result)
     for scheme, rows in series.items():
@@ -121,16 +112,12 @@ def plot_error_vs_step(result: StudyResult, path: Path) -> None:
     ax.set_xlabel("macro step H (s)")
     ax.set_ylabel(f"max |q - q_ref| (m), reference {result.config.reference.value}")
     ax.set_title(f"{result.config.system.name}: coupling error against the macro step")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
     """Max error against wall time per run: accuracy per cost."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8.5, 6))
     for scheme, rows in _series(result).items():
         style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
@@ -138,16 +125,12 @@ def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
     ax.set_xlabel("wall time of the run (s)")
     ax.set_ylabel("max |q - q_ref| (m)")
     ax.set_title(f"{result.config.system.name}: error against cost")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_budget(budget: Sequence[BudgetRow], path: Path) -> None:
     """Coupling error against H for each n and scheme, with each n's discretisation error."""
-    plt = _pyplot()
+    plt = pyplot()
     ns = sorted({b.n for b in budget})
     fig, axes = plt.subplots(1, len(ns), figsize=(4 * len(ns), 4.5), sharey=True, squeeze=False)
     for ax, n in zip(axes[0], ns):
@@ -160,12 +143,8 @@ def plot_budget(budget: Sequence[BudgetRow], path: Path) -> None:
             ax.axhline(mine[0].discretisation, color="black", ls="--", label="discretisation (MOL)")
         ax.set_title(f"n = {n}")
         ax.set_xlabel("H (s)")
-        ax.grid(alpha=0.3, which="both")
     axes[0][0].set_ylabel("max error in q (m)")
-    axes[0][-1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # -- report ------------------------------------------------------------------------------------
@@ -304,11 +283,17 @@ def budget_section(result: StudyResult) -> list[str]:
         out += [f"The discretisation error falls by " + ", ".join(f"{r:.2f}" for r in ratios)
                 + " per doubling of n (first-order upwind: 2).", ""]
     for s in schemes:
+        parts, coupling_everywhere = [], []
         for n in ns:
-            crossing = [h for h in steps if (n, s, h) in cell and not cell[(n, s, h)].failure
-                        and cell[(n, s, h)].coupling < result.discretisation[n]]
-            if crossing:
-                out.append(f"- {s.label}, n = {n}: the discretisation error dominates for H <= {crossing[0]:g}.")
+            below = [h for h in steps if (n, s, h) in cell and not cell[(n, s, h)].failure
+                     and cell[(n, s, h)].coupling < result.discretisation[n]]
+            if below:
+                parts.append(f"for H <= {below[0]:g} at n = {n}")
             else:
-                out.append(f"- {s.label}, n = {n}: the coupling error dominates at every step studied.")
+                coupling_everywhere.append(str(n))
+        text = f"- {s.label}: the discretisation error dominates " + ", ".join(parts) if parts \
+            else f"- {s.label}: the discretisation error never dominates"
+        if coupling_everywhere:
+            text += f"; the coupling error dominates at every step studied for n = {', '.join(coupling_everywhere)}"
+        out.append(text + ".")
     return out + [""]

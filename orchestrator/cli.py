@@ -56,13 +56,18 @@ def parse_assignments(items: Sequence[str]) -> dict[str, float | int]:
 
 
 def resolve_system(name: str, build_dir: Path) -> System:
-    """A built-in system by name."""
+    """A built-in system by name (read from its packed ``BUILD_DIR/ssp/<name>.ssp``) or an .ssp by path."""
+    from .ssp import builtin_ssp, read_ssp
+
     try:
         builtin = BuiltinSystem(name)
     except ValueError:
+        path = Path(name)
+        if path.suffix.lower() == ".ssp" or path.exists():
+            return read_ssp(path)
         known = ", ".join(s.value for s in BuiltinSystem)
-        raise ConfigurationError(f"unknown system {name!r} (built-in: {known})") from None
-    return builtin.build(fmu_dir(build_dir))
+        raise ConfigurationError(f"unknown system {name!r} (built-in: {known}; or the path of an .ssp file)") from None
+    return read_ssp(builtin_ssp(builtin.value, build_dir))
 
 
 def master_options(args: argparse.Namespace) -> MasterOptions:
@@ -83,9 +88,28 @@ def master_options(args: argparse.Namespace) -> MasterOptions:
 def command_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
 
-    for path in build_all(Path(args.build_dir) / "fmus"):
+    from .ssp import pack_all
+
+    build_dir = Path(args.build_dir)
+    for path in build_all(build_dir / "fmus"):
+        print(path)
+    for path in pack_all(build_dir / "fmus", build_dir / "ssp"):
         print(path)
     return 0
+
+
+def command_validate(args: argparse.Namespace) -> int:
+    """Check an .ssp (or a built-in system's packed one): each problem on a line, then a summary."""
+    from .ssp import builtin_ssp
+    from .validate import validate_ssp
+
+    builtin = args.file in {s.value for s in BuiltinSystem}
+    path = builtin_ssp(args.file, Path(args.build_dir)) if builtin else Path(args.file)
+    result = validate_ssp(path)
+    for problem in result.problems:
+        print(problem)
+    print(result.summary())
+    return 0 if result.ok else 1
 
 
 def command_run(args: argparse.Namespace) -> int:
@@ -261,6 +285,9 @@ def parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the paper's coupled case: errors of the master's schemes")
     d.add_argument("--output-dir", default="build/demo", help="folder for the results (default build/demo)")
     d.set_defaults(func=command_demo)
+    v = sub.add_parser("validate", help="check an .ssp: SSP 1.0 schema, connections, parameters, inputs")
+    v.add_argument("file", help="an .ssp file (or a built-in system's name: its packed BUILD_DIR/ssp/<name>.ssp)")
+    v.set_defaults(func=command_validate)
     return p
 
 

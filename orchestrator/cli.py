@@ -1,4 +1,4 @@
-"""Command line: ``orchestrator build | run | reference | study | paper | demo`` (or ``python -m orchestrator``).
+"""Command line: ``orchestrator build | run | reference | study | paper`` (or ``python -m orchestrator``).
 
 User errors (bad option, file, variable or value; a failing FMU) end in one line on stderr
 naming the problem and exit status 1; no output file is left behind.
@@ -214,13 +214,6 @@ def command_paper(args: argparse.Namespace) -> int:
     return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step)
 
 
-def command_demo(args: argparse.Namespace) -> int:
-    """The paper's coupled case: co-simulation errors against the monolithic pde-ode model."""
-    from .demo import run_demo
-
-    return run_demo(Path(args.output_dir), Path(args.build_dir))
-
-
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="orchestrator", description=__doc__.splitlines()[0])
     p.add_argument("--build-dir", default=str(DEFAULT_BUILD_DIR),
@@ -282,9 +275,6 @@ def parser() -> argparse.ArgumentParser:
     pa.add_argument("--step", type=float, default=0.05, help="co-simulation macro step in s (default 0.05)")
     pa.set_defaults(func=command_paper)
 
-    d = sub.add_parser("demo", help="the paper's coupled case: errors of the master's schemes")
-    d.add_argument("--output-dir", default="build/demo", help="folder for the results (default build/demo)")
-    d.set_defaults(func=command_demo)
     v = sub.add_parser("validate", help="check an .ssp: SSP 1.0 schema, connections, parameters, inputs")
     v.add_argument("file", help="an .ssp file (or a built-in system's name: its packed BUILD_DIR/ssp/<name>.ssp)")
     v.set_defaults(func=command_validate)

@@ -1,4 +1,4 @@
-"""The ``orchestrator`` command line: ``run``, ``reference``, ``build``, ``demo``.
+"""The ``orchestrator`` command line: ``run``, ``reference``, ``build``, ``study``.
 
 Most tests call ``orchestrator.cli.main`` in-process (fast, output captured with capsys). The
 real exit status and stderr of ``python -m orchestrator`` are checked in subprocesses, and so
@@ -587,7 +587,7 @@ def test_subprocess_fmu_fails_mid_run(build_dir, tmp_path):
         assert_empty(folder)
 
 
-# --- build and demo --------------------------------------------------------------------------------
+# --- build and study --------------------------------------------------------------------------------
 
 def test_build_writes_the_three_fmus(capsys, tmp_path):
     outcome = cli(capsys, tmp_path, "build")
@@ -598,40 +598,31 @@ def test_build_writes_the_three_fmus(capsys, tmp_path):
         assert (tmp_path / "fmus" / name).stat().st_size > 1000
 
 
-@pytest.fixture(scope="module")
-def demo_run(build_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, Path]:
-    """``orchestrator demo`` once (about 25 s): exit status, stdout and its output folder."""
-    out_dir = tmp_path_factory.mktemp("demo") / "results"
-    stdout = io.StringIO()
-    with contextlib.redirect_stdout(stdout):
-        status = main(["--build-dir", str(build_dir), "demo", "--output-dir", str(out_dir)])
-    return status, stdout.getvalue(), out_dir
-
-
-@pytest.mark.slow
-def test_demo_writes_its_results(demo_run):
-    status, out, out_dir = demo_run
-    assert status == 0
-    assert "order" in out and "wrote" in out
+def test_study_writes_its_files(capsys, build_dir, tmp_path):
+    out_dir = tmp_path / "study"
+    outcome = cli(capsys, build_dir, "study", "wave-msd", "--steps", "0.2,0.1", "--algorithms", "jacobi",
+                  "--extrapolation", "0,1", "--exchange", "ordered", "--stop", "5", "--jobs", "1",
+                  "--output-dir", str(out_dir))
+    assert outcome.status == 0, outcome
     assert sorted(p.name for p in out_dir.iterdir()) == [
-        "advection-msd.csv", "advection-msd.png", "errors.csv", "pde-ode.csv", "pde-ode.png"]
-    header, data = read_csv(out_dir / "advection-msd.csv")
-    assert header == RUN_HEADERS["advection-msd"]
-    assert_time_grid(data[:, 0], 0.0, 50.0, 0.05)
-    header, data = read_csv(out_dir / "pde-ode.csv")
-    assert header == REFERENCE_HEADER
-    for png in ("advection-msd.png", "pde-ode.png"):
-        image = (out_dir / png).read_bytes()
-        assert image.startswith(PNG_MAGIC) and len(image) > 10_000
-
-
-@pytest.mark.slow
-def test_demo_errors_csv_is_valid(demo_run):
-    _, _, out_dir = demo_run
+        "error_vs_cost.png", "error_vs_step.png", "errors.csv", "orders.csv", "report.md"]
     with (out_dir / "errors.csv").open(newline="") as f:
-        rows = list(csv.reader(f))
-    assert rows[0] == ["scheme", "step", "error_max", "error_rms", "wall_s"]
-    assert len(rows) == 1 + 6 * 3
-    assert all(len(r) == 5 for r in rows)
-    errors = {(r[0], float(r[1])): float(r[2]) for r in rows[1:]}
-    assert all(e > 0 for e in errors.values())
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 and {r["status"] for r in rows} == {"ok"}
+    assert "travelling-wave" in (out_dir / "report.md").read_text()  # the wave systems' default reference
+
+
+@pytest.mark.parametrize("extra, names", [
+    (["--steps", "0.1,abc"], ["--steps", "abc"]),
+    (["--extrapolation", "3"], ["--extrapolation", "3"]),
+    (["--algorithms", "newton"], ["--algorithms", "newton"]),
+    (["--exchange", "sideways"], ["--exchange", "sideways"]),
+    (["--steps", "0.3"], ["0.3", "whole number"]),
+    (["--reference", "nope"], ["nope"]),
+    (["--jobs", "0", "--steps", "0.5"], ["--jobs"]),
+])
+def test_study_bad_input(capsys, build_dir, tmp_path, extra, names):
+    out_dir = tmp_path / "study"
+    outcome = cli(capsys, build_dir, "study", "wave-msd", "--stop", "1", *extra, "--output-dir", str(out_dir))
+    assert_one_error(outcome, *names)
+    assert not out_dir.exists() or not any(out_dir.iterdir())

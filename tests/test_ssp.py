@@ -10,11 +10,16 @@ naive`` (the scheme it implements) to 1e-9.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
+import json
+import math
 import os
 import shutil
 import subprocess
 import sys
+import sysconfig
+import textwrap
 import zipfile
 from pathlib import Path
 
@@ -517,3 +522,155 @@ def test_mutated_files_never_crash(members, fuzz_dir, build_dir, data):
         assert err.splitlines()[-1].startswith("orchestrator: error: ") and not output.exists()
     else:
         assert output.is_file()
+
+
+# --- other tools run our .ssp --------------------------------------------------------------------
+
+def host_environment() -> dict[str, str]:
+    """What a non-Python host needs to load pythonfmu FMUs (design.md section 3): libpython
+    preloaded, and a PYTHONPATH with numpy and scipy (not the project: the FMUs carry their code)."""
+    import numpy
+
+    env = dict(os.environ)
+    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
+    if sysconfig.get_config_var("Py_ENABLE_SHARED") and libdir and soname and (Path(libdir) / soname).exists():
+        env["LD_PRELOAD"] = str(Path(libdir) / soname)
+    env["PYTHONPATH"] = str(Path(numpy.__file__).resolve().parents[1])
+    return env
+
+
+#: Run in its own process: libcosim unloads the FMUs' binaries when it is done (design.md: not
+#: safe in a process that goes on). Records body.q after every step, with libcosim's time (ns).
+LIBCOSIM_SCRIPT = textwrap.dedent("""
+    import json, sys
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)
+    ssp, steps, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+    execution = CosimExecution.from_ssp_file(ssp)  # step size from the com.opensimulationplatform annotation
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    body = {s.name.decode(): s.index for s in execution.slave_infos()}["body"]
+    q = {v.name.decode(): v.reference for v in execution.slave_variables(body)}["q"]
+    times, values = [], []
+    for _ in range(steps):
+        assert execution.step(1)
+        times.append(execution.status().current_time)
+        values.append(observer.last_real_values(body, [q])[0])
+    with open(out, "w") as f:
+        json.dump({"time_ns": times, "q": values}, f)
+""")
+
+
+def run_libcosim(ssp: Path, steps: int, tmp_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    script, out = tmp_path / "libcosim_run.py", tmp_path / f"{ssp.stem}.json"
+    script.write_text(LIBCOSIM_SCRIPT)
+    done = subprocess.run([sys.executable, str(script), str(ssp), str(steps), str(out)], capture_output=True,
+                          text=True, env=host_environment(), timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    result = json.loads(out.read_text())
+    return np.array(result["time_ns"]) / 1e9, np.array(result["q"])
+
+
+needs_libcosim = pytest.mark.skipif(importlib.util.find_spec("libcosimpy") is None,
+                                    reason="libcosimpy is not installed (pip install libcosimpy; Linux/Windows x86-64 wheels only)")
+
+
+@needs_libcosim
+@pytest.mark.parametrize("name", ["advection-msd", "wave-underwater-msd"])
+def test_libcosim_matches_the_naive_exchange(ssps, tmp_path, name):
+    """libcosim's fixed-step algorithm is our Jacobi, hold, naive exchange.
+
+    What libcosim does (libcosim src/cosim/algorithm/fixed_step_algorithm.cpp, slave_simulator.cpp):
+    it sets the SSV parameter values before fmi2EnterInitializationMode, then in initialisation
+    mode runs as many set-inputs/get-outputs/transfer rounds as there are simulators, exits
+    initialisation mode and transfers the outputs once more. Each step then sets the transferred
+    values, calls fmi2DoStep(t_i, H) on every FMU and reads all outputs at t_i + H: every input
+    holds the other FMU's output at t_i, so the fluid's u_q is evaluated at the previous q,
+    exactly our ``--exchange naive`` with Jacobi and zero-order hold. Its observer samples after
+    each step, at t_i + H counted in integer nanoseconds; we compare at the same communication
+    points (ours: start + i H), so there is no shift to align. The only other difference is at
+    the start: libcosim's initialisation rounds hand body.q0 to the field's input before the
+    first step, while our naive exchange evaluates the first u_q at the field's start value of q.
+    With the paper's values both are 0.5, and the fluid's u_q(0) = 0 for any q (see
+    test_libcosim_initialisation_differs_only_at_the_first_exchange).
+    """
+    H, steps = 0.01, 2000  # 20 s: through the clamp at q > L (t = 6.94 s) and several periods
+    times, q_libcosim = run_libcosim(ssps[name], steps, tmp_path)
+    system = read_ssp(ssps[name])
+    assert system.step == H
+    naive = run(system, H, steps * H, ExchangeMode.NAIVE)
+    np.testing.assert_allclose(times, naive.times[1:], rtol=0, atol=1e-12)
+    difference = np.max(np.abs(q_libcosim - naive.column("body.q")[1:]))
+    assert difference <= 1e-9, difference  # measured: about 2e-15 (rounding only)
+    # the comparison tells the schemes apart: the ordered exchange is off by ~1e-3 at this H
+    ordered = run(system, H, steps * H)
+    assert np.max(np.abs(q_libcosim - ordered.column("body.q")[1:])) > 1e-4
+
+
+@needs_libcosim
+def test_libcosim_initialisation_matches_with_another_initial_state(tmp_path, fmu_dir):
+    """q0 = 0.7, not the wave's start value of q (0.5): the first exchange matters.
+
+    libcosim's initialisation rounds run in initialisation mode, where our body still reports
+    q = 0.5 (its start value; q0 takes effect at fmi2ExitInitializationMode), so they hand 0.5
+    to wave.q, and the body's first step gets u_q(0.5), as with our naive exchange after
+    initialisation. (An FMU that computed its outputs in initialisation mode would make the two
+    differ in the first step: libcosim would pass u_q(0.7).)"""
+    wave = pack_ssp(SOURCE_DIR / "wave-msd", fmu_dir, tmp_path / "w.ssp")
+    with zipfile.ZipFile(wave) as zf:
+        wave_members = {n: zf.read(n) for n in zf.namelist()}
+    body = wave_members["resources/body.ssv"].decode()
+    wave_members["resources/body.ssv"] = body.replace('name="q0"><ssv:Real value="0.5"', 'name="q0"><ssv:Real value="0.7"').encode()
+    path = write_ssp(tmp_path / "q0.ssp", wave_members)
+    H, steps = 0.01, 200
+    _, q_libcosim = run_libcosim(path, steps, tmp_path)
+    naive = run(read_ssp(path), H, steps * H, ExchangeMode.NAIVE).column("body.q")[1:]
+    assert np.max(np.abs(q_libcosim - naive)) <= 1e-9
+    # u_q(0.7) instead of u_q(0.5) in the first step would have moved q(H) by h du H^2 / (2 m):
+    kick = 0.5 * (math.sin(0.7) - math.sin(0.5)) * H ** 2 / 2
+    assert kick > 4e-6
+
+
+FMPY_SCRIPT = textwrap.dedent("""
+    import json, os, sys
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    ssp, out = sys.argv[1], sys.argv[2]
+    underwater = ParameterSet(name="underwater")
+    underwater.parameters = [Parameter(name="body.m_a", type="Real", value="1"),
+                             Parameter(name="body.gamma", type="Real", value="0.2")]
+    plain = simulate_ssp(ssp, stop_time=1.0, step_size=0.1)
+    given = simulate_ssp(ssp, stop_time=1.0, step_size=0.1, parameter_set=underwater)
+    with open(out, "w") as f:
+        json.dump({"time": plain["time"].tolist(), "u_q": plain["wave.u_q"].tolist(),
+                   "q_plain": plain["body.q"].tolist(), "q_given": given["body.q"].tolist()}, f)
+    sys.stdout.flush()
+    os._exit(0)  # skip FMPy's unloading of the pythonfmu binaries at exit (it can corrupt the heap)
+""")
+
+
+def test_fmpy_simulate_ssp_runs_our_ssp_with_its_caveats(ssps, tmp_path):
+    """The README's caveats of fmpy.simulate_ssp, measured: SSV bindings are ignored (give a
+    parameter_set with component-prefixed names), inputs start at 0 instead of the FMUs' outputs,
+    and the row at time t holds the values after the step from t to t + H."""
+    script, out = tmp_path / "fmpy_run.py", tmp_path / "fmpy.json"
+    script.write_text(FMPY_SCRIPT)
+    done = subprocess.run([sys.executable, str(script), str(ssps["wave-underwater-msd"]), str(out)],
+                          capture_output=True, text=True, env=host_environment(), timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    r = json.loads(out.read_text())
+    # 11 rows, not 10: it steps while time < stop with time += H, and 10 * 0.1 added up is < 1
+    assert len(r["time"]) == 11
+    np.testing.assert_allclose(r["time"], np.arange(11) * 0.1, atol=1e-12)
+    # row 0 (time 0): wave.u_q after the first step, read at q = 0 (the connector's initial 0)
+    assert r["u_q"][0] == pytest.approx(0.5 * math.sin(0.0 - 1.0 * 0.1), abs=1e-15)
+    assert r["q_plain"] != r["q_given"]  # the SSV's m_a = 1, gamma = 0.2 only when passed explicitly
+    ours = run(read_ssp(ssps["wave-underwater-msd"]), 0.1, 1.0, ExchangeMode.NAIVE).column("body.q")
+    difference = np.max(np.abs(np.array(r["q_given"][:10]) - ours[1:]))  # row i holds t_(i+1)
+    # not equal: FMPy's first step holds body.u = 0 instead of u_q(0) = A sin(kappa q0) = 0.24
+    # (measured: 0.017 at t <= 1 s, H = 0.1)
+    assert 1e-3 < difference < 0.05

@@ -589,13 +589,15 @@ def test_subprocess_fmu_fails_mid_run(build_dir, tmp_path):
 
 # --- build and study --------------------------------------------------------------------------------
 
-def test_build_writes_the_three_fmus(capsys, tmp_path):
+def test_build_writes_the_three_fmus_and_the_ssp_files(capsys, tmp_path):
     outcome = cli(capsys, tmp_path, "build")
     assert outcome.status == 0, outcome
-    names = sorted(Path(line).name for line in outcome.out.splitlines())
-    assert names == ["AdvectionMOL.fmu", "MassSpringDamper.fmu", "TravellingWave.fmu"]
-    for name in names:
-        assert (tmp_path / "fmus" / name).stat().st_size > 1000
+    paths = sorted(Path(line) for line in outcome.out.splitlines())
+    assert sorted(p.name for p in paths) == ["AdvectionMOL.fmu", "MassSpringDamper.fmu", "TravellingWave.fmu",
+                                             "advection-msd.ssp", "wave-msd.ssp", "wave-underwater-msd.ssp"]
+    for path in paths:
+        assert path.parent == tmp_path / ("fmus" if path.suffix == ".fmu" else "ssp")
+        assert path.stat().st_size > 1000
 
 
 def test_study_writes_its_files(capsys, build_dir, tmp_path):

@@ -5,6 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SOURCES := $(wildcard fmus/*.py fmus/physics/*.py)
 FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu
+SSPS := build/ssp/advection-msd.ssp build/ssp/wave-msd.ssp build/ssp/wave-underwater-msd.ssp
 
 .PHONY: setup build demo test test-fast clean
 
@@ -16,10 +17,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-build: $(FMUS)
+build: $(FMUS) $(SSPS)
 
 $(FMUS) &: $(STAMP) $(SOURCES)
 	$(PY) -m fmus.build build/fmus
+
+$(SSPS) &: $(FMUS) $(wildcard ssp/*/SystemStructure.ssd ssp/*/resources/*.ssv) orchestrator/ssp.py
+	$(PY) -m orchestrator.ssp build/fmus build/ssp
 
 demo: build
 	$(PY) -m orchestrator paper --output-dir build/paper

@@ -162,6 +162,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
                 break
             for s, state in zip(slaves, states):
                 s.set_state(state)
+            c.interface.forget_inputs()  # the restored states hold their own input values
             c.interface.set_inputs(interpolated_average(c.history, degree, t0, t1, end), c.all_links)
             for i in range(len(slaves)):
                 c.step_slave(i, t0, t1 - t0)

@@ -23,7 +23,7 @@ from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode
 from .execution import MasterOptions, RunResult, simulate, step_count
-from .fmu_store import DEFAULT_BUILD_DIR, fmu_dir
+from .fmu_store import DEFAULT_BUILD_DIR
 from .results import atomic_paths, plot_motion, write_csv
 from .system import BuiltinSystem, Endpoint, System
 
@@ -221,10 +221,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="also show the FMUs' info messages")
     sub = p.add_subparsers(dest="command", required=True)
 
-    sub.add_parser("build", help="build the FMUs into BUILD_DIR/fmus").set_defaults(func=command_build)
+    sub.add_parser("build", help="build the FMUs into BUILD_DIR/fmus and pack the systems into BUILD_DIR/ssp"
+                   ).set_defaults(func=command_build)
 
     r = sub.add_parser("run", help="co-simulate a system")
-    r.add_argument("system", help="built-in system: " + ", ".join(s.value for s in BuiltinSystem))
+    r.add_argument("system", help="built-in system (" + ", ".join(s.value for s in BuiltinSystem)
+                   + ") or the path of an .ssp file")
     r.add_argument("--step", type=float, required=True, help="macro step H in s")
     r.add_argument("--stop", type=float, required=True, help="stop time in s (start + a whole number of steps)")
     r.add_argument("--start", type=float, default=None, help="start time in s (default 0)")
@@ -253,7 +255,7 @@ def parser() -> argparse.ArgumentParser:
     f.set_defaults(func=command_reference)
 
     st = sub.add_parser("study", help="errors of every scheme and macro step against a reference")
-    st.add_argument("system", help="built-in system name (see run)")
+    st.add_argument("system", help="built-in system name or .ssp path (see run)")
     st.add_argument("--steps", default="0.4,0.2,0.1,0.05,0.025", help="macro steps, comma-separated")
     st.add_argument("--algorithms", default="jacobi,gauss-seidel", help="comma-separated algorithms")
     st.add_argument("--extrapolation", default="0,1,2", help="comma-separated extrapolation orders")

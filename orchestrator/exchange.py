@@ -105,6 +105,8 @@ class Interface:
             for l in self.links
         }
         self.columns = [str(o.endpoint) for o in self.outputs]
+        #: per slave: input value reference -> the value the master set last
+        self._last_set: list[dict[int, float]] = [{} for _ in self.slaves]
 
     def feeding_signal(self, slave: int, input_name: str) -> int | None:
         """The signal connected to an input, or None if the input is not connected."""
@@ -127,9 +129,23 @@ class Interface:
         return groups
 
     def set_inputs(self, signal_values: np.ndarray, groups: Sequence[LinkGroup]) -> None:
-        """Set the inputs of these link groups: factor * signal + offset, one call per slave."""
+        """Set the inputs of these link groups: factor * signal + offset, one call per slave.
+
+        A group whose values equal the ones it set last is skipped (no FMI call): e.g. the
+        zero-order hold sets for the step exactly what the ordered exchange just set.
+        """
         for g in groups:
-            self.slaves[g.slave].set_real(g.vrs, (g.factors * signal_values[g.signals] + g.offsets).tolist())
+            values = (g.factors * signal_values[g.signals] + g.offsets).tolist()
+            last = self._last_set[g.slave]
+            if all(last.get(vr) == v for vr, v in zip(g.vrs, values)):
+                continue
+            self.slaves[g.slave].set_real(g.vrs, values)
+            last.update(zip(g.vrs, values))
+
+    def forget_inputs(self) -> None:
+        """Forget the values set last (after a slave's state, inputs included, was restored)."""
+        for last in self._last_set:
+            last.clear()
 
     def read_signals(self, slave: int) -> dict[int, float]:
         """Current values of the signals that one slave produces: {signal index: value}."""
@@ -163,6 +179,11 @@ class Exchange:
         self.mode = mode
         levels = (_levels(interface, allow_loops) if mode is ExchangeMode.ORDERED
                   else [0] * len(interface.outputs))
+        # Outputs that feed no input are read in the last stage, with everything set: fewer
+        # FMI calls (one read per slave and stage) and no effect on what is transferred.
+        last = max(levels, default=0)
+        signal_columns = set(interface.signal_columns.tolist())
+        levels = [lv if k in signal_columns else last for k, lv in enumerate(levels)]
         self.stages: list[Stage] = []
         for level in range(max(levels, default=-1) + 1):
             reads = []

@@ -16,6 +16,7 @@ Values are read and written with one FMI call per component and stage.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 from typing import Sequence
@@ -49,9 +50,7 @@ class LinkGroup:
 
     slave: int
     vrs: list[int]
-    signals: np.ndarray
-    factors: np.ndarray
-    offsets: np.ndarray
+    terms: list[tuple[int, float, float]]  #: (signal, factor, offset) of each link, in vrs order
 
 
 @dataclass(frozen=True)
@@ -124,18 +123,17 @@ class Interface:
         for i in range(len(self.slaves)) if slaves is None else slaves:
             mine = [l for l in links if l.slave == i]
             if mine:
-                groups.append(LinkGroup(i, [l.vr for l in mine], np.array([l.signal for l in mine]),
-                                        np.array([l.factor for l in mine]), np.array([l.offset for l in mine])))
+                groups.append(LinkGroup(i, [l.vr for l in mine], [(l.signal, l.factor, l.offset) for l in mine]))
         return groups
 
-    def set_inputs(self, signal_values: np.ndarray, groups: Sequence[LinkGroup]) -> None:
+    def set_inputs(self, signal_values: Sequence[float], groups: Sequence[LinkGroup]) -> None:
         """Set the inputs of these link groups: factor * signal + offset, one call per slave.
 
         A group whose values equal the ones it set last is skipped (no FMI call): e.g. the
         zero-order hold sets for the step exactly what the ordered exchange just set.
         """
         for g in groups:
-            values = (g.factors * signal_values[g.signals] + g.offsets).tolist()
+            values = [f * float(signal_values[s]) + o for s, f, o in g.terms]
             last = self._last_set[g.slave]
             if all(last.get(vr) == v for vr, v in zip(g.vrs, values)):
                 continue
@@ -167,7 +165,7 @@ def _name_of(slave: Slave, vr: int) -> str:
 class Stage:
     """Outputs read together (per slave), then the inputs fed by signals among them set."""
 
-    reads: tuple[tuple[int, list[int], np.ndarray], ...]  # (slave, vrs, columns)
+    reads: tuple[tuple[int, list[int], list[int]], ...]  # (slave, vrs, columns)
     writes: list[LinkGroup]  # inputs fed by the signals read in this stage (ordered mode)
 
 
@@ -179,22 +177,27 @@ class Exchange:
         self.mode = mode
         levels = (_levels(interface, allow_loops) if mode is ExchangeMode.ORDERED
                   else [0] * len(interface.outputs))
-        # Outputs that feed no input are read in the last stage, with everything set: fewer
-        # FMI calls (one read per slave and stage) and no effect on what is transferred.
-        last = max(levels, default=0)
+        # An output that feeds no input is read with its slave's last signal read (or in the
+        # last stage if the slave feeds nothing), never before its own dependencies: fewer FMI
+        # calls (one read per slave and stage), and nothing transferred changes.
         signal_columns = set(interface.signal_columns.tolist())
-        levels = [lv if k in signal_columns else last for k, lv in enumerate(levels)]
+        last = max(levels, default=0)
+        latest = [max((lv for k, lv in enumerate(levels) if k in signal_columns and interface.outputs[k].slave == i),
+                      default=last) for i in range(len(interface.slaves))]
+        levels = [lv if k in signal_columns else max(lv, latest[o.slave])
+                  for k, (lv, o) in enumerate(zip(levels, interface.outputs))]
         self.stages: list[Stage] = []
         for level in range(max(levels, default=-1) + 1):
             reads = []
             for i in range(len(interface.slaves)):
                 cols = [k for k, o in enumerate(interface.outputs) if o.slave == i and levels[k] == level]
                 if cols:
-                    reads.append((i, [interface.outputs[k].vr for k in cols], np.array(cols, dtype=int)))
+                    reads.append((i, [interface.outputs[k].vr for k in cols], cols))
             read_cols = {k for k, lv in enumerate(levels) if lv == level}
             links = [l for l in interface.links if interface.signal_columns[l.signal] in read_cols]
             self.stages.append(Stage(tuple(reads), interface.link_groups(links)))
         self._all_links = interface.link_groups()
+        self._signal_columns = interface.signal_columns.tolist()
 
     def run(self) -> np.ndarray:
         """Transfer values now; return every output's value (columns of ``interface.outputs``).
@@ -202,17 +205,16 @@ class Exchange:
         Afterwards each connected input holds factor * source + offset of the values read.
         """
         itf = self.interface
-        values = np.empty(len(itf.outputs))
-        signals = np.empty(len(itf.signals))
+        values = [math.nan] * len(itf.outputs)
         for stage in self.stages:
             for slave, vrs, cols in stage.reads:
-                values[cols] = itf.slaves[slave].get_real(vrs)
+                for col, value in zip(cols, itf.slaves[slave].get_real(vrs)):
+                    values[col] = value
             if self.mode is ExchangeMode.ORDERED and stage.writes:
-                signals[:] = values[itf.signal_columns]
-                itf.set_inputs(signals, stage.writes)
+                itf.set_inputs([values[c] for c in self._signal_columns], stage.writes)
         if self.mode is ExchangeMode.NAIVE:
-            itf.set_inputs(values[itf.signal_columns], self._all_links)
-        return values
+            itf.set_inputs([values[c] for c in self._signal_columns], self._all_links)
+        return np.array(values)
 
 
 def _levels(interface: Interface, allow_loops: bool) -> list[int]:

@@ -48,24 +48,28 @@ class History:
     """The last few interface values at communication points, for all signals at once."""
 
     def __init__(self, n_signals: int, depth: int = MAX_ORDER + 1) -> None:
-        self.times = np.zeros(0)
-        self.values = np.zeros((0, n_signals))
+        self._times: list[float] = []
+        self._values: list[np.ndarray] = []
+        self.n_signals = n_signals
         self.depth = depth
 
     def push(self, t: float, values: np.ndarray) -> None:
         """Add the values at communication point t (keeping the newest ``depth`` points)."""
-        self.times = np.append(self.times[-(self.depth - 1):], t) if self.depth > 1 else np.array([t])
-        self.values = np.vstack([self.values[-(self.depth - 1):], values]) if self.depth > 1 \
-            else values[None, :].copy()
+        self._times.append(t)
+        self._values.append(np.asarray(values, dtype=float))
+        if len(self._times) > self.depth:
+            del self._times[0], self._values[0]
 
     def last(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Times and values of the newest min(k, available) points."""
-        k = min(k, self.times.size)
-        start = self.times.size - k  # not [-k:], which is everything for k = 0
-        return self.times[start:], self.values[start:]
+        start = max(len(self._times) - k, 0)  # not [-k:], which is everything for k = 0
+        values = self._values[start:]
+        return np.array(self._times[start:]), (np.vstack(values) if values else np.zeros((0, self.n_signals)))
 
     def step_average(self, order: int, t0: float, t1: float) -> np.ndarray:
         """Step average over [t0, t1] of the order-k extrapolation (lower order at the start)."""
+        if order == 0 or len(self._times) == 1:
+            return self._values[-1]  # the hold: the newest values themselves
         times, values = self.last(order + 1)
         return average_weights(times, t0, t1) @ values
 

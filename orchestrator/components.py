@@ -27,6 +27,8 @@ import scipy.linalg  # noqa: F401,E402
 import scipy.signal  # noqa: F401,E402
 import scipy.stats  # noqa: F401,E402
 
+from fmpy.fmi2 import fmi2Real, fmi2ValueReference  # noqa: E402
+
 from .errors import ConfigurationError, SlaveError
 
 log = logging.getLogger("orchestrator.fmu")
@@ -62,6 +64,7 @@ class Slave(ABC):
 
     name: str
     variables: Mapping[str, Variable]
+    may_roll_back: bool = False  #: the master may restore a state before the current point
 
     @abstractmethod
     def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
@@ -153,17 +156,31 @@ class FmuSlave(Slave):
         self.variables = _variables_of(md)
         self.errors: list[str] = []
         self._unzip = _extracted(self.fmu)
+        self.instance_name = _register_instance(name, self._on_log)
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self._call(lambda: self._fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True), "instantiate")
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.instance_name)
+        try:
+            self._call(lambda: self._fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True), "instantiate")
+        except SlaveError:
+            _HANDLERS.pop(self.instance_name, None)
+            raise
         self._open = True
+        # The per-step calls go straight to the binary's ctypes functions (argument types set
+        # by FMPy) with value-reference and value buffers made once per set of variables:
+        # FMPy's wrappers rebuild both and re-check the status on every call.
+        dll = self._fmu.dll
+        self._get_real, self._set_real, self._do_step = dll.fmi2GetReal, dll.fmi2SetReal, dll.fmi2DoStep
+        self._buffers: dict[tuple[int, ...], tuple[Any, Any]] = {}
+        #: False promises the FMU no state before the current point will be restored
+        #: (doStep's noSetFMUStatePriorToCurrentPoint); the execution sets it for iteration.
+        self.may_roll_back = False
 
     def _on_log(self, status: int, category: str, message: str) -> None:
         if status >= 3:  # error, fatal
             self.errors.append(message)
             log.debug("%s [%s] %s", self.name, category, message)
         elif status in (1, 2):  # warning, discard
-            log.warning("%s", message if message.startswith(f"{self.name}:") else f"{self.name}: {message}")
+            log.warning("%s", message if message.startswith(f"{self.instance_name}:") else f"{self.name}: {message}")
         else:
             log.debug("%s [%s] %s", self.name, category, message)
 
@@ -173,23 +190,21 @@ class FmuSlave(Slave):
         Our FMUs report some failures only by an error-status log message with an OK status
         (pythonfmu cannot return fmi2Error safely; see fmus/slave_base.py), so both count.
         """
-        self.errors.clear()
-        _ACTIVE.handlers.append(self._on_log)
         try:
             result = action()
         except Exception as error:
             if "(fatal)" in str(error):  # fmi2Fatal (FMPy says so in the text): no further call allowed
                 self._open = False
             raise SlaveError(self._failure(str(error), what)) from None
-        finally:
-            _ACTIVE.handlers.pop()
         if self.errors:
             raise SlaveError(self._failure("", what))
         return result
 
     def _failure(self, status_text: str, what: str) -> str:
+        """The message of a failed call (the FMU's first error, if it logged one); resets the errors."""
         detail = self.errors[0] if self.errors else status_text
-        if not detail.startswith(f"{self.name}:"):
+        self.errors.clear()
+        if not detail.startswith(f"{self.instance_name}:"):
             detail = f"{self.name}: {detail}"
         return f"{detail} (in {what})"
 
@@ -205,15 +220,38 @@ class FmuSlave(Slave):
                 self._call(lambda: f.setReal([var.vr], [float(value)]), f"set {var.name}")
         self._call(f.exitInitializationMode, "exitInitializationMode")
 
+    def _buffer(self, vrs: Sequence[int]) -> tuple[Any, Any]:
+        key = tuple(vrs)
+        pair = self._buffers.get(key)
+        if pair is None:
+            pair = self._buffers[key] = ((fmi2ValueReference * len(key))(*key), (fmi2Real * len(key))())
+        return pair
+
+    def _raise(self, status: int, what: str) -> None:
+        """The SlaveError of a call that returned above warning or logged an error."""
+        if status == 4:  # fmi2Fatal: FMI 2.0 allows no further call
+            self._open = False
+        label = ["ok", "warning", "discard", "error", "fatal", "pending"][status] if 0 <= status <= 5 else "?"
+        raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
+
     def get_real(self, vrs: Sequence[int]) -> list[float]:
-        return self._call(lambda: self._fmu.getReal(vrs), "getReal")
+        vr, value = self._buffer(vrs)
+        status = self._get_real(self._fmu.component, vr, len(vr), value)
+        if status > 1 or self.errors:
+            self._raise(status, "getReal")
+        return value[:]
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        self._call(lambda: self._fmu.setReal(vrs, values), "setReal")
+        vr, value = self._buffer(vrs)
+        value[:] = values
+        status = self._set_real(self._fmu.component, vr, len(vr), value)
+        if status > 1 or self.errors:
+            self._raise(status, "setReal")
 
     def do_step(self, t: float, H: float) -> None:
-        self._call(lambda: self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=H),
-                   f"doStep at t = {t!r}, H = {H!r}")
+        status = self._do_step(self._fmu.component, t, H, 0 if self.may_roll_back else 1)
+        if status > 1 or self.errors:
+            self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
     def get_state(self) -> Any:
         return self._call(self._fmu.getFMUstate, "getFMUstate")
@@ -234,6 +272,7 @@ class FmuSlave(Slave):
             # fmi2FreeInstance without FMPy's freeLibrary: instances of one FMU share one loaded
             # binary for the process's life (unloading pythonfmu binaries is not safe either).
             self._fmu.fmi2FreeInstance(self._fmu.component)
+        _HANDLERS.pop(getattr(self, "instance_name", None), None)
 
 
 #: FMU file (path, modification time) -> its extracted folder, kept for the process's life so
@@ -269,17 +308,23 @@ def _variables_of(md: Any) -> dict[str, Variable]:
     return result
 
 
-#: FMPy's native logger proxy holds one Python logger per process, and pythonfmu 0.7.0 does
-#: not pass the right instance name either; so one set of callbacks serves every FMU and
-#: hands each message to the slave whose FMI call is running in the calling thread.
-class _ActiveCalls(threading.local):
-    """Per thread: the log handlers of the FMI calls running (innermost last)."""
-
-    def __init__(self) -> None:
-        self.handlers: list[Callable[[int, str, str], None]] = []
+#: FMPy's native logger proxy holds one Python logger per process, so one set of callbacks
+#: serves every FMU and hands each message to the slave of that instance name.
+_HANDLERS: dict[str, Callable[[int, str, str], None]] = {}
+_HANDLERS_LOCK = threading.Lock()
 
 
-_ACTIVE = _ActiveCalls()
+def _register_instance(name: str, handler: Callable[[int, str, str], None]) -> str:
+    """A process-unique instance name (the component name, or ``name#k`` if that is live)."""
+    with _HANDLERS_LOCK:
+        unique, k = name, 1
+        while unique in _HANDLERS:
+            k += 1
+            unique = f"{name}#{k}"
+        _HANDLERS[unique] = handler
+    return unique
+
+
 _CALLBACKS: list[Any] = []
 
 
@@ -293,10 +338,12 @@ def _shared_callbacks() -> Any:
 
         def logger(_env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
             text = (message or b"").decode("utf-8", "replace")
-            if _ACTIVE.handlers:
-                _ACTIVE.handlers[-1](int(status), (category or b"").decode("utf-8", "replace"), text)
+            name = (instance or b"").decode("utf-8", "replace")
+            handler = _HANDLERS.get(name)
+            if handler is None:
+                log.warning("%s: %s", name, text)
             else:
-                log.warning("%s: %s", (instance or b"").decode("utf-8", "replace"), text)
+                handler(int(status), (category or b"").decode("utf-8", "replace"), text)
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)

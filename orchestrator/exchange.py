@@ -132,8 +132,10 @@ class Interface:
         A group whose values equal the ones it set last is skipped (no FMI call): e.g. the
         zero-order hold sets for the step exactly what the ordered exchange just set.
         """
+        if isinstance(signal_values, np.ndarray):
+            signal_values = signal_values.tolist()
         for g in groups:
-            values = [f * float(signal_values[s]) + o for s, f, o in g.terms]
+            values = [f * signal_values[s] + o for s, f, o in g.terms]
             last = self._last_set[g.slave]
             if all(last.get(vr) == v for vr, v in zip(g.vrs, values)):
                 continue

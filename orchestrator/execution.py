@@ -116,6 +116,8 @@ class Execution:
             missing = [s.name for s in slaves if not getattr(s, "can_rollback", True)]
             if missing:
                 raise ConfigurationError(f"--iterate needs get/setFMUstate, which {', '.join(missing)} lacks")
+            for s in slaves:
+                s.may_roll_back = True
         self.exchange = Exchange(self.interface, options.exchange, allow_loops=options.iteration is not None)
         self.coupling = Coupling(self.interface, self.exchange, options.extrapolation)
         self.macro_step = make_step(options.algorithm, self.coupling, options.order)

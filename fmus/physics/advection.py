@@ -116,6 +116,8 @@ class Upwind1:
 
     #: Poisson weights below this are dropped (relative to 1): far below the 1e-8 budget.
     WEIGHT_CUTOFF = 1e-20
+    #: Up to this many multiply-adds the convolution is direct, beyond it by FFT.
+    DIRECT_CONVOLUTION_LIMIT = 50_000
 
     def __init__(self, params: AdvectionParams) -> None:
         self.params = params
@@ -161,8 +163,11 @@ class Upwind1:
         first, weights = self._weights(H)
         out = np.zeros_like(w)
         if weights.size and first < w.size:
-            conv = signal.convolve(w, weights, mode="full")[: w.size - first]
-            out[first:] = conv
+            kept = w[: w.size - first]  # only these reach the grid
+            if kept.size * weights.size <= self.DIRECT_CONVOLUTION_LIMIT:
+                out[first:] = np.convolve(kept, weights)[: kept.size]
+            else:  # FFT: O(n log n); its rounding (~1e-16 of the largest value) is far below 1e-8
+                out[first:] = signal.oaconvolve(kept, weights)[: kept.size]
         return out
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:

@@ -27,6 +27,9 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.field = defaults.initial_states()
         self.warned_outside = False
         self.input("q", 0.5, "Position where the field is read, m")
+        self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (the fluid's state "
+                   "does not depend on q, so it changes nothing yet)")
+        self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)")
         self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
         self.output("u_in", self._u_in, "Inflow boundary value U(t) = A sin(-omega t)")
         self.parameter("v", defaults.v, "Advection speed, m/s (> 0)")
@@ -61,4 +64,6 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
 
     def step(self, t, H):
         advection.clamp_position(self.q, self.params.L, self.params.outside)
+        require_finite("q_der1", self.q_der1)
+        require_finite("q_der2", self.q_der2)
         self.field = self.scheme_impl.propagate(self.field, t, H)

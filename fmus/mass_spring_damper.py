@@ -1,6 +1,8 @@
 """FMU ``MassSpringDamper``: the body, (m + m_a) q'' = -k (q - q_rest) - b q' + h u - gamma q'|q'|.
 
-Input ``u`` (field felt by the body, held constant over a step); outputs ``q`` (m) and ``qdot``
+Input ``u`` (field felt by the body) with optional ``u_der1``, ``u_der2``: inside a step the input
+is u + u_der1 s + u_der2 s^2 / 2 (held constant when both are 0, as any FMI 2.0 importer leaves
+them; pythonfmu cannot receive fmi2SetRealInputDerivatives). Outputs ``q`` (m) and ``qdot``
 (m/s), both states (no direct feedthrough). Exact propagator when gamma = 0, DOP853 at
 rtol 1e-12 otherwise; equations in ``fmus/physics/body.py``.
 """
@@ -25,6 +27,8 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
         super().__init__(**kwargs)
         defaults = body.BodyParams()
         self.input("u", 0.0, "Field value felt by the body (force h u)")
+        self.input("u_der1", 0.0, "First derivative of u inside the step, 1/s (0: u held)")
+        self.input("u_der2", 0.0, "Second derivative of u inside the step, 1/s^2 (0: u held)")
         self.output("q", lambda: self.position, "Position, m")
         self.output("qdot", lambda: self.velocity, "Velocity, m/s")
         self.parameter("m", defaults.m, "Mass, kg")
@@ -50,4 +54,5 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
 
     def step(self, t, H):
         u = require_finite("u", self.u)
-        self.position, self.velocity = self.propagator.advance(self.position, self.velocity, u, H)
+        u_der1, u_der2 = require_finite("u_der1", self.u_der1), require_finite("u_der2", self.u_der2)
+        self.position, self.velocity = self.propagator.advance(self.position, self.velocity, u, H, u_der1, u_der2)

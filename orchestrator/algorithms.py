@@ -1,8 +1,10 @@
 """Master algorithms: one macro step each, from communication point t0 to t1 = t0 + H.
 
 Every algorithm ends its step with the exchange at t1 and returns the outputs read there.
-The inputs set for a step are held constant by the FMUs, so each is a step average of a
-polynomial (``extrapolation``):
+FMI 2.0 FMUs hold the inputs constant over a step, so each input set is the step average of a
+polynomial (``extrapolation``); an input that has ``_der1``/``_der2`` inputs beside it (our
+FMUs) gets the polynomial itself instead, as value and derivatives at the step's start
+(``InputPolynomial``), which lifts the order cap of 2:
 
 - Jacobi: every component steps with inputs from the order-k extrapolation of the past.
 - Gauss-Seidel: components step one after another in the given order; an input whose source
@@ -25,8 +27,8 @@ from typing import Sequence
 import numpy as np
 
 from .errors import ConfigurationError, SlaveError
-from .exchange import Exchange, Interface
-from .extrapolation import MAX_ORDER, History, interpolated_average
+from .exchange import Exchange, InputPolynomial, Interface, LinkGroup
+from .extrapolation import MAX_ORDER, History, StepPolynomial, through_end
 
 
 class Algorithm(Enum):
@@ -62,15 +64,36 @@ class StepStats:
 class Coupling:
     """The algorithm's working set: slaves, interface, exchange and the signal history."""
 
-    def __init__(self, interface: Interface, exchange: Exchange, extrapolation: int) -> None:
+    def __init__(self, interface: Interface, exchange: Exchange, extrapolation: int,
+                 polynomial: InputPolynomial = InputPolynomial.AUTO) -> None:
         if extrapolation not in range(MAX_ORDER + 1):
             raise ConfigurationError(f"--extrapolation = {extrapolation!r} must be 0, 1 or 2")
+        lacking = interface.inputs_without_polynomial()
+        if polynomial is InputPolynomial.ON and lacking:
+            raise ConfigurationError(f"--input-polynomial on: {', '.join(lacking)} has no _der1/_der2 inputs "
+                                     "for an in-step polynomial (use auto or off)")
         self.interface = interface
         self.exchange = exchange
         self.order = extrapolation
+        #: polynomials are set where some input accepts them (and they are not switched off)
+        self.polynomial = polynomial is not InputPolynomial.OFF and len(lacking) < len(interface.links)
         self.history = History(len(interface.signals))
         self.all_links = interface.link_groups()
         self.stats = StepStats()
+
+    def set_step_inputs(self, polynomial: StepPolynomial, groups: Sequence[LinkGroup],
+                        replace: tuple[np.ndarray, StepPolynomial] | None = None) -> None:
+        """Set the inputs of a step from its polynomial: the step average, or the polynomial
+        itself where the input accepts one. ``replace = (mask, other)`` takes the signals in
+        ``mask`` from ``other`` instead (Gauss-Seidel's newly known end values)."""
+        average = polynomial.average()
+        taylor = polynomial.taylor() if self.polynomial else None
+        if replace is not None and replace[0].any():
+            mask, other = replace
+            average = np.where(mask, other.average(), average)
+            if taylor is not None:
+                taylor = np.where(mask[None, :], other.taylor(), taylor)
+        self.interface.set_inputs(average, groups, taylor)
 
     def record(self, t: float, outputs: np.ndarray) -> None:
         """Remember the signal values of the outputs exchanged at communication point t."""
@@ -103,7 +126,10 @@ class Jacobi(MacroStep):
 
     def advance(self, t0: float, t1: float) -> None:
         c = self.c
-        c.interface.set_inputs(c.history.step_average(c.order, t0, t1), c.all_links)
+        if c.order == 0 and not c.polynomial:  # the hold: the newest values themselves
+            c.interface.set_inputs(c.history.step_average(0, t0, t1), c.all_links)
+        else:
+            c.set_step_inputs(c.history.extrapolation(c.order, t0, t1), c.all_links)
         for i in range(len(c.interface.slaves)):
             c.step_slave(i, t0, t1 - t0)
 
@@ -126,14 +152,12 @@ class GaussSeidel(MacroStep):
 
     def advance(self, t0: float, t1: float) -> None:
         c = self.c
-        extrapolated = c.history.step_average(c.order, t0, t1)
+        extrapolated = c.history.extrapolation(c.order, t0, t1)
         end = c.history.point(c.order, t1, t0, t1)
         known = np.zeros(end.size, dtype=bool)
         for i in self.order:
-            inputs = extrapolated.copy()
-            if known.any():
-                inputs[known] = interpolated_average(c.history, c.order, t0, t1, end)[known]
-            c.interface.set_inputs(inputs, self.groups[i])
+            c.set_step_inputs(extrapolated, self.groups[i],
+                              (known, through_end(c.history, c.order, t0, t1, end)))
             c.step_slave(i, t0, t1 - t0)
             if self.own_signals[i].size:
                 if self.needs_inputs[i]:
@@ -163,7 +187,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
             for s, state in zip(slaves, states):
                 s.set_state(state)
             c.interface.forget_inputs()  # the restored states hold their own input values
-            c.interface.set_inputs(interpolated_average(c.history, degree, t0, t1, end), c.all_links)
+            c.set_step_inputs(through_end(c.history, degree, t0, t1, end), c.all_links)
             for i in range(len(slaves)):
                 c.step_slave(i, t0, t1 - t0)
             assumed = end

@@ -21,7 +21,7 @@ from fmus.physics.errors import ModelError
 from . import references
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
-from .exchange import ExchangeMode
+from .exchange import ExchangeMode, InputPolynomial
 from .execution import MasterOptions, RunResult, simulate, step_count
 from .fmu_store import DEFAULT_BUILD_DIR
 from .results import atomic_paths, plot_motion, write_csv
@@ -82,7 +82,7 @@ def master_options(args: argparse.Namespace) -> MasterOptions:
         raise ConfigurationError("--order applies to --algorithm gauss-seidel only")
     return MasterOptions(step=args.step, algorithm=Algorithm(args.algorithm), order=order,
                          extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
-                         iteration=iteration)
+                         iteration=iteration, input_polynomial=InputPolynomial(args.input_polynomial))
 
 
 def command_build(args: argparse.Namespace) -> int:
@@ -186,7 +186,8 @@ def command_study(args: argparse.Namespace) -> int:
         system=system, steps=tuple(steps),
         schemes=schemes(parse_list(args.algorithms, "--algorithms", Algorithm),
                         parse_list(args.extrapolation, "--extrapolation", _extrapolation_order),
-                        parse_list(args.exchange, "--exchange", ExchangeMode)),
+                        parse_list(args.exchange, "--exchange", ExchangeMode),
+                        parse_list(args.input_polynomial, "--input-polynomial", InputPolynomial)),
         reference=reference, start=args.start, stop=args.stop,
         order=tuple(n.strip() for n in args.order.split(",")) if args.order else None,
         budget_ns=tuple(parse_list(args.budget_n, "--budget-n", int))
@@ -235,6 +236,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--extrapolation", type=int, choices=[0, 1, 2], default=0,
                    help="input extrapolation order, step-averaged (0 = zero-order hold)")
     r.add_argument("--exchange", choices=[m.value for m in ExchangeMode], default=ExchangeMode.ORDERED.value)
+    r.add_argument("--input-polynomial", choices=[m.value for m in InputPolynomial], default=InputPolynomial.AUTO.value,
+                   help="set the extrapolation polynomial itself on inputs with _der1/_der2 inputs (auto: "
+                        "where available; on: require them everywhere; off: step averages only)")
     r.add_argument("--iterate", action="store_true", help="iterate each step to a fixed point with rollback")
     r.add_argument("--tolerance", type=float, default=None, help="iteration tolerance on the interface values")
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
@@ -260,6 +264,9 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--algorithms", default="jacobi,gauss-seidel", help="comma-separated algorithms")
     st.add_argument("--extrapolation", default="0,1,2", help="comma-separated extrapolation orders")
     st.add_argument("--exchange", default="ordered,naive", help="comma-separated exchange modes")
+    st.add_argument("--input-polynomial", default="auto",
+                    help="comma-separated: auto (polynomial inputs where the FMUs have them), off (step "
+                         "averages), on; e.g. auto,off compares the two")
     st.add_argument("--order", help="Gauss-Seidel component order (default: system order)")
     st.add_argument("--reference", help="reference model (default: pde-ode for advection-msd, "
                                         "travelling-wave / underwater for the wave systems)")

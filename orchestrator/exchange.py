@@ -28,6 +28,19 @@ from .errors import AlgebraicLoopError, ConfigurationError
 from .system import Connection, Endpoint
 
 
+class InputPolynomial(Enum):
+    """Whether the inputs of a step are set as a polynomial where the FMU accepts one.
+
+    An input ``x`` with Real inputs ``x_der1`` and ``x_der2`` beside it takes the polynomial
+    x + x_der1 s + x_der2 s^2 / 2 over the step (our FMUs; FMI 2.0's own
+    fmi2SetRealInputDerivatives is not available in pythonfmu).
+    """
+
+    AUTO = "auto"  #: polynomials where the FMU has the inputs, step averages elsewhere
+    ON = "on"  #: as auto, but every connected input must have them
+    OFF = "off"  #: step averages everywhere (derivative inputs left at 0)
+
+
 class ExchangeMode(Enum):
     """How the values are transferred at a communication point."""
 
@@ -51,6 +64,8 @@ class LinkGroup:
     slave: int
     vrs: list[int]
     terms: list[tuple[int, float, float]]  #: (signal, factor, offset) of each link, in vrs order
+    #: per link: the value references of its input's ``_der1``, ``_der2`` inputs, or None
+    derivatives: list[tuple[int, int] | None]
 
 
 @dataclass(frozen=True)
@@ -123,24 +138,50 @@ class Interface:
         for i in range(len(self.slaves)) if slaves is None else slaves:
             mine = [l for l in links if l.slave == i]
             if mine:
-                groups.append(LinkGroup(i, [l.vr for l in mine], [(l.signal, l.factor, l.offset) for l in mine]))
+                groups.append(LinkGroup(i, [l.vr for l in mine], [(l.signal, l.factor, l.offset) for l in mine],
+                                        [self._derivative_vrs(l) for l in mine]))
         return groups
 
-    def set_inputs(self, signal_values: Sequence[float], groups: Sequence[LinkGroup]) -> None:
+    def _derivative_vrs(self, link: Link) -> tuple[int, int] | None:
+        """The target input's ``<name>_der1``, ``<name>_der2`` Real inputs, if it has both."""
+        slave = self.slaves[link.slave]
+        name = _name_of(slave, link.vr)
+        found = [slave.variables.get(f"{name}_der{j}") for j in (1, 2)]
+        if all(v is not None and v.causality is Causality.INPUT and v.type == "Real" for v in found):
+            return found[0].vr, found[1].vr  # type: ignore[union-attr]
+        return None
+
+    def inputs_without_polynomial(self) -> list[str]:
+        """Connected inputs that lack the ``_der1``/``_der2`` inputs of an in-step polynomial."""
+        return [f"{self.slaves[l.slave].name}.{_name_of(self.slaves[l.slave], l.vr)}"
+                for l in self.links if self._derivative_vrs(l) is None]
+
+    def set_inputs(self, signal_values: Sequence[float], groups: Sequence[LinkGroup],
+                   taylor: np.ndarray | None = None) -> None:
         """Set the inputs of these link groups: factor * signal + offset, one call per slave.
 
-        A group whose values equal the ones it set last is skipped (no FMI call): e.g. the
-        zero-order hold sets for the step exactly what the ordered exchange just set.
+        With ``taylor`` (rows: value, first, second derivative at the step's start, per signal)
+        an input that has ``_der1``/``_der2`` inputs gets the polynomial (value and both
+        derivatives, times the factor) instead of ``signal_values``. A group whose values
+        equal the ones it set last is skipped (no FMI call): e.g. the zero-order hold sets
+        for the step exactly what the ordered exchange just set.
         """
         if isinstance(signal_values, np.ndarray):
             signal_values = signal_values.tolist()
+        rows = taylor.tolist() if taylor is not None else None
         for g in groups:
-            values = [f * signal_values[s] + o for s, f, o in g.terms]
+            vrs, values = list(g.vrs), [f * signal_values[s] + o for s, f, o in g.terms]
+            if rows is not None:
+                for j, ((s, f, o), ders) in enumerate(zip(g.terms, g.derivatives)):
+                    if ders is not None:
+                        values[j] = f * rows[0][s] + o
+                        vrs += ders
+                        values += [f * rows[1][s], f * rows[2][s]]
             last = self._last_set[g.slave]
-            if all(last.get(vr) == v for vr, v in zip(g.vrs, values)):
+            if all(last.get(vr) == v for vr, v in zip(vrs, values)):
                 continue
-            self.slaves[g.slave].set_real(g.vrs, values)
-            last.update(zip(g.vrs, values))
+            self.slaves[g.slave].set_real(vrs, values)
+            last.update(zip(vrs, values))
 
     def forget_inputs(self) -> None:
         """Forget the values set last (after a slave's state, inputs included, was restored)."""

@@ -18,7 +18,7 @@ import numpy as np
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
 from .components import FmuSlave, Slave
 from .errors import ConfigurationError
-from .exchange import Exchange, ExchangeMode, Interface
+from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
 from .system import Connection, System
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
@@ -35,6 +35,7 @@ class MasterOptions:
     extrapolation: int = 0
     exchange: ExchangeMode = ExchangeMode.ORDERED
     iteration: Iteration | None = None
+    input_polynomial: InputPolynomial = InputPolynomial.AUTO
 
     def __post_init__(self) -> None:
         if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
@@ -104,6 +105,7 @@ class RunResult:
     stats: StepStats
     wall_s: float
     steps: int
+    polynomial: bool = False  #: inputs were set as in-step polynomials where an FMU accepts them
 
 
 class Execution:
@@ -119,7 +121,7 @@ class Execution:
             for s in slaves:
                 s.may_roll_back = True
         self.exchange = Exchange(self.interface, options.exchange, allow_loops=options.iteration is not None)
-        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation)
+        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation, options.input_polynomial)
         self.macro_step = make_step(options.algorithm, self.coupling, options.order)
 
     def run(self, start: float, stop: float, observers: Sequence[Observer]) -> StepStats:
@@ -184,4 +186,5 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
         for slave, component in zip(slaves, system.components):
             slave.initialize(start, stop, component.parameters)
         stats = execution.run(start, stop, [recorder, *observers])
-    return RunResult(recorder, stats, time.perf_counter() - began, step_count(start, stop, options.step))
+    return RunResult(recorder, stats, time.perf_counter() - began, step_count(start, stop, options.step),
+                     execution.coupling.polynomial)

@@ -13,6 +13,7 @@ For a fixed step these are the Adams-Bashforth weights: k = 1 -> (3/2, -1/2); k 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -35,6 +36,41 @@ def average_weights(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
     """Weights w with sum_j w_j y_j = step average over [t0, t1] of the polynomial through (times, y)."""
     nodes = _scaled(times, t0, t1)
     return _weights(nodes, tuple(1.0 / (k + 1) for k in range(len(nodes))))
+
+
+def taylor_weights(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
+    """Rows w0, w1, w2 with w_j . y = the j-th time derivative at t0 of the polynomial through (times, y)."""
+    nodes = _scaled(times, t0, t1)
+    H = t1 - t0
+    rows = []
+    for j, scale in enumerate((1.0, 1.0 / H, 2.0 / H**2)):
+        moments = tuple(scale if k == j else 0.0 for k in range(len(nodes)))  # d^j/ds^j s^k at s = 0 / j!
+        rows.append(_weights(nodes, moments) if j < len(nodes) else np.zeros(len(nodes)))
+    return np.vstack(rows)
+
+
+@dataclass(frozen=True)
+class StepPolynomial:
+    """The polynomial through (times, values) that stands for the inputs over [t0, t1].
+
+    ``values`` has one row per node and one column per signal. An FMU that holds inputs
+    constant gets ``average()``; one with input-polynomial inputs gets ``taylor()``.
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+    t0: float
+    t1: float
+
+    def average(self) -> np.ndarray:
+        """Step average over [t0, t1] per signal."""
+        if len(self.times) == 1:
+            return self.values[0]
+        return average_weights(self.times, self.t0, self.t1) @ self.values
+
+    def taylor(self) -> np.ndarray:
+        """Rows: value, first and second time derivative at t0, per signal (3 x n_signals)."""
+        return taylor_weights(self.times, self.t0, self.t1) @ self.values
 
 
 def point_weights(times: np.ndarray, t: float, t0: float, t1: float) -> np.ndarray:
@@ -66,12 +102,16 @@ class History:
         values = self._values[start:]
         return np.array(self._times[start:]), (np.vstack(values) if values else np.zeros((0, self.n_signals)))
 
+    def extrapolation(self, order: int, t0: float, t1: float) -> StepPolynomial:
+        """The order-k extrapolation polynomial for the step (lower order at the start)."""
+        times, values = self.last(order + 1)
+        return StepPolynomial(times, values, t0, t1)
+
     def step_average(self, order: int, t0: float, t1: float) -> np.ndarray:
         """Step average over [t0, t1] of the order-k extrapolation (lower order at the start)."""
         if order == 0 or len(self._times) == 1:
             return self._values[-1]  # the hold: the newest values themselves
-        times, values = self.last(order + 1)
-        return average_weights(times, t0, t1) @ values
+        return self.extrapolation(order, t0, t1).average()
 
     def point(self, order: int, t: float, t0: float, t1: float) -> np.ndarray:
         """Value at t of the order-k extrapolation polynomial."""
@@ -84,10 +124,15 @@ class History:
         return np.append(times, t1), np.vstack([values, end[None, :]])
 
 
-def interpolated_average(history: History, order: int, t0: float, t1: float, end: np.ndarray) -> np.ndarray:
-    """Step average over [t0, t1] of the degree-``order`` polynomial through past points and end.
+def through_end(history: History, order: int, t0: float, t1: float, end: np.ndarray) -> StepPolynomial:
+    """The degree-``order`` polynomial through the newest past points and (t1, end).
 
-    ``order`` 0 gives the end value itself (the held input of Gauss-Seidel's zero-order hold).
+    ``order`` 0 is the end value itself (the held input of Gauss-Seidel's zero-order hold).
     """
     times, values = history.with_end(order, t1, end)
-    return average_weights(times, t0, t1) @ values
+    return StepPolynomial(times, values, t0, t1)
+
+
+def interpolated_average(history: History, order: int, t0: float, t1: float, end: np.ndarray) -> np.ndarray:
+    """Step average over [t0, t1] of ``through_end(history, order, t0, t1, end)``."""
+    return through_end(history, order, t0, t1, end).average()

@@ -23,7 +23,7 @@ import numpy as np
 from . import references
 from .algorithms import Algorithm
 from .errors import ConfigurationError
-from .exchange import ExchangeMode
+from .exchange import ExchangeMode, InputPolynomial
 from .execution import MasterOptions, simulate, step_count
 from .references import ReferenceModel
 from .runners import Runner, TaskFailure
@@ -48,16 +48,18 @@ class Scheme:
     algorithm: Algorithm
     extrapolation: int
     exchange: ExchangeMode
+    input_polynomial: InputPolynomial = InputPolynomial.AUTO
 
     @property
     def label(self) -> str:
-        """Short name, e.g. ``jacobi k=1 ordered``."""
-        return f"{self.algorithm.value} k={self.extrapolation} {self.exchange.value}"
+        """Short name, e.g. ``jacobi k=1 ordered`` (`` averages`` when polynomials are off)."""
+        suffix = {InputPolynomial.AUTO: "", InputPolynomial.OFF: " averages", InputPolynomial.ON: " polynomial"}
+        return f"{self.algorithm.value} k={self.extrapolation} {self.exchange.value}{suffix[self.input_polynomial]}"
 
     def options(self, step: float, order: tuple[str, ...] | None) -> MasterOptions:
         """MasterOptions for this scheme at macro step ``step``."""
         return MasterOptions(step=step, algorithm=self.algorithm, extrapolation=self.extrapolation,
-                             exchange=self.exchange,
+                             exchange=self.exchange, input_polynomial=self.input_polynomial,
                              order=order if self.algorithm is Algorithm.GAUSS_SEIDEL else None)
 
 
@@ -71,6 +73,7 @@ class CosimOutcome:
     wall_s: float
     do_steps: int
     warnings: tuple[str, ...] = ()
+    polynomial: bool = False  #: inputs were set as in-step polynomials (some FMU accepts them)
 
 
 @dataclass(frozen=True)
@@ -92,7 +95,7 @@ class CosimTask:
         with captured_warnings() as warnings:
             result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop)
         return CosimOutcome(result.recorder.column("body.q").copy(), result.wall_s, result.stats.do_steps,
-                            tuple(warnings))
+                            tuple(warnings), result.polynomial)
 
     def fmu_paths(self) -> list[Path]:
         return [c.fmu for c in self.system.components]
@@ -195,6 +198,7 @@ class RunRow:
     do_steps: int = 0
     failure: str | None = None
     warnings: tuple[str, ...] = ()
+    polynomial: bool = False
 
 
 @dataclass(frozen=True)
@@ -331,10 +335,12 @@ def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:
         return RunRow(task.scheme, task.step, wall_s=outcome.wall_s, do_steps=outcome.do_steps,
                       failure=f"reference failed: {reference.message}", warnings=outcome.warnings)
     e_max, e_rms = _error(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
-    return RunRow(task.scheme, task.step, e_max, e_rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings)
+    return RunRow(task.scheme, task.step, e_max, e_rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
+                  polynomial=outcome.polynomial)
 
 
-def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int],
-            exchanges: Sequence[ExchangeMode]) -> tuple[Scheme, ...]:
+def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int], exchanges: Sequence[ExchangeMode],
+            polynomials: Sequence[InputPolynomial] = (InputPolynomial.AUTO,)) -> tuple[Scheme, ...]:
     """Every combination, in the order given."""
-    return tuple(Scheme(a, k, x) for a in algorithms for k in extrapolations for x in exchanges)
+    return tuple(Scheme(a, k, x, p) for a in algorithms for k in extrapolations for x in exchanges
+                 for p in polynomials)

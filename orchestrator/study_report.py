@@ -21,25 +21,31 @@ from .results import atomic_paths, pyplot, save_figure
 from .study import BUDGET_GRID, BudgetRow, RunRow, Scheme, StudyResult
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
-                 "do_steps", "status", "message"]
-ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders"]
+                 "do_steps", "status", "message", "input_polynomial"]
+ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
+                 "input_polynomial"]
 BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
                  "discretisation_error", "total_error", "dominant"]
 #: A measured order this close to the theory's counts as agreeing.
 ORDER_AGREEMENT = 0.3
 
 
-def theory_order(scheme: Scheme) -> int:
-    """Expected global order with direct feedthrough and inputs held in a step.
+def theory_order(scheme: Scheme, polynomial: bool) -> int:
+    """Expected global order with direct feedthrough.
 
-    Ordered exchange: O(H^(k+1)), capped at 2 by the constant inputs (design.md section 2).
+    Ordered exchange: O(H^(k+1)); capped at 2 when the inputs are held constant in a step
+    (design.md section 2), not when they are set as in-step polynomials (``polynomial``).
     Naive exchange with Jacobi: the feedthrough output is read with last step's input, an O(H)
     lag: 1. With Gauss-Seidel the master sets a stepped component's inputs to the newest known
-    or order-k predicted end values before the exchange reads it, so naive keeps min(k+1, 2).
+    or order-k predicted end values before the exchange reads it, so naive keeps the order.
     """
     if scheme.exchange is ExchangeMode.NAIVE and scheme.algorithm is Algorithm.JACOBI:
         return 1
-    return min(scheme.extrapolation + 1, 2)
+    return scheme.extrapolation + 1 if polynomial else min(scheme.extrapolation + 1, 2)
+
+
+def _polynomial(result: StudyResult, scheme: Scheme) -> bool:
+    return any(r.polynomial for r in result.rows if r.scheme == scheme)
 
 
 def _fmt(x: float | None, digits: int = 3) -> str:
@@ -57,7 +63,13 @@ def _csv_text(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
 def errors_rows(rows: Sequence[RunRow]) -> list[list[object]]:
     return [[r.scheme.algorithm.value, r.scheme.extrapolation, r.scheme.exchange.value, repr(r.step),
              repr(r.error_max), repr(r.error_rms), f"{r.wall_s:.4f}", r.do_steps,
-             "failed" if r.failure else "ok", r.failure or ""] for r in rows]
+             "failed" if r.failure else "ok", r.failure or "", _polynomial_label(r.scheme, r.polynomial)]
+            for r in rows]
+
+
+def _polynomial_label(scheme: Scheme, used: bool) -> str:
+    """The --input-polynomial setting, and whether polynomials were really set."""
+    return f"{scheme.input_polynomial.value} ({'used' if used else 'not used'})"
 
 
 def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
@@ -71,8 +83,9 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
         tmp["errors.csv"].write_text(_csv_text(ERRORS_HEADER, errors_rows(result.rows)))
         tmp["orders.csv"].write_text(_csv_text(ORDERS_HEADER, [
             [o.scheme.algorithm.value, o.scheme.extrapolation, o.scheme.exchange.value, _fmt(o.order, 4),
-             theory_order(o.scheme), ";".join(repr(h) for h in o.steps_used),
-             ";".join(f"{x:.3f}" for x in o.local_orders)] for o in result.orders]))
+             theory_order(o.scheme, _polynomial(result, o.scheme)), ";".join(repr(h) for h in o.steps_used),
+             ";".join(f"{x:.3f}" for x in o.local_orders),
+             _polynomial_label(o.scheme, _polynomial(result, o.scheme))] for o in result.orders]))
         if result.budget:
             tmp["budget.csv"].write_text(_csv_text(BUDGET_HEADER, [
                 [b.n, b.scheme.algorithm.value, b.scheme.extrapolation, b.scheme.exchange.value, repr(b.step),
@@ -213,12 +226,15 @@ def report_markdown(result: StudyResult) -> str:
     out += ["## Convergence orders", "",
             "Least-squares slope of log(max error) on log(H) over the asymptotic range (from the "
             "smallest steps up, while the local orders stay within 0.3 of their mean). Theory with "
-            "direct feedthrough: O(H^(k+1)) for extrapolation order k, capped at 2 because the FMUs "
-            "hold inputs constant within a step; with the naive exchange under Jacobi the feedthrough "
-            "output lags one step, so 1 (Gauss-Seidel: see below).", ""]
+            "direct feedthrough: O(H^(k+1)) for extrapolation order k, capped at 2 where the FMUs "
+            "hold inputs constant within a step, not where the master sets the polynomial itself "
+            "(inputs with _der1/_der2 beside them, our FMUs; `averages` in a scheme's name switches "
+            "that off); with the naive exchange under Jacobi the feedthrough output lags one step, "
+            "so 1 (Gauss-Seidel: see below). For k = 2 with polynomials on the MOL system the kinks "
+            "of u(q(t)) where q crosses a grid node (linear interpolation) keep the order below 3.", ""]
     rows, agree = [], 0
     for o in result.orders:
-        theory = theory_order(o.scheme)
+        theory = theory_order(o.scheme, _polynomial(result, o.scheme))
         verdict = "-" if o.order is None else ("agrees" if abs(o.order - theory) <= ORDER_AGREEMENT else "differs")
         agree += verdict == "agrees"
         rows.append([o.scheme.label, _fmt(o.order, 3), str(theory), verdict,

@@ -64,3 +64,27 @@ def feedthrough(name: str, gain: float, offset: float) -> MockSlave:
     return MockSlave(name, inputs={"a": 0.0}, outputs={"y": ("a",)}, state={},
                      step=lambda s, i, p, t, H: s,
                      output=lambda s, i, p, t: {"y": gain * i["a"] + offset})
+
+
+def smooth_source() -> MockSlave:
+    """y = sin(t)^3 + 0.5 x: with x(0) = 0 the coupled problem starts flat (y ~ t^3), so the
+    master's lower-order start-up steps cost nothing and the asymptotic order shows."""
+    return MockSlave("source", inputs={"x": 0.0}, outputs={"y": ("x",)}, state={},
+                     step=lambda s, i, p, t, H: s,
+                     output=lambda s, i, p, t: {"y": math.sin(t) ** 3 + 0.5 * i["x"]})
+
+
+def polynomial_plant(x0: float = 1.0) -> MockSlave:
+    """The plant x' = -x + y(s) taking the in-step polynomial y + y_der1 s + y_der2 s^2 / 2.
+
+    Exact step: particular solution a + b s + c s^2 with c = y_der2 / 2, b = y_der1 - y_der2,
+    a = y - b, plus (x0 - a) exp(-s).
+    """
+    def step(state, inputs, _p, _t, H):
+        y, y1, y2 = inputs["y"], inputs["y_der1"], inputs["y_der2"]
+        c, b = y2 / 2, y1 - y2
+        a = y - b
+        return {"x": a + b * H + c * H * H + (state["x"] - a) * math.exp(-H)}
+
+    return MockSlave("plant", inputs={"y": 0.0, "y_der1": 0.0, "y_der2": 0.0}, outputs={"x": ()},
+                     state={"x": x0}, step=step, output=lambda s, i, p, t: {"x": s["x"]})

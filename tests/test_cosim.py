@@ -16,7 +16,8 @@ from orchestrator import references
 from orchestrator.algorithms import Algorithm, Iteration
 from orchestrator.compare import error_against, fitted_order
 from orchestrator.errors import SlaveError
-from orchestrator.exchange import ExchangeMode
+from orchestrator.errors import ConfigurationError
+from orchestrator.exchange import ExchangeMode, InputPolynomial
 from orchestrator.execution import MasterOptions, simulate
 from orchestrator.system import BuiltinSystem, Endpoint
 
@@ -124,3 +125,25 @@ def test_failing_fmu_stops_with_its_own_message(advection_msd):
     strict = advection_msd.with_parameters({Endpoint("fluid", "outside"): 1})
     with pytest.raises(SlaveError, match=r"fluid: q = 1\.0\d* .*outside the fluid domain"):
         simulate(strict, MasterOptions(step=0.1), stop=20.0)
+
+
+@pytest.mark.slow
+def test_polynomial_inputs_reach_third_order(advection_msd, pde_ode):
+    # Issue: with in-step polynomials, quadratic extrapolation reaches order >= 2.6 over
+    # H = 0.1, 0.05, 0.025 (theory 3; u(q(t)) is kinked where q crosses a grid node, since
+    # the field is read by linear interpolation: measured 2.75), against ~2 with averages.
+    steps = (0.1, 0.05, 0.025)
+    poly = [error_against(simulate(advection_msd, MasterOptions(step=H, extrapolation=2), stop=STOP), pde_ode).max
+            for H in steps]
+    off = [error_against(simulate(advection_msd, MasterOptions(step=H, extrapolation=2,
+                                                               input_polynomial=InputPolynomial.OFF),
+                                  stop=STOP), pde_ode).max for H in steps]
+    assert fitted_order(steps, poly) >= 2.6
+    assert 1.85 <= fitted_order(steps, off) <= 2.3
+    assert poly[-1] < off[-1] / 2
+
+
+def test_polynomial_on_refuses_an_fmu_without_derivative_inputs(fmu_dir):
+    with pytest.raises(ConfigurationError, match=r"wave\.q has no _der1/_der2 inputs"):
+        simulate(BuiltinSystem.WAVE_MSD.build(fmu_dir),
+                 MasterOptions(step=0.1, input_polynomial=InputPolynomial.ON), stop=1.0)

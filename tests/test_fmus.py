@@ -136,6 +136,22 @@ def test_body_fmu_matches_physics(open_fmu: OpenFmu, params: dict[str, float]) -
     assert abs(q - 0.5) > 0.01  # it moved
 
 
+@pytest.mark.parametrize("params", BODY_PARAMS, ids=["paper", "underwater"])
+def test_body_fmu_takes_an_in_step_polynomial(open_fmu: OpenFmu, params: dict[str, float]) -> None:
+    body = open_fmu(BODY)
+    body.initialise(params)
+    prop, q, v = body_physics(params)
+    for k in range(10):
+        u, u1, u2 = held_u(k), 0.3 - 0.05 * k, 0.1 * (-1) ** k
+        for name, value in (("u", u), ("u_der1", u1), ("u_der2", u2)):
+            body.set(name, value)
+        body.do_step(k * H, H)
+        q, v = prop.advance(q, v, u, H, u1, u2)
+        assert (body.get("q"), body.get("qdot")) == (q, v), k
+    held, _, _ = body_physics(params)
+    assert abs(q - held.advance(0.5, 0.0, held_u(0), H)[0]) > 1e-6  # the derivatives act
+
+
 @pytest.mark.parametrize("params", [{}, {"A": 0.2, "omega": 1.3, "kappa": 2.0}], ids=["paper", "custom"])
 def test_wave_fmu_matches_physics(open_fmu: OpenFmu, params: dict[str, float]) -> None:
     wave = open_fmu(WAVE)

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from orchestrator.algorithms import Algorithm, Iteration
 from orchestrator.compare import fitted_order
 from orchestrator.errors import AlgebraicLoopError, ConfigurationError
-from orchestrator.exchange import Exchange, ExchangeMode, Interface
+from orchestrator.exchange import Exchange, ExchangeMode, InputPolynomial, Interface
 from orchestrator.execution import Execution, MasterOptions, Recorder, step_count
 from orchestrator.extrapolation import History, average_weights, point_weights
 from orchestrator.system import Connection, Endpoint
@@ -232,3 +232,49 @@ def test_bad_step(H):
 def test_step_count_accepts_rounding_of_decimal_steps():
     assert step_count(0.0, 50.0, 0.1) == 500
     assert step_count(0.0, 200.0, 0.01) == 20000
+
+
+# --- in-step input polynomials ------------------------------------------------------------
+@pytest.fixture(scope="module")
+def smooth_exact():
+    """x' = -0.5 x + sin(t)^3, x(0) = 0, by DOP853 at rtol 1e-13 (an independent solve)."""
+    from scipy.integrate import solve_ivp
+
+    return solve_ivp(lambda t, x: -0.5 * x + np.sin(t) ** 3, (0.0, 10.0), [0.0], method="DOP853",
+                     rtol=1e-13, atol=1e-15, dense_output=True).sol
+
+
+def smooth_error(exact, H: float, **options) -> float:
+    rec = run([mocks.polynomial_plant(x0=0.0), mocks.smooth_source()], mocks.plant_source_connections(),
+              MasterOptions(step=H, **options), 10.0)
+    return float(np.max(np.abs(rec.column("plant.x") - exact(rec.times)[0])))
+
+
+def test_polynomial_inputs_lift_the_order_cap(smooth_exact):
+    # theory: O(H^(k+1)) once the input is the polynomial itself (k = 2: 3, band 2.8..3.3),
+    # against the cap of 2 for step averages (band 1.85..2.3)
+    poly = [smooth_error(smooth_exact, H, extrapolation=2) for H in STEPS]
+    averages = [smooth_error(smooth_exact, H, extrapolation=2, input_polynomial=InputPolynomial.OFF) for H in STEPS]
+    assert 2.8 <= fitted_order(STEPS, poly) <= 3.3
+    assert 1.85 <= fitted_order(STEPS, averages) <= 2.3
+    assert poly[-1] < averages[-1] / 2  # measured 2.3x at H = 0.025, growing as H falls
+
+
+def test_derivative_inputs_left_at_zero_are_the_held_input():
+    # with polynomials off the polynomial plant gets u_der = 0: exactly the plain plant
+    off = run([mocks.polynomial_plant(), mocks.source()], mocks.plant_source_connections(),
+              MasterOptions(step=0.1, extrapolation=2, input_polynomial=InputPolynomial.OFF), 2.0)
+    plain = run([mocks.plant(), mocks.source()], mocks.plant_source_connections(),
+                MasterOptions(step=0.1, extrapolation=2), 2.0)
+    assert np.array_equal(off.values, plain.values)
+def test_polynomial_hold_is_the_plain_hold_bit_for_bit():
+    hold = run([mocks.polynomial_plant(), mocks.source()], mocks.plant_source_connections(),
+               MasterOptions(step=0.1), 2.0)
+    plain = run([mocks.plant(), mocks.source()], mocks.plant_source_connections(), MasterOptions(step=0.1), 2.0)
+    assert np.array_equal(hold.values, plain.values)
+
+
+def test_polynomial_on_needs_the_derivative_inputs():
+    with pytest.raises(ConfigurationError, match=r"source\.x has no _der1/_der2 inputs"):
+        Execution([mocks.polynomial_plant(), mocks.source()], mocks.plant_source_connections(),
+                  MasterOptions(step=0.1, input_polynomial=InputPolynomial.ON))

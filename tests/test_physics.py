@@ -209,6 +209,24 @@ def test_drag_body_matches_radau(H: float, q0: float, v0: float, u: float) -> No
         assert abs(q_lin - q) > 1e-4
 
 
+@pytest.mark.parametrize("params", [BodyParams(), BodyParams(m_a=1.0, gamma=0.2)], ids=["linear", "drag"])
+@pytest.mark.parametrize("H", [0.01, 1.0, 5.0])
+def test_body_with_an_in_step_polynomial_matches_radau(params: BodyParams, H: float) -> None:
+    # u(s) = u + u1 s + u2 s^2 / 2 inside the step: the exact propagator (linear, Van Loan's
+    # block exponential) or DOP853 (drag) against Radau at rtol 1e-12 on the same equation;
+    # 1e-8 is the accuracy the physics promises.
+    u, u1, u2 = 0.2, -0.3, 0.15
+
+    def rhs(s: float, y: np.ndarray) -> list[float]:
+        return [y[1], float(body.acceleration(y[0], y[1], u + u1 * s + 0.5 * u2 * s * s, params))]
+
+    sol = solve_ivp(rhs, (0.0, H), (0.4, 0.1), method="Radau", rtol=1e-12, atol=1e-14)
+    q, v = BodyPropagator(params).advance(0.4, 0.1, u, H, u1, u2)
+    assert abs(q - sol.y[0, -1]) < 1e-8 and abs(v - sol.y[1, -1]) < 1e-8
+    held = BodyPropagator(params).advance(0.4, 0.1, u, H)
+    assert abs(held[0] - q) > 1e-7 * H  # the polynomial changed the answer
+
+
 def test_acceleration_formula() -> None:
     p = BodyParams(m=2.0, k=3.0, b=0.5, h=1.5, q_rest=0.1, m_a=0.5, gamma=0.2)
     q, qdot, u = 0.7, -1.2, 0.3

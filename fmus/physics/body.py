@@ -5,9 +5,11 @@
 Units: q in m, q' in m/s, m and m_a in kg, k in N/m, b in kg/s, gamma in kg/m, h in N per
 unit of u, u the field value felt at the body.
 
-Over a macro step the input u is held constant. With gamma = 0 the equation is linear and the
-step is propagated exactly with a matrix exponential; with drag it is integrated by an
-adaptive 8th-order Runge-Kutta (DOP853) at rtol 1e-12, far below the coupling errors studied.
+Over a macro step the input is the polynomial u(t_k + s) = u + u_der1 s + u_der2 s^2 / 2 (held
+constant when both derivatives are 0, as any FMI 2.0 importer leaves them). With gamma = 0 the
+equation is linear and the step is propagated exactly with a matrix exponential; with drag it
+is integrated by an adaptive 8th-order Runge-Kutta (DOP853) at rtol 1e-12, far below the
+coupling errors studied.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def acceleration(q: float | np.ndarray, qdot: float | np.ndarray, u: float | np.
 
 
 class BodyPropagator:
-    """Advances (q, q') over a step with u held constant: exact when linear, DOP853 otherwise."""
+    """Advances (q, q') over a step with a quadratic input: exact when linear, DOP853 otherwise."""
 
     RTOL = 1e-12
     ATOL = 1e-13
@@ -61,32 +63,39 @@ class BodyPropagator:
         self.params = params
         p = params
         self._A = np.array([[0.0, 1.0], [-p.k / p.inertia, -p.b / p.inertia]])
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[float, tuple[np.ndarray, ...]] = {}
 
-    def _linear_maps(self, H: float) -> tuple[np.ndarray, np.ndarray]:
-        """(Phi, Gamma) = (exp(A H), int_0^H exp(A s) ds), from one 4x4 matrix exponential."""
+    def _linear_maps(self, H: float) -> tuple[np.ndarray, ...]:
+        """(Phi, E1, E2, E3): Phi = exp(A H), E_j = int_0^H exp(A (H - s)) s^(j-1)/(j-1)! ds.
+
+        From one 8x8 matrix exponential of the block chain [[A, I, 0, 0], [0, 0, I, 0],
+        [0, 0, 0, I], [0, 0, 0, 0]] H (Van Loan), cached per H.
+        """
         maps = self._cache.get(H)
         if maps is None:
-            aug = np.zeros((4, 4))
+            aug = np.zeros((8, 8))
             aug[:2, :2] = self._A * H
-            aug[:2, 2:] = np.eye(2) * H
+            for j in range(3):
+                aug[2 * j:2 * j + 2, 2 * j + 2:2 * j + 4] = np.eye(2) * H
             E = linalg.expm(aug)
-            maps = (E[:2, :2].copy(), E[:2, 2:].copy())
+            maps = tuple(E[:2, 2 * j:2 * j + 2].copy() for j in range(4))
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[H] = maps
         return maps
 
-    def advance(self, q: float, qdot: float, u: float, H: float) -> tuple[float, float]:
-        """State (q, q') after H seconds from (q, q') with the input u held constant."""
+    def advance(self, q: float, qdot: float, u: float, H: float,
+                u_der1: float = 0.0, u_der2: float = 0.0) -> tuple[float, float]:
+        """State (q, q') after H seconds with the input u + u_der1 s + u_der2 s^2/2, s in [0, H]."""
         p = self.params
         if p.gamma == 0.0:
-            phi, gamma_map = self._linear_maps(H)
-            forcing = np.array([0.0, (p.k * p.q_rest + p.h * u) / p.inertia])
-            x = phi @ np.array([q, qdot]) + gamma_map @ forcing
+            phi, e1, e2, e3 = self._linear_maps(H)
+            x = phi @ np.array([q, qdot]) + e1[:, 1] * ((p.k * p.q_rest + p.h * u) / p.inertia)
+            if u_der1 or u_der2:
+                x += e2[:, 1] * (p.h * u_der1 / p.inertia) + e3[:, 1] * (p.h * u_der2 / p.inertia)
             return float(x[0]), float(x[1])
         sol = integrate.solve_ivp(
-            lambda _t, y: (y[1], acceleration(y[0], y[1], u, p)),
+            lambda s, y: (y[1], acceleration(y[0], y[1], u + u_der1 * s + 0.5 * u_der2 * s * s, p)),
             (0.0, H), (q, qdot), method="DOP853", rtol=self.RTOL, atol=self.ATOL,
         )
         if not sol.success:

@@ -346,8 +346,9 @@ def test_validate_finds_an_unconnected_input_without_start(members, tmp_path, fm
     with zipfile.ZipFile(fmu_dir / "MassSpringDamper.fmu") as zf:
         fmu = {n: zf.read(n) for n in zf.namelist()}
     md = fmu["modelDescription.xml"].decode()
+    # only the first input, u (u_der1 and u_der2 keep their start values)
     fmu["modelDescription.xml"] = md.replace('causality="input" variability="continuous">\n\t\t\t<Real start="0"/>',
-                                             'causality="input" variability="continuous">\n\t\t\t<Real/>').encode()
+                                             'causality="input" variability="continuous">\n\t\t\t<Real/>', 1).encode()
     assert fmu["modelDescription.xml"].decode() != md
     no_start = write_ssp(tmp_path / "MassSpringDamper.fmu", fmu).read_bytes()
     connected = variant(members, tmp_path / "c.ssp", extra={"resources/MassSpringDamper.fmu": no_start})

@@ -7,7 +7,7 @@ SOURCES := $(wildcard fmus/*.py fmus/physics/*.py)
 FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu
 SSPS := build/ssp/advection-msd.ssp build/ssp/wave-msd.ssp build/ssp/wave-underwater-msd.ssp
 
-.PHONY: setup build demo test test-fast clean
+.PHONY: setup build demo test test-fast bench clean
 
 setup: $(STAMP)
 
@@ -35,6 +35,10 @@ test: build
 
 test-fast: build
 	$(PY) -m pytest -q -m "not slow"
+
+# About 3 minutes on 2 cores; writes benchmarks/results/<date>.md (see README, "Benchmarks").
+bench: build
+	$(PY) benchmarks/run.py
 
 clean:
 	rm -rf build

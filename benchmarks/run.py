@@ -352,8 +352,8 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add(f"Per step (median): master {us(a['master_step_us'])} us, minimal loop {us(a['minimal_step_us'])} us; "
         f"ratio of whole runs {a['overhead_total_ratio']:.3f}. Set-up (instantiate + initialise, median): master "
         f"{a['master_setup_s'] * 1e3:.0f} ms, minimal loop {a['minimal_setup_s'] * 1e3:.0f} ms. body.q(200 s): "
-        f"{a['q_master']!r}; largest |master - minimal| over the repeats: {a['q_difference']:.3g} (the same "
-        "FMI calls with the same values).")
+        f"{a['q_master']!r}; largest |master - minimal| over the repeats: {a['q_difference']:.3g}"
+        + (" (bit for bit the same trajectory)." if a["q_difference"] == 0 else "."))
     add("")
     add("## 2. libcosim on the same .ssp")
     add("")

@@ -402,7 +402,7 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add(f"Exponent of the master's loop time in the number of steps (least squares on logs): "
         f"{a['steps_exponent_master']:.3f}. Straight-line fit of loop time against steps: master {ma * 1e3:.0f} ms "
         f"+ {mb * 1e6:.3g} us per step, minimal loop {fa * 1e3:.0f} ms + {fb * 1e6:.3g} us per step (the fixed part: "
-        "work done a bounded number of times per run inside the loop, in both contenders alike).")
+        "work done a bounded number of times per run inside the loop).")
     add("")
     add(f"### With the fluid's n (H = {H_MAIN}, 0 to {SWEEP_STOP:g} s, `fluid.n` set with `system.with_parameters`)")
     add("")

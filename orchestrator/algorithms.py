@@ -80,6 +80,8 @@ class Coupling:
         self.history = History(len(interface.signals))
         self.all_links = interface.link_groups()
         self.stats = StepStats()
+        #: the fixed macro step, if there is one (set by the execution)
+        self.nominal_step: float | None = None
 
     def set_step_inputs(self, polynomial: StepPolynomial, groups: Sequence[LinkGroup],
                         replace: tuple[np.ndarray, StepPolynomial] | None = None) -> None:
@@ -100,7 +102,14 @@ class Coupling:
         self.history.push(t, outputs[self.interface.signal_columns])
 
     def step_slave(self, i: int, t0: float, H: float) -> None:
-        """doStep one slave, counting it."""
+        """doStep one slave, counting it.
+
+        With a fixed step the FMUs get the nominal H, not t1 - t0 (which differs from it in
+        the last bits from step to step): FMUs that cache per step size (ours) then build
+        their propagators once.
+        """
+        if self.nominal_step is not None and abs(H - self.nominal_step) <= 1e-9 * self.nominal_step:
+            H = self.nominal_step
         self.interface.slaves[i].do_step(t0, H)
         self.stats.do_steps += 1
 
@@ -126,7 +135,7 @@ class Jacobi(MacroStep):
 
     def advance(self, t0: float, t1: float) -> None:
         c = self.c
-        if c.order == 0 and not c.polynomial:  # the hold: the newest values themselves
+        if c.order == 0:  # the hold: the newest values themselves (derivative inputs stay 0)
             c.interface.set_inputs(c.history.step_average(0, t0, t1), c.all_links)
         else:
             c.set_step_inputs(c.history.extrapolation(c.order, t0, t1), c.all_links)

@@ -19,6 +19,7 @@ import numpy as np
 from fmus.physics.errors import ModelError
 
 from . import references
+from .adaptive import StepControl
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode, InputPolynomial
@@ -70,17 +71,34 @@ def resolve_system(name: str, build_dir: Path) -> System:
     return read_ssp(builtin_ssp(builtin.value, build_dir))
 
 
-def master_options(args: argparse.Namespace) -> MasterOptions:
-    """MasterOptions from the ``run`` options."""
+def step_control(args: argparse.Namespace) -> StepControl | None:
+    """The adaptive step's control from the ``run`` options (None without --adaptive)."""
+    step_options = ("initial_step", "min_step", "max_step")
+    if not args.adaptive:
+        given = [f"--{name.replace('_', '-')}" for name in step_options if getattr(args, name) is not None]
+        if given:
+            raise ConfigurationError(f"{', '.join(given)} need --adaptive")
+        return None
+    if args.iterate:
+        raise ConfigurationError("--adaptive and --iterate cannot be combined (both use --tolerance)")
+    if args.step is not None:
+        raise ConfigurationError("--adaptive sets the step itself: give --initial-step instead of --step")
+    if args.tolerance is None:
+        raise ConfigurationError("--adaptive needs --tolerance")
+    return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step)
+
+
+def master_options(args: argparse.Namespace, control: StepControl | None = None) -> MasterOptions:
+    """MasterOptions from the ``run`` options (with --adaptive, the step is a placeholder)."""
     iteration = None
     if args.iterate:
         iteration = Iteration(tolerance=args.tolerance, max_iterations=args.max_iterations)
-    elif args.tolerance is not None or args.max_iterations is not None:
-        raise ConfigurationError("--tolerance and --max-iterations need --iterate")
+    elif (args.tolerance is not None and control is None) or args.max_iterations is not None:
+        raise ConfigurationError("--tolerance and --max-iterations need --iterate (or --adaptive for --tolerance)")
     order = tuple(n.strip() for n in args.order.split(",")) if args.order else None
     if order and Algorithm(args.algorithm) is not Algorithm.GAUSS_SEIDEL:
         raise ConfigurationError("--order applies to --algorithm gauss-seidel only")
-    return MasterOptions(step=args.step, algorithm=Algorithm(args.algorithm), order=order,
+    return MasterOptions(step=args.step if control is None else 1.0, algorithm=Algorithm(args.algorithm), order=order,
                          extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
                          iteration=iteration, input_polynomial=InputPolynomial(args.input_polynomial))
 
@@ -113,20 +131,28 @@ def command_validate(args: argparse.Namespace) -> int:
 
 
 def command_run(args: argparse.Namespace) -> int:
-    options = master_options(args)
+    control = step_control(args)
+    options = master_options(args, control)
     system = resolve_system(args.system, Path(args.build_dir))
     overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
     system = system.with_parameters(overrides)
     start = args.start if args.start is not None else system.start
     stop = args.stop
-    step_count(start, stop, options.step)
-    result = simulate(system, options, start=start, stop=stop)
+    if control is None:
+        step_count(start, stop, options.step)
+    result = simulate(system, options, start=start, stop=stop, control=control)
     rec = result.recorder
+    header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
+    step_text = f"H = {options.step:g}"
+    if result.adaptive is not None:  # variable spacing: the step that ended at each point
+        header.append("step")
+        columns.append(np.concatenate([[0.0], result.adaptive.steps]))
+        step_text = f"adaptive, TOL = {control.tolerance:g}"  # type: ignore[union-attr]
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
-        write_csv(csv_tmp, ["time", *rec.columns], [rec.times, *rec.values.T])
+        write_csv(csv_tmp, header, columns)
         if png_tmp:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
-                        f"{system.name}: {options.algorithm.value}, H = {options.step:g}, "
+                        f"{system.name}: {options.algorithm.value}, {step_text}, "
                         f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
     print(summary(result, Path(args.output)))
     return 0
@@ -135,6 +161,11 @@ def command_run(args: argparse.Namespace) -> int:
 def summary(result: RunResult, output: Path) -> str:
     """One line about a finished run."""
     text = f"{result.steps} steps, {result.stats.do_steps} doSteps, {result.wall_s:.2f} s wall"
+    if result.adaptive is not None:
+        steps = result.adaptive.steps
+        text = (f"{result.adaptive.accepted} accepted and {result.adaptive.rejected} rejected steps "
+                f"(H from {min(steps):.3g} to {max(steps):.3g} s), {result.stats.do_steps} doSteps, "
+                f"{result.wall_s:.2f} s wall")
     its = result.stats.iterations
     if its:
         text += (f", iterations per step: mean {np.mean(its):.2f}, max {max(its)}, "
@@ -228,8 +259,9 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="co-simulate a system")
     r.add_argument("system", help="built-in system (" + ", ".join(s.value for s in BuiltinSystem)
                    + ") or the path of an .ssp file")
-    r.add_argument("--step", type=float, required=True, help="macro step H in s")
-    r.add_argument("--stop", type=float, required=True, help="stop time in s (start + a whole number of steps)")
+    r.add_argument("--step", type=float, default=None, help="macro step H in s (required unless --adaptive)")
+    r.add_argument("--stop", type=float, required=True,
+                   help="stop time in s (start + a whole number of steps, unless --adaptive)")
     r.add_argument("--start", type=float, default=None, help="start time in s (default 0)")
     r.add_argument("--algorithm", choices=[a.value for a in Algorithm], default=Algorithm.JACOBI.value)
     r.add_argument("--order", help="Gauss-Seidel component order, e.g. body,fluid (default: system order)")
@@ -240,7 +272,13 @@ def parser() -> argparse.ArgumentParser:
                    help="set the extrapolation polynomial itself on inputs with _der1/_der2 inputs (auto: "
                         "where available; on: require them everywhere; off: step averages only)")
     r.add_argument("--iterate", action="store_true", help="iterate each step to a fixed point with rollback")
-    r.add_argument("--tolerance", type=float, default=None, help="iteration tolerance on the interface values")
+    r.add_argument("--adaptive", action="store_true",
+                   help="adaptive macro step: each step's coupling-error estimate must stay within --tolerance")
+    r.add_argument("--initial-step", type=float, default=None, help="adaptive: first step in s (default T/1000)")
+    r.add_argument("--min-step", type=float, default=None, help="adaptive: smallest step in s (default T*1e-9)")
+    r.add_argument("--max-step", type=float, default=None, help="adaptive: largest step in s (default T/10)")
+    r.add_argument("--tolerance", type=float, default=None,
+                   help="iteration tolerance, or the adaptive step's error tolerance, on the interface values")
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
     r.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
                    help="set a parameter (repeatable)")
@@ -292,7 +330,10 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
-    args = parser().parse_args(argv)
+    cli_parser = parser()
+    args = cli_parser.parse_args(argv)
+    if args.command == "run" and args.step is None and not args.adaptive:
+        cli_parser.error("the following arguments are required: --step (unless --adaptive)")
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="orchestrator: %(message)s", stream=sys.stderr)
     if args.command == "run":

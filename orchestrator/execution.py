@@ -15,6 +15,7 @@ from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
+from .adaptive import AdaptiveStats, PIController, StepControl, StepSizeError, step_error
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
 from .components import FmuSlave, Slave
 from .errors import ConfigurationError
@@ -65,29 +66,46 @@ def step_count(start: float, stop: float, step: float, step_option: str = "--ste
 class Observer(Protocol):
     """Receives the outputs at every communication point."""
 
-    def start(self, columns: Sequence[str], n_points: int) -> None:
-        """Called once before the first point."""
+    def start(self, columns: Sequence[str], n_points: int | None) -> None:
+        """Called once before the first point (``n_points`` None: not known, adaptive step)."""
 
     def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
         """Outputs (in ``columns`` order) at communication point ``index``, time t."""
 
 
 class Recorder:
-    """Keeps every communication point in memory (preallocated)."""
+    """Keeps every communication point in memory (fixed or variable spacing)."""
 
     def __init__(self) -> None:
         self.columns: list[str] = []
-        self.times = np.zeros(0)
-        self.values = np.zeros((0, 0))
+        self._times: list[float] = []
+        self._rows: list[np.ndarray] = []
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
 
-    def start(self, columns: Sequence[str], n_points: int) -> None:
+    def start(self, columns: Sequence[str], n_points: int | None) -> None:
         self.columns = list(columns)
-        self.times = np.full(n_points, np.nan)
-        self.values = np.full((n_points, len(columns)), np.nan)
+        self._times, self._rows, self._arrays = [], [], None
 
     def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
-        self.times[index] = t
-        self.values[index] = outputs
+        self._times.append(t)
+        self._rows.append(np.asarray(outputs, dtype=float))
+        self._arrays = None
+
+    def _as_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._arrays is None:
+            values = np.vstack(self._rows) if self._rows else np.zeros((0, len(self.columns)))
+            self._arrays = (np.array(self._times), values)
+        return self._arrays
+
+    @property
+    def times(self) -> np.ndarray:
+        """Time of each communication point, s."""
+        return self._as_arrays()[0]
+
+    @property
+    def values(self) -> np.ndarray:
+        """One row per communication point, one column per output."""
+        return self._as_arrays()[1]
 
     def column(self, name: str) -> np.ndarray:
         """The recorded values of one output ``component.variable``."""
@@ -106,6 +124,7 @@ class RunResult:
     wall_s: float
     steps: int
     polynomial: bool = False  #: inputs were set as in-step polynomials where an FMU accepts them
+    adaptive: AdaptiveStats | None = None  #: accepted steps and rejections of an adaptive run
 
 
 class Execution:
@@ -128,6 +147,7 @@ class Execution:
         """Exchange at start, then N macro steps; every point goes to every observer."""
         n = step_count(start, stop, self.options.step)
         H = self.options.step
+        self.coupling.nominal_step = H
         for o in observers:
             o.start(self.interface.columns, n + 1)
         outputs = self._initial_exchange()
@@ -140,6 +160,59 @@ class Execution:
                 outputs = iterate_step(self.macro_step, self.options.iteration, t0, t1)
             self._observe(observers, i + 1, t1, outputs)
         return self.coupling.stats
+
+    def run_adaptive(self, start: float, stop: float, control: StepControl,
+                     observers: Sequence[Observer]) -> AdaptiveStats:
+        """Exchange at start, then accepted macro steps of controlled size up to stop.
+
+        Each step is checked by ``adaptive.step_error``; a rejected step restores every
+        slave's state (get/setFMUstate) and is retried smaller; the PI controller sets the
+        next step. The clock is t_{i+1} = t_i + H_i, the last step cut to land on stop.
+        """
+        if self.options.iteration is not None:
+            raise ConfigurationError("--adaptive and --iterate cannot be combined (both use --tolerance)")
+        missing = [s.name for s in self.interface.slaves if not getattr(s, "can_rollback", True)]
+        if missing:
+            raise ConfigurationError(f"--adaptive needs get/setFMUstate, which {', '.join(missing)} lacks")
+        for s in self.interface.slaves:
+            s.may_roll_back = True
+        H, h_min, h_max = control.steps_for(start, stop)
+        self.coupling.nominal_step = None
+        controller = PIController(self.options.extrapolation + 1, control.safety)
+        stats = AdaptiveStats()
+        for o in observers:
+            o.start(self.interface.columns, None)
+        self._observe(observers, 0, start, self._initial_exchange())
+        t, slaves, c = start, self.interface.slaves, self.coupling
+        while stop - t > WHOLE_STEPS_TOLERANCE * (stop - start):
+            H = min(H, h_max, stop - t)
+            if stop - (t + H) < h_min:  # no sliver of a last step
+                H = stop - t
+            t1 = stop if H == stop - t else t + H
+            states = [s.get_state() for s in slaves]
+            try:
+                outputs, error = step_error(self.macro_step, control.tolerance, t, t1)
+                if error <= 1.0:
+                    t = t1
+                    stats.steps.append(H)
+                    self._observe(observers, len(stats.steps), t, outputs)
+                    H *= controller.after_accept(error)
+                    continue
+                stats.rejected += 1
+                if H <= h_min * (1 + 1e-12):
+                    raise StepSizeError(
+                        f"step rejected at the minimum step {h_min:g} s at t = {t:.9g} s: estimated "
+                        f"coupling error {error * control.tolerance:.3g} > --tolerance {control.tolerance:g} "
+                        "(raise --tolerance or lower --min-step)")
+                for s, state in zip(slaves, states):
+                    s.set_state(state)
+                c.interface.forget_inputs()  # the restored states hold their own input values
+                H = max(h_min, H * controller.after_reject(error))
+            finally:
+                for s, state in zip(slaves, states):
+                    s.free_state(state)
+        stats.do_steps = c.stats.do_steps
+        return stats
 
     def _initial_exchange(self) -> np.ndarray:
         """The exchange at the start; with iteration on, repeated until an algebraic loop settles."""
@@ -172,19 +245,30 @@ def opened(system: System) -> Iterator[list[Slave]]:
 
 
 def simulate(system: System, options: MasterOptions, start: float | None = None, stop: float | None = None,
-             observers: Sequence[Observer] = ()) -> RunResult:
-    """Co-simulate ``system`` with ``options`` from start to stop (defaults: its experiment)."""
+             observers: Sequence[Observer] = (), control: StepControl | None = None) -> RunResult:
+    """Co-simulate ``system`` with ``options`` from start to stop (defaults: its experiment).
+
+    With ``control`` the macro step is adaptive (``options.step`` is then not used).
+    """
     start = system.start if start is None else start
     stop = system.stop if stop is None else stop
     if stop is None:
         raise ConfigurationError(f"system {system.name!r} has no stop time: give --stop")
-    step_count(start, stop, options.step)
+    if control is None:
+        step_count(start, stop, options.step)
+    else:
+        control.steps_for(start, stop)
     recorder = Recorder()
     began = time.perf_counter()
     with opened(system) as slaves:
         execution = Execution(slaves, system.connections, options)
         for slave, component in zip(slaves, system.components):
             slave.initialize(start, stop, component.parameters)
-        stats = execution.run(start, stop, [recorder, *observers])
-    return RunResult(recorder, stats, time.perf_counter() - began, step_count(start, stop, options.step),
-                     execution.coupling.polynomial)
+        adaptive = None
+        if control is None:
+            stats = execution.run(start, stop, [recorder, *observers])
+        else:
+            adaptive = execution.run_adaptive(start, stop, control, [recorder, *observers])
+            stats = execution.coupling.stats
+    steps = step_count(start, stop, options.step) if adaptive is None else adaptive.accepted
+    return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive)

@@ -1,0 +1,116 @@
+"""Adaptive macro step: the coupling-error estimate of a step and the PI step-size controller.
+
+The estimator compares, at the end t1 of a step, the interface values the exchange reads
+there with the values the master's order-k extrapolation predicted for t1 from the past:
+
+    err = max_i |y_i(t1) - p_i(t1)| / TOL
+
+p is the polynomial the inputs of the step were made from, so err measures how far the
+trajectory the FMUs were fed strays from the one they produced: the local coupling error,
+O(H^(k+1)). It is sound with direct feedthrough because y(t1) comes from the exchange at t1
+(with the ordered exchange, the fluid's u_q is read at the body's new q), and it costs no
+extra doStep. Plain Richardson extrapolation (step doubling) is not: with feedthrough the
+coupling error of a step is not a smooth function of H of the assumed order (the exchange
+order and the held inputs add terms of lower order; design.md section 2), and it doubles
+the cost.
+
+Controller (Gustafsson's PI, exponents for the order p = k + 1 of the local estimate):
+
+    H_next = H * safety * err^(-0.7/p) * err_prev^(0.4/p),   limited to [0.2, 5] x H
+
+and after a rejection H * max(0.1, safety * err^(-1/p)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .algorithms import MacroStep
+from .errors import ConfigurationError, OrchestratorError
+
+
+class StepSizeError(OrchestratorError):
+    """A step was rejected at the minimum step size."""
+
+
+@dataclass(frozen=True)
+class StepControl:
+    """Tolerance and step limits of an adaptive run (steps in s; None: a default)."""
+
+    tolerance: float
+    initial_step: float | None = None
+    min_step: float | None = None
+    max_step: float | None = None
+    safety: float = 0.9
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.tolerance, (int, float)) and math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ConfigurationError(f"--tolerance = {self.tolerance!r} must be a finite number > 0")
+        for name, value in (("--initial-step", self.initial_step), ("--min-step", self.min_step),
+                            ("--max-step", self.max_step)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigurationError(f"{name} = {value!r} must be a finite number > 0")
+        if self.min_step is not None and self.max_step is not None and self.min_step > self.max_step:
+            raise ConfigurationError(f"--min-step = {self.min_step!r} is larger than --max-step = {self.max_step!r}")
+
+    def steps_for(self, start: float, stop: float) -> tuple[float, float, float]:
+        """(initial, minimum, maximum) step for the interval; defaults T/1000, T*1e-9, T/10."""
+        T = stop - start
+        h_max = self.max_step if self.max_step is not None else T / 10
+        h_min = self.min_step if self.min_step is not None else min(T * 1e-9, h_max)
+        h0 = self.initial_step if self.initial_step is not None else min(max(T / 1000, h_min), h_max)
+        if not h_min <= h0 <= h_max:
+            raise ConfigurationError(f"--initial-step = {h0!r} must lie between --min-step = {h_min!r} "
+                                     f"and --max-step = {h_max!r}")
+        return h0, h_min, h_max
+
+
+@dataclass
+class AdaptiveStats:
+    """What an adaptive run did: the accepted steps (in order), rejections and doSteps."""
+
+    steps: list[float] = field(default_factory=list)
+    rejected: int = 0
+    do_steps: int = 0
+
+    @property
+    def accepted(self) -> int:
+        """Number of accepted steps."""
+        return len(self.steps)
+
+
+class PIController:
+    """Step-size factors from the error estimates (err <= 1 accepts)."""
+
+    GROW_MAX, SHRINK_MAX, REJECT_MIN = 5.0, 0.2, 0.1
+
+    def __init__(self, order: int, safety: float = 0.9) -> None:
+        self.p = order
+        self.safety = safety
+        self.previous: float | None = None
+
+    def after_accept(self, error: float) -> float:
+        """Factor for the next step after an accepted one with estimate ``error``."""
+        error = max(error, 1e-10)
+        factor = self.safety * error ** (-0.7 / self.p)
+        if self.previous is not None:
+            factor *= self.previous ** (0.4 / self.p)
+        self.previous = error
+        return min(self.GROW_MAX, max(self.SHRINK_MAX, factor))
+
+    def after_reject(self, error: float) -> float:
+        """Factor for the retry after a rejected step."""
+        return max(self.REJECT_MIN, min(0.9, self.safety * error ** (-1.0 / self.p)))
+
+
+def step_error(macro_step: MacroStep, tolerance: float, t0: float, t1: float) -> tuple[np.ndarray, float]:
+    """Take one macro step; return the outputs at t1 and the scaled error estimate (see above)."""
+    c = macro_step.c
+    predicted = c.history.point(c.order, t1, t0, t1)
+    outputs = macro_step.step(t0, t1)
+    end = outputs[c.interface.signal_columns]
+    error = float(np.max(np.abs(end - predicted))) / tolerance if end.size else 0.0
+    return outputs, error

@@ -34,10 +34,11 @@ import shlex
 import statistics
 import subprocess
 import sys
-import sysconfig
 import time
 from pathlib import Path
 from typing import Any, Sequence
+
+from orchestrator.native_host import native_host_environment
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = REPO / "benchmarks" / "worker.py"
@@ -61,16 +62,8 @@ TARGET_EXPONENT = 1.0  #: exponent of the fluid's doStep cost in n, at most
 # --- running workers -----------------------------------------------------------------------------
 
 def host_environment() -> dict[str, str]:
-    """What a C/C++ host needs to load pythonfmu FMUs, as tests/test_ssp.py sets it up for
-    libcosim: libpython preloaded and a PYTHONPATH with numpy and scipy."""
-    import numpy
-
-    env = dict(os.environ)
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    if sysconfig.get_config_var("Py_ENABLE_SHARED") and libdir and soname and (Path(libdir) / soname).exists():
-        env["LD_PRELOAD"] = str(Path(libdir) / soname)
-    env["PYTHONPATH"] = str(Path(numpy.__file__).resolve().parents[1])
-    return env
+    """What a C/C++ host such as libcosim needs to load our pythonfmu FMUs."""
+    return native_host_environment()
 
 
 def worker(spec: dict[str, Any], env: dict[str, str] | None = None, timeout: float = 900) -> dict[str, Any]:

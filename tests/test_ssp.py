@@ -18,7 +18,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 import textwrap
 import zipfile
 from pathlib import Path
@@ -37,6 +36,7 @@ from orchestrator.ssp import (SOURCE_DIR, SSC_NS, SSD_FILE, SSD_NS, SSV_NS, ZIP_
                               pack_all, pack_ssp, read_ssp)
 from orchestrator.system import BuiltinSystem, Component, Connection, Endpoint, System
 from orchestrator.validate import validate_ssp
+from orchestrator.native_host import native_host_environment
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -528,16 +528,8 @@ def test_mutated_files_never_crash(members, fuzz_dir, build_dir, data):
 # --- other tools run our .ssp --------------------------------------------------------------------
 
 def host_environment() -> dict[str, str]:
-    """What a non-Python host needs to load pythonfmu FMUs (design.md section 3): libpython
-    preloaded, and a PYTHONPATH with numpy and scipy (not the project: the FMUs carry their code)."""
-    import numpy
-
-    env = dict(os.environ)
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    if sysconfig.get_config_var("Py_ENABLE_SHARED") and libdir and soname and (Path(libdir) / soname).exists():
-        env["LD_PRELOAD"] = str(Path(libdir) / soname)
-    env["PYTHONPATH"] = str(Path(numpy.__file__).resolve().parents[1])
-    return env
+    """What a C/C++ host such as libcosim needs to load our pythonfmu FMUs."""
+    return native_host_environment()
 
 
 #: Run in its own process: libcosim unloads the FMUs' binaries when it is done (design.md: not

@@ -223,6 +223,9 @@ def command_study(args: argparse.Namespace) -> int:
         order=tuple(n.strip() for n in args.order.split(",")) if args.order else None,
         budget_ns=tuple(parse_list(args.budget_n, "--budget-n", int))
         if args.budget_n and reference is references.ReferenceModel.PDE_ODE else (),
+        adaptive_tolerances=tuple(parse_list(args.adaptive_tolerances, "--adaptive-tolerances",
+                                             lambda x: float(parse_number(x, "--adaptive-tolerances"))))
+        if args.adaptive_tolerances else (),
     )
     runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.jobs)
     result = run_study(config, runner)
@@ -312,6 +315,9 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--stop", type=float, default=50.0, help="stop time in s (default 50)")
     st.add_argument("--budget-n", default="20,40,80,160",
                     help="grid sizes of the error budget (pde-ode reference only; '' for none)")
+    st.add_argument("--adaptive-tolerances", default="",
+                    help="add adaptive-step runs at these tolerances, e.g. 1e-2,1e-3,1e-4 (first algorithm, "
+                         "ordered exchange, each extrapolation order; default none)")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on instead")
     st.add_argument("--output-dir", required=True, help="folder for errors.csv, orders.csv, plots, report.md")

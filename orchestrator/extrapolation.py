@@ -131,8 +131,3 @@ def through_end(history: History, order: int, t0: float, t1: float, end: np.ndar
     """
     times, values = history.with_end(order, t1, end)
     return StepPolynomial(times, values, t0, t1)
-
-
-def interpolated_average(history: History, order: int, t0: float, t1: float, end: np.ndarray) -> np.ndarray:
-    """Step average over [t0, t1] of ``through_end(history, order, t0, t1, end)``."""
-    return through_end(history, order, t0, t1, end).average()

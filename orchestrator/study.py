@@ -24,6 +24,7 @@ from . import references
 from .algorithms import Algorithm
 from .errors import ConfigurationError
 from .exchange import ExchangeMode, InputPolynomial
+from .adaptive import StepControl
 from .execution import MasterOptions, simulate, step_count
 from .references import ReferenceModel
 from .runners import Runner, TaskFailure
@@ -157,6 +158,59 @@ def captured_warnings() -> Iterator[list[str]]:
         fmu_log.propagate = propagate
 
 
+@dataclass(frozen=True)
+class AdaptiveOutcome:
+    """What an adaptive co-simulation task returns."""
+
+    times: np.ndarray
+    q: np.ndarray
+    wall_s: float
+    do_steps: int
+    accepted: int
+    rejected: int
+
+
+@dataclass(frozen=True)
+class AdaptiveTask:
+    """Co-simulate ``system`` with ``scheme`` and an adaptive step at ``tolerance``."""
+
+    system: System
+    scheme: Scheme
+    tolerance: float
+    start: float
+    stop: float
+    order: tuple[str, ...] | None = None
+
+    def run(self) -> AdaptiveOutcome:
+        with captured_warnings():
+            result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
+                              control=StepControl(self.tolerance))
+        assert result.adaptive is not None
+        return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column("body.q").copy(), result.wall_s,
+                               result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected)
+
+    fmu_paths = CosimTask.fmu_paths
+
+    def with_fmus(self, local: Mapping[str, Path]) -> AdaptiveTask:
+        components = tuple(Component(c.name, local[str(c.fmu)], c.parameters) for c in self.system.components)
+        return replace(self, system=replace(self.system, components=components))
+
+
+@dataclass(frozen=True)
+class AdaptiveRow:
+    """One adaptive run of the study."""
+
+    scheme: Scheme
+    tolerance: float
+    error_max: float = math.nan
+    error_rms: float = math.nan
+    wall_s: float = math.nan
+    do_steps: int = 0
+    accepted: int = 0
+    rejected: int = 0
+    failure: str | None = None
+
+
 def grid(start: float, stop: float, h: float) -> np.ndarray:
     """Communication points start + i h, i = 0..N (the master's own time rule)."""
     return start + np.arange(step_count(start, stop, h) + 1) * h
@@ -175,10 +229,13 @@ class StudyConfig:
     stop: float = 50.0
     order: tuple[str, ...] | None = None
     budget_ns: tuple[int, ...] = ()
+    adaptive_tolerances: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.steps or not self.schemes:
             raise ConfigurationError("a study needs at least one step and one scheme")
+        for tol in self.adaptive_tolerances:
+            StepControl(tol)  # validates
         for h in self.steps:
             step_count(self.start, self.stop, h)
         for n in self.budget_ns:
@@ -244,6 +301,7 @@ class StudyResult:
     discretisation: dict[int, float] = field(default_factory=dict)
     wall_s: float = 0.0
     reference_failure: str | None = None
+    adaptive: list[AdaptiveRow] = field(default_factory=list)
 
 
 def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[float | None, tuple[float, ...], tuple[float, ...]]:
@@ -289,6 +347,9 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                    for n in c.budget_ns for s in budget_schemes for h in c.steps]
     if c.budget_ns:
         tasks += [exact_field, *budget_refs.values(), *budget_runs]
+    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order)
+                     for s in budget_schemes for tol in c.adaptive_tolerances]
+    tasks += adaptive_runs
     results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
 
     reference = results[id(tasks[0])]
@@ -321,10 +382,30 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                 else:
                     budget.append(BudgetRow(n, task.scheme, task.step, _error(out.q, ref.q[task.step])[0],
                                             discretisation[n], _error(out.q, exact.q[task.step])[0]))
+    adaptive = _adaptive_rows(c, adaptive_runs, results) if adaptive_runs else []
     ok = not isinstance(reference, TaskFailure)
     return StudyResult(c, rows, orders, budget, reference.wall_s if ok else math.nan,
                        reference.q_max if ok else math.nan, discretisation, time.perf_counter() - began,
-                       reference_failure)
+                       reference_failure, adaptive)
+
+
+def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:
+    """Errors of the adaptive runs at their own (variable) communication points."""
+    try:
+        reference = references.solve(c.reference, stop=c.stop, start=c.start)
+    except Exception as error:  # reported per row like any failed run
+        return [AdaptiveRow(t.scheme, t.tolerance, failure=f"reference failed: {error}") for t in tasks]
+    rows = []
+    for task in tasks:
+        out = results[id(task)]
+        if isinstance(out, TaskFailure):
+            rows.append(AdaptiveRow(task.scheme, task.tolerance, failure=f"{out.kind}: {out.message}"))
+            continue
+        assert isinstance(out, AdaptiveOutcome)
+        e_max, e_rms = _error(out.q, reference.sample(out.times)["q"])
+        rows.append(AdaptiveRow(task.scheme, task.tolerance, e_max, e_rms, out.wall_s, out.do_steps,
+                                out.accepted, out.rejected))
+    return rows
 
 
 def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:

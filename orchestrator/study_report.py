@@ -24,6 +24,8 @@ ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", 
                  "do_steps", "status", "message", "input_polynomial"]
 ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
                  "input_polynomial"]
+ADAPTIVE_HEADER = ["algorithm", "extrapolation", "exchange", "tolerance", "error_max", "error_rms", "wall_s",
+                   "do_steps", "accepted", "rejected", "status", "message"]
 BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
                  "discretisation_error", "total_error", "dominant"]
 #: A measured order this close to the theory's counts as agreeing.
@@ -77,6 +79,8 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
     names = ["errors.csv", "orders.csv", "error_vs_step.png", "error_vs_cost.png", "report.md"]
     if result.budget:
         names[2:2] = ["budget.csv", "error_budget.png"]
+    if result.adaptive:
+        names[2:2] = ["adaptive.csv"]
     paths = [out_dir / n for n in names]
     with atomic_paths(*paths) as temps:
         tmp = dict(zip(names, temps))
@@ -91,6 +95,11 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
                 [b.n, b.scheme.algorithm.value, b.scheme.extrapolation, b.scheme.exchange.value, repr(b.step),
                  repr(b.coupling), repr(b.discretisation), repr(b.total), b.dominant] for b in result.budget]))
             plot_budget(result.budget, tmp["error_budget.png"])
+        if result.adaptive:
+            tmp["adaptive.csv"].write_text(_csv_text(ADAPTIVE_HEADER, [
+                [a.scheme.algorithm.value, a.scheme.extrapolation, a.scheme.exchange.value, repr(a.tolerance),
+                 repr(a.error_max), repr(a.error_rms), f"{a.wall_s:.4f}", a.do_steps, a.accepted, a.rejected,
+                 "failed" if a.failure else "ok", a.failure or ""] for a in result.adaptive]))
         plot_error_vs_step(result, tmp["error_vs_step.png"])
         plot_error_vs_cost(result, tmp["error_vs_cost.png"])
         tmp["report.md"].write_text(report_markdown(result))
@@ -129,15 +138,23 @@ def plot_error_vs_step(result: StudyResult, path: Path) -> None:
 
 
 def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
-    """Max error against wall time per run: accuracy per cost."""
+    """Max error against cost per run, in doSteps and in wall time; adaptive runs beside fixed."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8.5, 6))
-    for scheme, rows in _series(result).items():
-        style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
-        ax.loglog([r.wall_s for r in rows], [r.error_max for r in rows], style, marker="o", ms=4, label=scheme.label)
-    ax.set_xlabel("wall time of the run (s)")
-    ax.set_ylabel("max |q - q_ref| (m)")
-    ax.set_title(f"{result.config.system.name}: error against cost")
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), sharey=True)
+    adaptive = [a for a in result.adaptive if not a.failure and a.error_max > 0]
+    for ax, cost in zip(axes, ("do_steps", "wall_s")):
+        for scheme, rows in _series(result).items():
+            style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
+            rows = sorted(rows, key=lambda r: getattr(r, cost))
+            ax.loglog([getattr(r, cost) for r in rows], [r.error_max for r in rows], style, marker="o", ms=4,
+                      label=scheme.label)
+        for scheme in dict.fromkeys(a.scheme for a in adaptive):
+            mine = sorted((a for a in adaptive if a.scheme == scheme), key=lambda a: a.do_steps)
+            ax.loglog([getattr(a, cost) for a in mine], [a.error_max for a in mine], "-.", marker="s", ms=5,
+                      label=f"{scheme.label}, adaptive")
+        ax.set_xlabel("FMU doSteps of the run" if cost == "do_steps" else "wall time of the run (s)")
+    axes[0].set_ylabel("max |q - q_ref| (m)")
+    fig.suptitle(f"{result.config.system.name}: error against cost (fixed steps: o, adaptive: squares)")
     save_figure(fig, path)
 
 
@@ -259,6 +276,8 @@ def report_markdown(result: StudyResult) -> str:
                 "Jacobi's.", "", *ordering_lines, ""]
     if result.budget:
         out += budget_section(result)
+    if result.adaptive:
+        out += adaptive_section(result)
     if failed:
         out += ["## Failed runs", "", _table(["scheme", "H", "why"],
                                              [[r.scheme.label, f"{r.step:g}", r.failure or ""] for r in failed]), ""]
@@ -266,6 +285,8 @@ def report_markdown(result: StudyResult) -> str:
             "- `orders.csv`: fitted order per scheme, with the theory, the steps used and the local orders."]
     if result.budget:
         out += ["- `budget.csv`: coupling and discretisation error per n, scheme and step."]
+    if result.adaptive:
+        out += ["- `adaptive.csv`: one row per adaptive run (tolerance, errors, cost, accepted and rejected steps)."]
     return "\n".join(out) + "\n"
 
 
@@ -275,6 +296,41 @@ def _warnings_lines(rows: Sequence[RunRow]) -> list[str]:
     if not warned:
         return []
     return [f"- {len(warned)} runs logged FMU warnings, e.g. `{warned[0].warnings[0]}`."]
+
+
+def adaptive_section(result: StudyResult) -> list[str]:
+    """Adaptive runs: error against TOL, and against a fixed step of the same cost."""
+    out = ["## Adaptive macro step", "",
+           "Each step's estimate (interface values at its end against the extrapolation's prediction) "
+           "must stay within TOL; rejected steps are rolled back. Error against the same reference.", "",
+           "![error against cost](error_vs_cost.png)", ""]
+    fixed = {s: sorted(((r.do_steps, r.error_max) for r in rows), key=lambda x: x[0])
+             for s, rows in _series(result).items()}
+    rows = []
+    for a in result.adaptive:
+        if a.failure:
+            rows.append([a.scheme.label, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
+            continue
+        same_cost = _interpolate_loglog(fixed.get(a.scheme, []), a.do_steps)
+        rows.append([a.scheme.label, f"{a.tolerance:g}", _fmt(a.error_max), _fmt(a.error_max / a.tolerance, 2),
+                     str(a.do_steps), f"{a.rejected} of {a.accepted + a.rejected}",
+                     "-" if same_cost is None else _fmt(a.error_max / same_cost, 2)])
+    out += [_table(["scheme", "TOL", "max error", "error / TOL", "doSteps", "rejected",
+                    "error / fixed-step error at equal doSteps"], rows), "",
+            "The last column interpolates the fixed-step errors (log-log) at the adaptive run's number of "
+            "doSteps; below 1 the adaptive run is more accurate for the same number of doSteps ('-': outside "
+            "the fixed steps' range).", ""]
+    return out
+
+
+def _interpolate_loglog(points: Sequence[tuple[int, float]], x: float) -> float | None:
+    """Log-log interpolation of (cost, error) points at cost x; None outside their range."""
+    pts = [(c, e) for c, e in points if c > 0 and e > 0]
+    for (c0, e0), (c1, e1) in zip(pts, pts[1:]):
+        if c0 <= x <= c1 and c1 > c0:
+            w = math.log(x / c0) / math.log(c1 / c0)
+            return math.exp((1 - w) * math.log(e0) + w * math.log(e1))
+    return None
 
 
 def budget_section(result: StudyResult) -> list[str]:

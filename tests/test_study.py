@@ -136,3 +136,20 @@ def test_dask_cluster_gives_the_same_table(fmu_dir):
     # same runs, same deterministic numbers: identical errors (wall times differ)
     assert [(r.scheme, r.step, r.error_max, r.error_rms) for r in remote.rows] == \
            [(r.scheme, r.step, r.error_max, r.error_rms) for r in local.rows]
+
+
+def test_adaptive_series_beside_the_fixed_steps(fmu_dir, tmp_path):
+    cfg = replace(config(fmu_dir, budget_ns=(), stop=10.0), adaptive_tolerances=(1e-2, 1e-3),
+                  schemes=schemes([Algorithm.JACOBI], [1], [ExchangeMode.ORDERED]))
+    result = run_study(cfg, LocalRunner(jobs=1))
+    assert [a.tolerance for a in result.adaptive] == [1e-2, 1e-3]
+    assert all(a.failure is None and a.accepted > 0 for a in result.adaptive)
+    # a tighter tolerance costs more doSteps and gives a smaller error (measured 0.2 TOL)
+    loose, tight = result.adaptive
+    assert tight.do_steps > loose.do_steps and tight.error_max < loose.error_max / 4
+    paths = write_study(result, tmp_path)
+    assert (tmp_path / "adaptive.csv") in paths
+    with (tmp_path / "adaptive.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["tolerance"]) for r in rows] == [1e-2, 1e-3]
+    assert "## Adaptive macro step" in (tmp_path / "report.md").read_text()

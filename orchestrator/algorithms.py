@@ -135,8 +135,10 @@ class Jacobi(MacroStep):
 
     def advance(self, t0: float, t1: float) -> None:
         c = self.c
-        if c.order == 0:  # the hold: the newest values themselves (derivative inputs stay 0)
-            c.interface.set_inputs(c.history.step_average(0, t0, t1), c.all_links)
+        if c.order == 0:
+            # The hold: the exchange at t0 (or the state restored to just after it) has set
+            # every connected input to exactly the newest values; derivative inputs stay 0.
+            pass
         else:
             c.set_step_inputs(c.history.extrapolation(c.order, t0, t1), c.all_links)
         for i in range(len(c.interface.slaves)):

@@ -171,6 +171,7 @@ class FmuSlave(Slave):
         dll = self._fmu.dll
         self._get_real, self._set_real, self._do_step = dll.fmi2GetReal, dll.fmi2SetReal, dll.fmi2DoStep
         self._buffers: dict[tuple[int, ...], tuple[Any, Any]] = {}
+        self._buffers_by_id: dict[int, tuple[Sequence[int], tuple[Any, Any]]] = {}
         #: False promises the FMU no state before the current point will be restored
         #: (doStep's noSetFMUStatePriorToCurrentPoint); the execution sets it for iteration.
         self.may_roll_back = False
@@ -221,10 +222,17 @@ class FmuSlave(Slave):
         self._call(f.exitInitializationMode, "exitInitializationMode")
 
     def _buffer(self, vrs: Sequence[int]) -> tuple[Any, Any]:
+        # The master passes the same list objects every step: look them up by identity first
+        # (the entry keeps the list alive, so its id cannot be reused), by content otherwise.
+        entry = self._buffers_by_id.get(id(vrs))
+        if entry is not None and entry[0] is vrs:
+            return entry[1]
         key = tuple(vrs)
         pair = self._buffers.get(key)
         if pair is None:
             pair = self._buffers[key] = ((fmi2ValueReference * len(key))(*key), (fmi2Real * len(key))())
+        if isinstance(vrs, list) and len(self._buffers_by_id) < 256:
+            self._buffers_by_id[id(vrs)] = (vrs, pair)
         return pair
 
     def _raise(self, status: int, what: str) -> None:

@@ -247,16 +247,17 @@ class Exchange:
 
         Afterwards each connected input holds factor * source + offset of the values read.
         """
-        itf = self.interface
+        itf, slaves, signal_columns = self.interface, self.interface.slaves, self._signal_columns
         values = [math.nan] * len(itf.outputs)
+        ordered = self.mode is ExchangeMode.ORDERED
         for stage in self.stages:
             for slave, vrs, cols in stage.reads:
-                for col, value in zip(cols, itf.slaves[slave].get_real(vrs)):
+                for col, value in zip(cols, slaves[slave].get_real(vrs)):
                     values[col] = value
-            if self.mode is ExchangeMode.ORDERED and stage.writes:
-                itf.set_inputs([values[c] for c in self._signal_columns], stage.writes)
-        if self.mode is ExchangeMode.NAIVE:
-            itf.set_inputs([values[c] for c in self._signal_columns], self._all_links)
+            if ordered and stage.writes:
+                itf.set_inputs([values[c] for c in signal_columns], stage.writes)
+        if not ordered:
+            itf.set_inputs([values[c] for c in signal_columns], self._all_links)
         return np.array(values)
 
 

@@ -2,7 +2,9 @@
 
 Input ``q`` (body position, m); outputs ``u_q`` (field at q, direct feedthrough from q) and
 ``u_in`` (inflow value U(t)). The state (n - 1 nodes) is propagated exactly over each step
-(``physics.advection.Upwind1``); equations in ``fmus/physics/advection.py``.
+(``physics.advection.Upwind1``); equations in ``fmus/physics/advection.py``. With ``two_way = 1``
+the body's momentum is taken out of the fluid at q (``physics.advection.TwoWay``): exactly for
+a held q, by Radau at rtol 1e-12 when ``q_der1``/``q_der2`` move q inside the step.
 """
 
 import importlib
@@ -27,8 +29,8 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.field = defaults.initial_states()
         self.warned_outside = False
         self.input("q", 0.5, "Position where the field is read, m")
-        self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (the fluid's state "
-                   "does not depend on q, so it changes nothing yet)")
+        self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (used with two_way = 1 "
+                   "only: otherwise the fluid's state does not depend on q)")
         self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)")
         self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
         self.output("u_in", self._u_in, "Inflow boundary value U(t) = A sin(-omega t)")
@@ -40,12 +42,19 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.parameter("scheme", int(defaults.scheme), "Spatial scheme: 1 = first-order upwind")
         self.parameter("outside", int(defaults.outside),
                        "Reading outside [0, L]: 0 = clamp to the nearest end (logged once), 1 = error")
+        self.parameter("two_way", int(defaults.two_way),
+                       "0 = the fluid does not feel the body (the paper's model); 1 = the body's "
+                       "momentum F = h u_q is taken out of the fluid at q")
+        self.parameter("mu", defaults.mu, "Fluid momentum per unit length and per unit u (> 0; two_way = 1)")
+        self.parameter("h", defaults.h, "Force per unit u, F = h u_q, as the body's h (two_way = 1)")
         self.build_model()
 
     def build_model(self):
         self.params = advection.AdvectionParams(v=self.v, L=self.L, n=self.n, A=self.A, omega=self.omega,
-                                                scheme=self.scheme, outside=self.outside)
+                                                scheme=self.scheme, outside=self.outside, two_way=self.two_way,
+                                                mu=self.mu, h=self.h)
         self.scheme_impl = advection.SCHEMES[self.params.scheme](self.params)
+        self.two_way_impl = advection.TwoWay(self.params) if self.params.two_way else None
 
     def initial_state(self):
         self.field = self.params.initial_states()
@@ -66,4 +75,7 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         advection.clamp_position(self.q, self.params.L, self.params.outside)
         require_finite("q_der1", self.q_der1)
         require_finite("q_der2", self.q_der2)
-        self.field = self.scheme_impl.propagate(self.field, t, H)
+        if self.two_way_impl is None:
+            self.field = self.scheme_impl.propagate(self.field, t, H)
+        else:
+            self.field = self.two_way_impl.propagate_path(self.field, t, H, self.q, self.q_der1, self.q_der2)

@@ -96,7 +96,7 @@ class UnknownParameter(ConfigurationError, ValueError):
 
 # --- parameter tables (names as in the FMUs' parameter tables) -----------------------------------
 
-_FLUID_NAMES = ("v", "L", "n", "A", "omega", "scheme", "outside")
+_FLUID_NAMES = ("v", "L", "n", "A", "omega", "scheme", "outside", "two_way", "mu")   # + the body's h
 _EXACT_FIELD_NAMES = ("v", "L", "A", "omega", "outside")   # the exact field has no grid
 _WAVE_NAMES = ("A", "omega", "kappa")
 _BODY_NAMES = ("m", "k", "b", "h", "q_rest", "m_a", "gamma")
@@ -147,8 +147,10 @@ def as_model(model: ReferenceModel | str) -> ReferenceModel:
 def parameters(model: ReferenceModel | str) -> dict[str, Number]:
     """Default parameter values of ``model``, by name (a fresh dict; edit freely).
 
-    Fluid (``pde-ode``; ``characteristics`` has no ``n``, ``scheme``): v = 0.5 m/s, L = 1 m,
-    n = 20 grid points, A = 0.5, omega = 1 rad/s, scheme = 1 (upwind), outside = 0 (clamp).
+    Fluid (``pde-ode``; ``characteristics`` has no ``n``, ``scheme``, ``two_way``, ``mu``):
+    v = 0.5 m/s, L = 1 m, n = 20 grid points, A = 0.5, omega = 1 rad/s, scheme = 1 (upwind),
+    outside = 0 (clamp), two_way = 0 (off), mu = 1 (with two_way = 1 the fluid's F = h u_q
+    uses the body's ``h``: one parameter for both).
     Wave (``travelling-wave``, ``underwater``): A = 0.5, omega = 1 rad/s, kappa = 1 rad/m.
     Body (all): m = 1 kg, k = 1 N/m, b = 1 kg/s, h = 1, q_rest = 0.5 m, m_a = 0 kg, gamma = 0 kg/m
     (``underwater``: m_a = 1 kg, gamma = 0.2 kg/m), q0 = 0.5 m, qdot0 = 0 m/s.
@@ -260,8 +262,10 @@ def _region_of(q: float, breaks: np.ndarray) -> int:
 
 
 def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
-    fluid = advection.AdvectionParams(**_pick(values, _FLUID_NAMES))
+    # two-way coupling: the fluid's F = h u_q uses the body's h (one parameter for both)
+    fluid = advection.AdvectionParams(**_pick(values, _FLUID_NAMES), h=values["h"])
     scheme = advection.SCHEMES[fluid.scheme](fluid)
+    two_way = advection.TwoWay(fluid) if fluid.two_way else None
     params, body0 = _body_of(values)
     advection.clamp_position(body0[0], fluid.L, fluid.outside)  # outside = 1 refuses a q0 outside
     grid, dx = fluid.grid, fluid.dx
@@ -281,15 +285,32 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
             return value
         return read
 
+    def sink(r: int) -> Callable[[float], np.ndarray]:
+        """The state part sigma of the interpolation weights in region r, as a function of q
+        (the cell's straight line, also for a trial stage beyond it, as ``reader``)."""
+        if r == 0 or r == fluid.n:
+            fixed = two_way.weights(0.0 if r == 0 else fluid.L)[1]   # type: ignore[union-attr]
+            return lambda q: fixed
+        i = r - 1
+
+        def sigma(q: float) -> np.ndarray:
+            theta = (q - float(grid[i])) / dx
+            return two_way._weights_in_cell(i, 1.0 - theta, theta)[1]   # type: ignore[union-attr]
+        return sigma
+
     def make_rhs(r: int) -> Callable[[float, np.ndarray], np.ndarray]:
         read = reader(r)
+        sigma = sink(r) if two_way is not None else None
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
             nodes = advection.nodes_with_inflow(y[:-2], t, fluid)
             dy = np.empty_like(y)
             dy[:-2] = scheme.rates(nodes)
+            u_q = read(nodes, y[-2])
+            if sigma is not None:   # the body's momentum F = h u_q taken out of the fluid
+                dy[:-2] += two_way.beta * u_q * sigma(y[-2])   # type: ignore[union-attr]
             dy[-2] = y[-1]
-            dy[-1] = body.acceleration(y[-2], y[-1], read(nodes, y[-2]), params)
+            dy[-1] = body.acceleration(y[-2], y[-1], u_q, params)
             return dy
         return rhs
 
@@ -304,6 +325,8 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     sparsity[idx[1:], idx[:-1]] = True
     sparsity[-2, -1] = True               # q' = qdot
     sparsity[-1, :] = True                # qdot' reads the field wherever q is
+    if two_way is not None:
+        sparsity[:n_fluid, :-1] = True    # the sink: any node, wherever q is, and q itself
     return _Problem(y0=np.concatenate([fluid.initial_states(), body0]),
                     regions=_piecewise_regions(grid, make_rhs), first_region=_region_of(body0[0], grid),
                     felt=felt, domain=(0.0, fluid.L), rule=fluid.outside, jac_sparsity=sparsity)
@@ -539,7 +562,8 @@ def solve(model: ReferenceModel | str, stop: float, start: float = 0.0,
 
     The ODE system (see the module docstring for each model's u_q):
 
-        pde-ode:  du_i/dt = -v (u_i - u_{i-1}) / dx,  i = 1..n-1,  u_0 = U(t) = A sin(-omega t)
+        pde-ode:  du_i/dt = -v (u_i - u_{i-1}) / dx  [- (h u_q / mu) sigma_i / dx with two_way = 1],
+                  i = 1..n-1,  u_0 = U(t) = A sin(-omega t), sigma the interpolation weights at q
                   q' = qdot,  (m + m_a) qdot' = -k (q - q_rest) - b qdot + h u_q - gamma qdot |qdot|
         others:   the body line only.
 

@@ -10,6 +10,13 @@ The semi-discrete system is linear and time-invariant, driven by the known inflo
     du/dt = M u + b U(t)
 
 so it has an exact propagator over any step H (see ``Upwind1.propagate``); no CFL limit applies.
+
+Two-way coupling (``two_way = 1``, see ``TwoWay``): the body takes the momentum it receives,
+F = h u(q), out of the fluid at its position, u_t + v u_x = -(F / mu) delta(x - q). On the grid
+the delta is spread over the two nodes around q with the interpolation weights that read u(q),
+divided by dx. Node 0 is prescribed (the inflow), so the share of the weight that falls on node
+0 is not applied: it is absorbed by the boundary, and the fluid's momentum balance counts it
+(``TwoWay.momentum_rates``).
 """
 
 from __future__ import annotations
@@ -17,9 +24,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Callable
 
 import numpy as np
-from scipy import signal, stats
+from scipy import integrate, linalg, signal, stats
 
 from .errors import ModelError, require_finite
 
@@ -74,9 +82,12 @@ class AdvectionParams:
     omega: float = 1.0
     scheme: Scheme = Scheme.UPWIND1
     outside: Outside = Outside.CLAMP
+    two_way: int = 0     #: 0 = the fluid does not feel the body (the paper); 1 = momentum exchange
+    mu: float = 1.0      #: fluid momentum per unit length and per unit u (two-way only), > 0
+    h: float = 1.0       #: force per unit u, F = h u(q) (two-way only; the body's h)
 
     def __post_init__(self) -> None:
-        for name in ("v", "L", "A", "omega"):
+        for name in ("v", "L", "A", "omega", "mu", "h"):
             require_finite(name, getattr(self, name))
         if self.v <= 0:
             raise ModelError(f"v = {self.v!r} must be > 0 (inflow at x = 0 needs flow towards +x)")
@@ -88,6 +99,12 @@ class AdvectionParams:
         known = ", ".join(f"{s.value} = {s.name.lower()}" for s in Scheme)
         object.__setattr__(self, "scheme", _member(Scheme, "scheme", self.scheme, known))
         object.__setattr__(self, "outside", _member(Outside, "outside", self.outside, "0 = clamp, 1 = error"))
+        two_way = _whole(self.two_way)
+        if two_way not in (0, 1):
+            raise ModelError(f"two_way = {self.two_way!r} is unknown (known: 0 = off, 1 = on)")
+        object.__setattr__(self, "two_way", two_way)
+        if self.mu <= 0:
+            raise ModelError(f"mu = {self.mu!r} must be > 0 (the fluid's momentum per unit length and u)")
 
     @property
     def dx(self) -> float:
@@ -130,6 +147,14 @@ class Upwind1:
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
         return -self.c * (nodes[1:] - nodes[:-1])
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, b) of du/dt = M u + b U as dense arrays: M = c (S - I), b = c e_1."""
+        n_states = self.params.n - 1
+        M = -self.c * np.eye(n_states) + self.c * np.eye(n_states, k=-1)
+        b = np.zeros(n_states)
+        b[0] = self.c
+        return M, b
 
     def particular(self, t: float) -> np.ndarray:
         """The periodic particular solution u_p(t) of the forced MOL system."""
@@ -207,3 +232,159 @@ def interpolate(nodes: np.ndarray, dx: float, x: float) -> float:
     i = min(int(s), nodes.size - 2)
     theta = s - i
     return float((1.0 - theta) * nodes[i] + theta * nodes[i + 1])
+
+
+def interpolation_weights(n: int, dx: float, x: float) -> tuple[int, float, float]:
+    """(i, 1 - theta, theta): ``interpolate`` reads (1 - theta) nodes[i] + theta nodes[i + 1] at x."""
+    s = x / dx
+    i = min(int(s), n - 2)
+    theta = s - i
+    return i, 1.0 - theta, theta
+
+
+def position_path(q: float, q_der1: float, q_der2: float) -> Callable[[float], float]:
+    """The in-step position q(s) = q + q_der1 s + q_der2 s^2 / 2, s from the step's start."""
+    return lambda s: q + q_der1 * s + 0.5 * q_der2 * s * s
+
+
+class TwoWay:
+    """The MOL fluid with the body's momentum taken out at x (``two_way = 1``).
+
+    With w the interpolation weights at x (``interpolation_weights``; w_0 on node 0, the
+    inflow), sigma = w restricted to the state nodes 1..n-1 and beta = -h / (mu dx):
+
+        du/dt = M u + b U(t) + beta sigma (w . nodes) = (M + beta sigma sigma^T) u + (b + beta w_0 sigma) U(t)
+
+    For a held x this is linear and time-invariant, forced by the sinusoid U: ``propagate_held``
+    appends the oscillator (U, A cos(-omega t)) to the state and takes one matrix exponential of
+    the (n + 1) x (n + 1) system (scipy.linalg.expm, exact to rounding; O(n^3) per step, as q
+    changes every step). For a moving x(s) (``propagate_path``) the step is cut where x(s)
+    crosses a grid node (the weights bend there) and each piece is integrated by scipy Radau at
+    rtol 1e-12, atol 1e-14 with the exact Jacobian.
+    """
+
+    RTOL = 1e-12
+    ATOL = 1e-14
+
+    def __init__(self, params: AdvectionParams) -> None:
+        if params.scheme is not Scheme.UPWIND1:  # pragma: no cover - the only scheme so far
+            raise ModelError(f"scheme = {int(params.scheme)} has no two-way coupling")
+        self.params = params
+        self.upwind = Upwind1(params)
+        self.M, self.b = self.upwind.matrices()
+        self.beta = -params.h / (params.mu * params.dx)
+
+    # -- the equations ---------------------------------------------------------------------
+    def weights(self, x: float) -> tuple[float, np.ndarray]:
+        """(w_0, sigma): the weight on the inflow node and the weights on the state nodes at x."""
+        i, w_lo, w_hi = interpolation_weights(self.params.n, self.params.dx, x)
+        return self._weights_in_cell(i, w_lo, w_hi)
+
+    def _weights_in_cell(self, i: int, w_lo: float, w_hi: float) -> tuple[float, np.ndarray]:
+        sigma = np.zeros(self.params.n - 1)
+        w0 = 0.0
+        if i == 0:
+            w0 = w_lo
+        else:
+            sigma[i - 1] = w_lo
+        sigma[i] = w_hi
+        return w0, sigma
+
+    def force(self, nodes: np.ndarray, x: float) -> float:
+        """F = h u(x): the force on the body (u read by ``interpolate``)."""
+        return self.params.h * interpolate(nodes, self.params.dx, x)
+
+    def rates(self, nodes: np.ndarray, x: float) -> np.ndarray:
+        """du/dt of the states with the body at x (already clamped into [0, L])."""
+        w0, sigma = self.weights(x)
+        return self.upwind.rates(nodes) + self.beta * interpolate(nodes, self.params.dx, x) * sigma
+
+    def momentum_rates(self, nodes: np.ndarray, x: float) -> dict[str, float]:
+        """The terms of the fluid's momentum balance, P = mu dx sum(states):
+
+        dP/dt = inflow - outflow - force + boundary, with inflow = mu v U, outflow = mu v u_{n-1}
+        (the upwind fluxes), force = F = h u(x), boundary = w_0 F (the share of the sink on the
+        prescribed node 0, which the fluid does not give).
+        """
+        p = self.params
+        F = self.force(nodes, x)
+        w0, _ = self.weights(x)
+        return {"inflow": p.mu * p.v * nodes[0], "outflow": p.mu * p.v * nodes[-1], "force": F,
+                "boundary": w0 * F}
+
+    def momentum(self, states: np.ndarray) -> float:
+        """P = mu dx sum(u_i) over the state nodes 1..n-1."""
+        return self.params.mu * self.params.dx * float(np.sum(states))
+
+    # -- the steps -------------------------------------------------------------------------
+    def generator(self, x: float) -> np.ndarray:
+        """G of z' = G z, z = (states, U(t), A cos(-omega t)), for the body held at x."""
+        w0, sigma = self.weights(x)
+        N = self.params.n - 1
+        G = np.zeros((N + 2, N + 2))
+        G[:N, :N] = self.M + self.beta * np.outer(sigma, sigma)
+        G[:N, N] = self.b + self.beta * w0 * sigma
+        omega = self.params.omega
+        G[N, N + 1] = -omega   # U = A sin(-omega t): U' = -omega A cos(-omega t)
+        G[N + 1, N] = omega    # (A cos(-omega t))' = omega A sin(-omega t) = omega U
+        return G
+
+    def propagate_held(self, states: np.ndarray, t: float, H: float, x: float) -> np.ndarray:
+        """States at t + H with the body held at x (clamped into [0, L]): one matrix exponential."""
+        p = self.params
+        z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t)]])
+        return (linalg.expm(self.generator(x) * H) @ z)[: p.n - 1]
+
+    def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
+                       q_der2: float) -> np.ndarray:
+        """States at t + H with the body on q(s) = q + q_der1 s + q_der2 s^2/2 (Radau per piece).
+
+        The field is felt at clamp(q(s)) (``params.outside``; with ``outside = 1`` a path that
+        leaves [0, L] inside the step raises ModelError naming q and the time).
+        """
+        if q_der1 == 0.0 and q_der2 == 0.0:
+            return self.propagate_held(states, t, H, clamp_position(q, self.params.L, self.params.outside)[0])
+        p = self.params
+        path = position_path(q, q_der1, q_der2)
+        cuts = [0.0, H]
+        for node in p.grid:   # roots of q(s) = node in (0, H)
+            coeffs = [0.5 * q_der2, q_der1, q - node] if q_der2 != 0.0 else [q_der1, q - node]
+            for root in np.roots(coeffs):
+                if abs(root.imag) <= 1e-14 * max(1.0, abs(root.real)) and 0.0 < root.real < H:
+                    cuts.append(float(root.real))
+        cuts = sorted(set(cuts))
+        y = np.asarray(states, dtype=float)
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if b - a <= 1e-15 * H:
+                continue
+            mid = path(0.5 * (a + b))
+            try:
+                x_mid, outside = clamp_position(mid, p.L, p.outside)
+            except ModelError as error:
+                raise ModelError(f"{error} at t = {t + 0.5 * (a + b):.9g} inside the step (q_der1 = "
+                                 f"{q_der1!r}, q_der2 = {q_der2!r})") from None
+            i, w_lo, w_hi = interpolation_weights(p.n, p.dx, x_mid)
+            if outside:   # the clamped end: the weights do not move
+                fixed = self._weights_in_cell(i, w_lo, w_hi)
+
+                def weights_at(s: float, fixed=fixed) -> tuple[float, np.ndarray]:
+                    return fixed
+            else:
+                def weights_at(s: float, i=i) -> tuple[float, np.ndarray]:
+                    theta = path(s) / p.dx - i   # the cell's straight line, also just beyond it
+                    return self._weights_in_cell(i, 1.0 - theta, theta)
+
+            def rhs(s: float, u: np.ndarray, weights_at=weights_at) -> np.ndarray:
+                w0, sigma = weights_at(s)
+                U = p.A * math.sin(-p.omega * (t + s))
+                return self.M @ u + self.b * U + self.beta * (w0 * U + sigma @ u) * sigma
+
+            def jac(s: float, u: np.ndarray, weights_at=weights_at) -> np.ndarray:
+                return self.M + self.beta * np.outer(weights_at(s)[1], weights_at(s)[1])
+
+            solution = integrate.solve_ivp(rhs, (a, b), y, method="Radau", jac=jac, rtol=self.RTOL,
+                                           atol=self.ATOL)
+            if not solution.success:
+                raise ModelError(f"two-way step at t = {t!r} failed: {solution.message}")
+            y = solution.y[:, -1]
+        return y

@@ -27,7 +27,7 @@ from enum import IntEnum
 from typing import Callable
 
 import numpy as np
-from scipy import integrate, linalg, signal, stats
+from scipy import integrate, linalg, signal, sparse, stats
 
 from .errors import ModelError, require_finite
 
@@ -260,7 +260,7 @@ class TwoWay:
     the (n + 1) x (n + 1) system (scipy.linalg.expm, exact to rounding; O(n^3) per step, as q
     changes every step). For a moving x(s) (``propagate_path``) the step is cut where x(s)
     crosses a grid node (the weights bend there) and each piece is integrated by scipy Radau at
-    rtol 1e-12, atol 1e-14 with the exact Jacobian.
+    rtol 1e-12, atol 1e-14 with the exact (sparse) Jacobian.
     """
 
     RTOL = 1e-12
@@ -272,6 +272,7 @@ class TwoWay:
         self.params = params
         self.upwind = Upwind1(params)
         self.M, self.b = self.upwind.matrices()
+        self.M_sparse = sparse.csc_matrix(self.M)   # bidiagonal: Radau's Newton solves stay O(n)
         self.beta = -params.h / (params.mu * params.dx)
 
     # -- the equations ---------------------------------------------------------------------
@@ -377,10 +378,15 @@ class TwoWay:
             def rhs(s: float, u: np.ndarray, weights_at=weights_at) -> np.ndarray:
                 w0, sigma = weights_at(s)
                 U = p.A * math.sin(-p.omega * (t + s))
-                return self.M @ u + self.b * U + self.beta * (w0 * U + sigma @ u) * sigma
+                return self.M_sparse @ u + self.b * U + self.beta * (w0 * U + sigma @ u) * sigma
 
-            def jac(s: float, u: np.ndarray, weights_at=weights_at) -> np.ndarray:
-                return self.M + self.beta * np.outer(weights_at(s)[1], weights_at(s)[1])
+            def jac(s: float, u: np.ndarray, weights_at=weights_at) -> sparse.csc_matrix:
+                sigma = weights_at(s)[1]
+                idx = np.flatnonzero(sigma)   # at most two nodes: the rank-one part is a 2x2 block
+                rows, cols = np.meshgrid(idx, idx, indexing="ij")
+                block = self.beta * np.outer(sigma[idx], sigma[idx])
+                return self.M_sparse + sparse.csc_matrix((block.ravel(), (rows.ravel(), cols.ravel())),
+                                                         shape=self.M.shape)
 
             solution = integrate.solve_ivp(rhs, (a, b), y, method="Radau", jac=jac, rtol=self.RTOL,
                                            atol=self.ATOL)

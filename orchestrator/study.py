@@ -102,8 +102,7 @@ class CosimTask:
         return [c.fmu for c in self.system.components]
 
     def with_fmus(self, local: Mapping[str, Path]) -> CosimTask:
-        components = tuple(Component(c.name, local[str(c.fmu)], c.parameters) for c in self.system.components)
-        return replace(self, system=replace(self.system, components=components))
+        return replace(self, system=with_local_fmus(self.system, local))
 
 
 @dataclass(frozen=True)
@@ -192,8 +191,7 @@ class AdaptiveTask:
     fmu_paths = CosimTask.fmu_paths
 
     def with_fmus(self, local: Mapping[str, Path]) -> AdaptiveTask:
-        components = tuple(Component(c.name, local[str(c.fmu)], c.parameters) for c in self.system.components)
-        return replace(self, system=replace(self.system, components=components))
+        return replace(self, system=with_local_fmus(self.system, local))
 
 
 @dataclass(frozen=True)
@@ -209,6 +207,12 @@ class AdaptiveRow:
     accepted: int = 0
     rejected: int = 0
     failure: str | None = None
+
+
+def with_local_fmus(system: System, local: Mapping[str, Path]) -> System:
+    """The system with each component's FMU path replaced by its local copy (Dask workers)."""
+    components = tuple(Component(c.name, local[str(c.fmu)], c.parameters) for c in system.components)
+    return replace(system, components=components)
 
 
 def grid(start: float, stop: float, h: float) -> np.ndarray:

@@ -189,6 +189,9 @@ class Execution:
             if stop - (t + H) < h_min:  # no sliver of a last step
                 H = stop - t
             t1 = stop if H == stop - t else t + H
+            if t1 <= t:
+                raise StepSizeError(f"the step {H:g} s is below the time resolution at t = {t!r} s "
+                                    "(raise --min-step)")
             states = [s.get_state() for s in slaves]
             try:
                 outputs, error = step_error(self.macro_step, control.tolerance, t, t1)
@@ -196,7 +199,7 @@ class Execution:
                     t = t1
                     stats.steps.append(H)
                     self._observe(observers, len(stats.steps), t, outputs)
-                    H *= controller.after_accept(error)
+                    H = max(h_min, H * controller.after_accept(error))
                     continue
                 stats.rejected += 1
                 if H <= h_min * (1 + 1e-12):

@@ -77,6 +77,24 @@ def test_initial_step_outside_the_limits():
         StepControl(1e-3, initial_step=5.0, max_step=1.0).steps_for(0.0, 10.0)
 
 
+def test_the_step_never_falls_below_the_minimum_after_an_accepted_step():
+    # a controller that always asks for the smallest factor: accepted steps shrink, but only to
+    # --min-step (an earlier version shrank them to nothing and divided by a zero step)
+    class Shrinking(PIController):
+        def after_accept(self, error: float) -> float:
+            return self.SHRINK_MAX
+
+    import orchestrator.execution as execution_module
+
+    original = execution_module.PIController
+    execution_module.PIController = Shrinking
+    try:
+        rec, stats, _ = adaptive_mock(1.0, stop=1.0, initial_step=0.1, min_step=1e-3)
+    finally:
+        execution_module.PIController = original
+    assert min(stats.steps) >= 1e-3 * (1 - 1e-12) and rec.times[-1] == 1.0
+
+
 def test_controller_factors_are_bounded():
     pi = PIController(order=2)
     assert pi.after_accept(1e-12) == PIController.GROW_MAX

@@ -27,7 +27,7 @@ from enum import IntEnum
 from typing import Callable
 
 import numpy as np
-from scipy import integrate, linalg, signal, sparse, stats
+from scipy import integrate, linalg, signal, sparse, special
 
 from .errors import ModelError, require_finite
 
@@ -175,7 +175,7 @@ class Upwind1:
                 cached = (0, np.zeros(0))
             else:
                 k = np.arange(lo, hi + 1)
-                w = stats.poisson.pmf(k, a)
+                w = np.exp(k * math.log(a) - a - special.gammaln(k + 1.0))  # Poisson(a) pmf
                 keep = np.nonzero(w > self.WEIGHT_CUTOFF)[0]
                 cached = (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
             if len(self._weights_cache) > 64:

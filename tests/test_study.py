@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -124,18 +126,33 @@ def test_run_task_turns_exceptions_into_failures():
     assert run_task(Boom()) == TaskFailure("RuntimeError", "boom")
 
 
-def test_dask_cluster_gives_the_same_table(fmu_dir):
-    distributed = pytest.importorskip("distributed", reason="the distributed extra is not installed")
-    from orchestrator.runners import DaskRunner
+DASK_SCRIPT = """
+import sys
+from pathlib import Path
+import distributed
+from orchestrator.runners import DaskRunner, LocalRunner
+from orchestrator.study import run_study
+from tests.test_study import config
 
-    cfg = config(fmu_dir, steps=(0.2, 0.1), budget_ns=(), stop=10.0)
-    local = run_study(cfg, LocalRunner(jobs=1))
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        remote = run_study(cfg, DaskRunner(client))
+cfg = config(Path(sys.argv[1]), steps=(0.2, 0.1), budget_ns=(), stop=10.0)
+local = run_study(cfg, LocalRunner(jobs=1))
+with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                              dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+    remote = run_study(cfg, DaskRunner(client))
+same = [(r.scheme, r.step, r.error_max, r.error_rms) for r in remote.rows] == \\
+       [(r.scheme, r.step, r.error_max, r.error_rms) for r in local.rows]
+print("SAME" if same else f"DIFFERENT: {remote.rows} vs {local.rows}", flush=True)
+"""
+
+
+def test_dask_cluster_gives_the_same_table(fmu_dir):
+    # Its own process: Dask's cluster threads and exit-time clean-up (a tornado timeout seen
+    # once under load, printed after pytest's summary) stay out of the test session.
+    pytest.importorskip("distributed", reason="the distributed extra is not installed")
+    done = subprocess.run([sys.executable, "-c", DASK_SCRIPT, str(fmu_dir)], capture_output=True, text=True,
+                          timeout=300, cwd=Path(__file__).resolve().parent.parent)
     # same runs, same deterministic numbers: identical errors (wall times differ)
-    assert [(r.scheme, r.step, r.error_max, r.error_rms) for r in remote.rows] == \
-           [(r.scheme, r.step, r.error_max, r.error_rms) for r in local.rows]
+    assert "SAME" in done.stdout.splitlines(), done.stdout + done.stderr
 
 
 def test_adaptive_series_beside_the_fixed_steps(fmu_dir, tmp_path):

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -42,19 +42,6 @@ NAN, INF = float("nan"), float("inf")
 OpenFmu = Callable[..., Fmu]
 
 
-@pytest.fixture
-def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[OpenFmu]:
-    """Factory: open_fmu(name, instance_name) -> a fresh, instantiated Fmu; all freed at the end."""
-    opened: list[Fmu] = []
-
-    def _open(name: FmuName, instance_name: str | None = None) -> Fmu:
-        fmu = Fmu(fmu_paths[name], instance_name or name.value)
-        opened.append(fmu)
-        return fmu
-
-    yield _open
-    for fmu in reversed(opened):
-        fmu.free()
 
 
 class FluidReference:

@@ -14,7 +14,7 @@ bad parameters.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -36,18 +36,6 @@ FLUID = FmuName.ADVECTION_MOL
 OpenFmu = Callable[..., Fmu]
 
 
-@pytest.fixture
-def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[OpenFmu]:
-    opened: list[Fmu] = []
-
-    def _open(name: FmuName = FLUID, instance_name: str | None = None) -> Fmu:
-        fmu = Fmu(fmu_paths[name], instance_name or name.value)
-        opened.append(fmu)
-        return fmu
-
-    yield _open
-    for fmu in reversed(opened):
-        fmu.free()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -145,7 +133,7 @@ PARAMS = {"n": 12, "v": 0.8, "L": 1.3, "A": 0.4, "omega": 2.0, "mu": 0.6, "h": 1
 
 
 def test_fmu_two_way_steps_match_an_independent_solve(open_fmu: OpenFmu) -> None:
-    fluid = open_fmu()
+    fluid = open_fmu(FLUID)
     fluid.initialise(PARAMS)
     p = {k: PARAMS[k] for k in ("n", "L", "v", "A", "omega", "mu", "h")}
     L = p["L"]
@@ -172,7 +160,7 @@ def test_fmu_two_way_steps_match_an_independent_solve(open_fmu: OpenFmu) -> None
 
 def test_fmu_two_way_step_follows_the_in_step_position(open_fmu: OpenFmu) -> None:
     """With q_der1, q_der2 set, the sink moves with q(s) = q + q_der1 s + q_der2 s^2/2."""
-    fluid = open_fmu()
+    fluid = open_fmu(FLUID)
     fluid.initialise(PARAMS)
     p = {k: PARAMS[k] for k in ("n", "L", "v", "A", "omega", "mu", "h")}
     fluid.set("q", 0.6)
@@ -196,7 +184,7 @@ def test_fmu_two_way_step_follows_the_in_step_position(open_fmu: OpenFmu) -> Non
 
 
 def test_fmu_two_way_matches_the_physics_core_exactly(open_fmu: OpenFmu) -> None:
-    fluid = open_fmu()
+    fluid = open_fmu(FLUID)
     fluid.initialise(PARAMS)
     params = advection.AdvectionParams(**{k: PARAMS[k] for k in ("n", "L", "v", "A", "omega", "mu",
                                                                "h", "two_way")})
@@ -216,7 +204,7 @@ def test_fmu_two_way_matches_the_physics_core_exactly(open_fmu: OpenFmu) -> None
 # ---------------------------------------------------------------------------------------------
 
 def test_two_way_off_is_the_one_way_fluid_bit_for_bit(open_fmu: OpenFmu) -> None:
-    fluid = open_fmu()
+    fluid = open_fmu(FLUID)
     fluid.initialise({"two_way": 0, "mu": 0.3, "h": 5.0})   # mu and h unused when off
     params = advection.AdvectionParams()
     scheme = advection.Upwind1(params)

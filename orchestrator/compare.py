@@ -19,12 +19,17 @@ class Error:
     rms: float
 
 
+def error_of(values: np.ndarray, reference: np.ndarray) -> Error:
+    """Max and RMS of |values - reference| (same sampling)."""
+    diff = np.asarray(values) - np.asarray(reference)
+    return Error(float(np.max(np.abs(diff))), float(np.sqrt(np.mean(diff**2))))
+
+
 def error_against(result: RunResult, reference: ReferenceSolution, column: str = "body.q",
                   variable: str = "q") -> Error:
     """Error of one recorded output against the reference's variable, at the communication points."""
     rec = result.recorder
-    diff = rec.column(column) - reference.sample(rec.times)[variable]
-    return Error(float(np.max(np.abs(diff))), float(np.sqrt(np.mean(diff**2))))
+    return error_of(rec.column(column), reference.sample(rec.times)[variable])
 
 
 def fitted_order(steps: Sequence[float], errors: Sequence[float]) -> float:

@@ -107,12 +107,6 @@ class History:
         times, values = self.last(order + 1)
         return StepPolynomial(times, values, t0, t1)
 
-    def step_average(self, order: int, t0: float, t1: float) -> np.ndarray:
-        """Step average over [t0, t1] of the order-k extrapolation (lower order at the start)."""
-        if order == 0 or len(self._times) == 1:
-            return self._values[-1]  # the hold: the newest values themselves
-        return self.extrapolation(order, t0, t1).average()
-
     def point(self, order: int, t: float, t0: float, t1: float) -> np.ndarray:
         """Value at t of the order-k extrapolation polynomial."""
         times, values = self.last(order + 1)

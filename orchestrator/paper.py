@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import references
+from .compare import error_of
 from .execution import MasterOptions, simulate
 from .fmu_store import fmu_dir
 from .references import ReferenceModel
@@ -194,7 +195,7 @@ def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float) -
     out += ["", "## Computation time (the paper's comparison criterion)", "",
             "| model | monolithic (s) | co-simulation (s) | max abs(q_cosim - q_mono) (m) |", "|---|---|---|---|"]
     for s in solved.values():
-        diff = float(np.max(np.abs(s.cosim["q"] - s.mono["q"])))
+        diff = error_of(s.cosim["q"], s.mono["q"]).max
         out.append(f"| {s.model.label} | {s.mono_wall_s:.2f} | {s.cosim_wall_s:.2f} | {diff:.2e} |")
     out += ["", "The co-simulation differs from its monolithic model by the coupling error only (the "
             "FMUs integrate their own equations exactly or at rtol 1e-12); see `orchestrator study`."]

@@ -25,6 +25,7 @@ from .algorithms import Algorithm
 from .errors import ConfigurationError
 from .exchange import ExchangeMode, InputPolynomial
 from .adaptive import StepControl
+from .compare import error_of
 from .execution import MasterOptions, simulate, step_count
 from .references import ReferenceModel
 from .runners import Runner, TaskFailure
@@ -329,11 +330,6 @@ def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[flo
     return slope, tuple(p[0] for p in points[used]), tuple(float(x) for x in local)
 
 
-def _error(q: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
-    diff = q - reference
-    return float(np.max(np.abs(diff))), float(np.sqrt(np.mean(diff**2)))
-
-
 def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     """Run every task of the study on ``runner`` and compute errors, orders and budget."""
     began = time.perf_counter()
@@ -377,15 +373,15 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                 budget += [BudgetRow(n, s, h, math.nan, math.nan, math.nan, f"reference failed: {why}")
                            for s in budget_schemes for h in c.steps]
                 continue
-            discretisation[n] = _error(ref.q[BUDGET_GRID], exact.q[BUDGET_GRID])[0]
+            discretisation[n] = error_of(ref.q[BUDGET_GRID], exact.q[BUDGET_GRID]).max
             for task in (t for t in budget_runs if t.n == n):
                 out = results[id(task)]
                 if isinstance(out, TaskFailure):
                     budget.append(BudgetRow(n, task.scheme, task.step, math.nan, discretisation[n], math.nan,
                                             out.message))
                 else:
-                    budget.append(BudgetRow(n, task.scheme, task.step, _error(out.q, ref.q[task.step])[0],
-                                            discretisation[n], _error(out.q, exact.q[task.step])[0]))
+                    budget.append(BudgetRow(n, task.scheme, task.step, error_of(out.q, ref.q[task.step]).max,
+                                            discretisation[n], error_of(out.q, exact.q[task.step]).max))
     adaptive = _adaptive_rows(c, adaptive_runs, results) if adaptive_runs else []
     ok = not isinstance(reference, TaskFailure)
     return StudyResult(c, rows, orders, budget, reference.wall_s if ok else math.nan,
@@ -406,8 +402,8 @@ def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mappi
             rows.append(AdaptiveRow(task.scheme, task.tolerance, failure=f"{out.kind}: {out.message}"))
             continue
         assert isinstance(out, AdaptiveOutcome)
-        e_max, e_rms = _error(out.q, reference.sample(out.times)["q"])
-        rows.append(AdaptiveRow(task.scheme, task.tolerance, e_max, e_rms, out.wall_s, out.do_steps,
+        err = error_of(out.q, reference.sample(out.times)["q"])
+        rows.append(AdaptiveRow(task.scheme, task.tolerance, err.max, err.rms, out.wall_s, out.do_steps,
                                 out.accepted, out.rejected))
     return rows
 
@@ -419,8 +415,8 @@ def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:
     if isinstance(reference, TaskFailure):
         return RunRow(task.scheme, task.step, wall_s=outcome.wall_s, do_steps=outcome.do_steps,
                       failure=f"reference failed: {reference.message}", warnings=outcome.warnings)
-    e_max, e_rms = _error(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
-    return RunRow(task.scheme, task.step, e_max, e_rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
+    err = error_of(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
+    return RunRow(task.scheme, task.step, err.max, err.rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
                   polynomial=outcome.polynomial)
 
 

@@ -69,9 +69,9 @@ def test_step_average_and_point_are_exact_for_quadratics(coeffs, t0, H, gaps):
 def test_history_falls_back_to_lower_order_at_the_start():
     h = History(1)
     h.push(0.0, np.array([2.0]))
-    assert h.step_average(2, 0.0, 0.1) == pytest.approx([2.0])
+    assert h.extrapolation(2, 0.0, 0.1).average() == pytest.approx([2.0])
     h.push(0.1, np.array([3.0]))
-    assert h.step_average(2, 0.1, 0.2) == pytest.approx([3.5])  # linear: 3 + 10 * 0.05
+    assert h.extrapolation(2, 0.1, 0.2).average() == pytest.approx([3.5])  # linear: 3 + 10 * 0.05
 
 
 # --- exchange ---------------------------------------------------------------------------

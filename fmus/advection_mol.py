@@ -1,7 +1,9 @@
 """FMU ``AdvectionMOL``: the fluid, linear advection by the method of lines.
 
 Input ``q`` (body position, m); outputs ``u_q`` (field at q, direct feedthrough from q) and
-``u_in`` (inflow value U(t)). The state (n - 1 nodes) is propagated exactly over each step
+``u_in`` (inflow value U(t)) and ``impulse`` (N s): the momentum the fluid hands the body by its
+own account, int h u(q(s), s) ds along its input q (held, or the polynomial of ``q_der1``,
+``q_der2``); with ``two_way = 1`` it is what the fluid lost to the body. The state (n - 1 nodes) is propagated exactly over each step
 (``physics.advection.Upwind1``); equations in ``fmus/physics/advection.py``. With ``two_way = 1``
 the body's momentum is taken out of the fluid at q (``physics.advection.TwoWay``): exactly for
 a held q, by Radau at rtol 1e-12 when ``q_der1``/``q_der2`` move q inside the step.
@@ -20,13 +22,14 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
 
     author = "cosim-pde-ode project"
     description = "Linear advection u_t = -v u_x by the method of lines; u_q = u(q, t) by linear interpolation"
-    output_dependencies = {"u_q": ("q",), "u_in": ()}
-    saved_attributes = ("field",)
+    output_dependencies = {"u_q": ("q",), "u_in": (), "impulse": ()}
+    saved_attributes = ("field", "impulse")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         defaults = advection.AdvectionParams()
         self.field = defaults.initial_states()
+        self.impulse = 0.0
         self.warned_outside = False
         self.input("q", 0.5, "Position where the field is read, m")
         self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (used with two_way = 1 "
@@ -34,6 +37,9 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)")
         self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
         self.output("u_in", self._u_in, "Inflow boundary value U(t) = A sin(-omega t)")
+        self.output("impulse", lambda: self.impulse,
+                    "Momentum handed to the body since the start by the fluid's account, int h u(q) dt "
+                    "along the input q, N s (with two_way = 1: taken out of the fluid)")
         self.parameter("v", defaults.v, "Advection speed, m/s (> 0)")
         self.parameter("L", defaults.L, "Domain length, m (> 0)")
         self.parameter("n", defaults.n, "Number of grid points including the inflow node (>= 2)")
@@ -46,7 +52,8 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
                        "0 = the fluid does not feel the body (the paper's model); 1 = the body's "
                        "momentum F = h u_q is taken out of the fluid at q")
         self.parameter("mu", defaults.mu, "Fluid momentum per unit length and per unit u (> 0; two_way = 1)")
-        self.parameter("h", defaults.h, "Force per unit u, F = h u_q, as the body's h (two_way = 1)")
+        self.parameter("h", defaults.h, "Force per unit u, F = h u_q, as the body's h (the impulse output; "
+                       "the sink with two_way = 1)")
         self.build_model()
 
     def build_model(self):
@@ -58,6 +65,7 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
 
     def initial_state(self):
         self.field = self.params.initial_states()
+        self.impulse = 0.0
 
     def _u_in(self):
         return float(advection.inflow(self.time, self.params.A, self.params.omega))
@@ -76,6 +84,9 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         require_finite("q_der1", self.q_der1)
         require_finite("q_der2", self.q_der2)
         if self.two_way_impl is None:
+            integral = self.scheme_impl.field_integral(self.field, t, H, self.q, self.q_der1, self.q_der2)
             self.field = self.scheme_impl.propagate(self.field, t, H)
         else:
-            self.field = self.two_way_impl.propagate_path(self.field, t, H, self.q, self.q_der1, self.q_der2)
+            self.field, integral = self.two_way_impl.propagate_path(self.field, t, H, self.q, self.q_der1,
+                                                                    self.q_der2)
+        self.impulse += self.params.h * integral

@@ -3,7 +3,8 @@
 Input ``u`` (field felt by the body) with optional ``u_der1``, ``u_der2``: inside a step the input
 is u + u_der1 s + u_der2 s^2 / 2 (held constant when both are 0, as any FMI 2.0 importer leaves
 them; pythonfmu cannot receive fmi2SetRealInputDerivatives). Outputs ``q`` (m) and ``qdot``
-(m/s), both states (no direct feedthrough). Exact propagator when gamma = 0, DOP853 at
+(m/s), both states (no direct feedthrough), and ``impulse`` (N s), the momentum received from
+the field so far, int h u dt over the inputs as set. Exact propagator when gamma = 0, DOP853 at
 rtol 1e-12 otherwise; equations in ``fmus/physics/body.py``.
 """
 
@@ -20,8 +21,8 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
 
     author = "cosim-pde-ode project"
     description = "Body: (m + m_a) q'' = -k (q - q_rest) - b q' + h u - gamma q'|q'|"
-    output_dependencies = {"q": (), "qdot": ()}
-    saved_attributes = ("position", "velocity")
+    output_dependencies = {"q": (), "qdot": (), "impulse": ()}
+    saved_attributes = ("position", "velocity", "impulse")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -31,6 +32,8 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
         self.input("u_der2", 0.0, "Second derivative of u inside the step, 1/s^2 (0: u held)")
         self.output("q", lambda: self.position, "Position, m")
         self.output("qdot", lambda: self.velocity, "Velocity, m/s")
+        self.output("impulse", lambda: self.impulse,
+                    "Momentum received from the field since the start, int h u dt over the inputs as set, N s")
         self.parameter("m", defaults.m, "Mass, kg")
         self.parameter("k", defaults.k, "Spring stiffness, N/m")
         self.parameter("b", defaults.b, "Viscous damping, kg/s")
@@ -41,6 +44,7 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
         self.parameter("q0", 0.5, "Initial position, m")
         self.parameter("qdot0", 0.0, "Initial velocity, m/s")
         self.position, self.velocity = self.q0, self.qdot0
+        self.impulse = 0.0
         self.build_model()
 
     def build_model(self):
@@ -51,8 +55,10 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
 
     def initial_state(self):
         self.position, self.velocity = float(self.q0), float(self.qdot0)
+        self.impulse = 0.0
 
     def step(self, t, H):
         u = require_finite("u", self.u)
         u_der1, u_der2 = require_finite("u_der1", self.u_der1), require_finite("u_der2", self.u_der2)
         self.position, self.velocity = self.propagator.advance(self.position, self.velocity, u, H, u_der1, u_der2)
+        self.impulse += body.input_impulse(self.propagator.params.h, u, u_der1, u_der2, H)

@@ -1,6 +1,6 @@
 """Adaptive macro step: the coupling-error estimate of a step and the PI step-size controller.
 
-The estimator compares, at the end t1 of a step, the interface values the exchange reads
+Two estimators (``Estimator``); the default, ``interface``, compares, at the end t1 of a step, the interface values the exchange reads
 there with the values the master's order-k extrapolation predicted for t1 from the past:
 
     err = max_i |y_i(t1) - p_i(t1)| / TOL
@@ -25,15 +25,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
+from typing import Sequence
 
 import numpy as np
 
 from .algorithms import MacroStep
+from .balance import step_residual
 from .errors import ConfigurationError, OrchestratorError
 
 
 class StepSizeError(OrchestratorError):
     """A step was rejected at the minimum step size."""
+
+
+class Estimator(Enum):
+    """What the adaptive step controls (``--estimator``)."""
+
+    INTERFACE = "interface"  #: the interface values at t1 against their extrapolation
+    BALANCE = "balance"  #: the residual of the system's balances per unit time
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,7 @@ class StepControl:
     min_step: float | None = None
     max_step: float | None = None
     safety: float = 0.9
+    estimator: Estimator = Estimator.INTERFACE
 
     def __post_init__(self) -> None:
         if not (isinstance(self.tolerance, (int, float)) and math.isfinite(self.tolerance) and self.tolerance > 0):
@@ -106,11 +117,19 @@ class PIController:
         return max(self.REJECT_MIN, min(0.9, self.safety * error ** (-1.0 / self.p)))
 
 
-def step_error(macro_step: MacroStep, tolerance: float, t0: float, t1: float) -> tuple[np.ndarray, float]:
-    """Take one macro step; return the outputs at t1 and the scaled error estimate (see above)."""
+def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float, before: np.ndarray,
+               balances: Sequence[tuple[int, int]] = ()) -> tuple[np.ndarray, float]:
+    """Take one macro step; return the outputs at t1 and the scaled error estimate (see above).
+
+    ``before`` are the outputs at t0; ``balances`` the output columns (received, given) of each
+    balance (``balance.balance_columns``), used by ``Estimator.BALANCE``.
+    """
     c = macro_step.c
     predicted = c.history.point(c.order, t1, t0, t1)
     outputs = macro_step.step(t0, t1)
+    if control.estimator is Estimator.BALANCE:
+        worst = max(abs(step_residual(columns, before, outputs)) for columns in balances)
+        return outputs, worst / ((t1 - t0) * control.tolerance)
     end = outputs[c.interface.signal_columns]
-    error = float(np.max(np.abs(end - predicted))) / tolerance if end.size else 0.0
+    error = float(np.max(np.abs(end - predicted))) / control.tolerance if end.size else 0.0
     return outputs, error

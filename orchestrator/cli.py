@@ -19,7 +19,7 @@ import numpy as np
 from fmus.physics.errors import ModelError
 
 from . import references
-from .adaptive import StepControl
+from .adaptive import Estimator, StepControl
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode, InputPolynomial
@@ -73,7 +73,7 @@ def resolve_system(name: str, build_dir: Path) -> System:
 
 def step_control(args: argparse.Namespace) -> StepControl | None:
     """The adaptive step's control from the ``run`` options (None without --adaptive)."""
-    step_options = ("initial_step", "min_step", "max_step")
+    step_options = ("initial_step", "min_step", "max_step", "estimator")
     if not args.adaptive:
         given = [f"--{name.replace('_', '-')}" for name in step_options if getattr(args, name) is not None]
         if given:
@@ -85,7 +85,8 @@ def step_control(args: argparse.Namespace) -> StepControl | None:
         raise ConfigurationError("--adaptive sets the step itself: give --initial-step instead of --step")
     if args.tolerance is None:
         raise ConfigurationError("--adaptive needs --tolerance")
-    return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step)
+    estimator = Estimator(args.estimator) if args.estimator else Estimator.INTERFACE
+    return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step, estimator=estimator)
 
 
 def master_options(args: argparse.Namespace, control: StepControl | None = None) -> MasterOptions:
@@ -147,6 +148,10 @@ def command_run(args: argparse.Namespace) -> int:
     if result.adaptive is not None:  # variable spacing: the step that ended at each point
         header.append("step")
         columns.append(np.concatenate([[0.0], result.adaptive.steps]))
+    for name, residual in result.balance_residuals().items():  # per step, 0 at the start
+        header.append(name)
+        columns.append(residual)
+    if result.adaptive is not None:
         step_text = f"adaptive, TOL = {control.tolerance:g}"  # type: ignore[union-attr]
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
         write_csv(csv_tmp, header, columns)
@@ -166,6 +171,8 @@ def summary(result: RunResult, output: Path) -> str:
         text = (f"{result.adaptive.accepted} accepted and {result.adaptive.rejected} rejected steps "
                 f"(H from {min(steps):.3g} to {max(steps):.3g} s), {result.stats.do_steps} doSteps, "
                 f"{result.wall_s:.2f} s wall")
+    for name, residual in result.balance_residuals().items():
+        text += f", {name}: largest per step {np.max(np.abs(residual)):.3g}, sum {np.sum(residual):.3g}"
     its = result.stats.iterations
     if its:
         text += (f", iterations per step: mean {np.mean(its):.2f}, max {max(its)}, "
@@ -280,6 +287,10 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--initial-step", type=float, default=None, help="adaptive: first step in s (default T/1000)")
     r.add_argument("--min-step", type=float, default=None, help="adaptive: smallest step in s (default T*1e-9)")
     r.add_argument("--max-step", type=float, default=None, help="adaptive: largest step in s (default T/10)")
+    r.add_argument("--estimator", choices=[e.value for e in Estimator], default=None,
+                   help="adaptive: what --tolerance bounds (interface: the interface values at the step's end "
+                        "against their extrapolation, the default; balance: the residual of the system's "
+                        "balance per unit time, advection-msd: the momentum mismatch in N)")
     r.add_argument("--tolerance", type=float, default=None,
                    help="iteration tolerance, or the adaptive step's error tolerance, on the interface values")
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")

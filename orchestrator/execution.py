@@ -15,12 +15,13 @@ from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
-from .adaptive import AdaptiveStats, PIController, StepControl, StepSizeError, step_error
+from .adaptive import AdaptiveStats, Estimator, PIController, StepControl, StepSizeError, step_error
+from .balance import balance_columns, residuals
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
 from .components import FmuSlave, Slave
 from .errors import ConfigurationError
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
-from .system import Connection, System
+from .system import Balance, Connection, System
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
 WHOLE_STEPS_TOLERANCE = 1e-9
@@ -125,14 +126,22 @@ class RunResult:
     steps: int
     polynomial: bool = False  #: inputs were set as in-step polynomials where an FMU accepts them
     adaptive: AdaptiveStats | None = None  #: accepted steps and rejections of an adaptive run
+    balances: tuple[Balance, ...] = ()  #: the system's balances (``balance_residuals``)
+
+    def balance_residuals(self) -> dict[str, np.ndarray]:
+        """Per balance, its residual per communication point (0 at the start, N s for momentum)."""
+        rec = self.recorder
+        return {b.name: residuals(b, rec.columns, rec.values) for b in self.balances}
 
 
 class Execution:
     """Runs a coupling of initialised slaves from start to stop."""
 
-    def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection], options: MasterOptions) -> None:
+    def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection], options: MasterOptions,
+                 balances: Sequence[Balance] = ()) -> None:
         self.options = options
         self.interface = Interface(slaves, connections)
+        self.balances = tuple(balances)
         if options.iteration is not None:
             missing = [s.name for s in slaves if not getattr(s, "can_rollback", True)]
             if missing:
@@ -177,12 +186,17 @@ class Execution:
         for s in self.interface.slaves:
             s.may_roll_back = True
         H, h_min, h_max = control.steps_for(start, stop)
+        balances = [balance_columns(b, self.interface.columns) for b in self.balances]
+        if control.estimator is Estimator.BALANCE and not balances:
+            raise ConfigurationError("--estimator balance: the system declares no balance "
+                                     "(advection-msd's is the momentum the fluid hands the body)")
         self.coupling.nominal_step = None
         controller = PIController(self.options.extrapolation + 1, control.safety)
         stats = AdaptiveStats()
         for o in observers:
             o.start(self.interface.columns, None)
-        self._observe(observers, 0, start, self._initial_exchange())
+        before = self._initial_exchange()
+        self._observe(observers, 0, start, before)
         t, slaves, c = start, self.interface.slaves, self.coupling
         while stop - t > WHOLE_STEPS_TOLERANCE * (stop - start):
             H = min(H, h_max, stop - t)
@@ -194,9 +208,9 @@ class Execution:
                                     "(raise --min-step)")
             states = [s.get_state() for s in slaves]
             try:
-                outputs, error = step_error(self.macro_step, control.tolerance, t, t1)
+                outputs, error = step_error(self.macro_step, control, t, t1, before, balances)
                 if error <= 1.0:
-                    t = t1
+                    t, before = t1, outputs
                     stats.steps.append(H)
                     self._observe(observers, len(stats.steps), t, outputs)
                     H = max(h_min, H * controller.after_accept(error))
@@ -206,7 +220,7 @@ class Execution:
                     raise StepSizeError(
                         f"step rejected at the minimum step {h_min:g} s at t = {t:.9g} s: estimated "
                         f"coupling error {error * control.tolerance:.3g} > --tolerance {control.tolerance:g} "
-                        "(raise --tolerance or lower --min-step)")
+                        f"({control.estimator.value} estimator; raise --tolerance or lower --min-step)")
                 for s, state in zip(slaves, states):
                     s.set_state(state)
                 c.interface.forget_inputs()  # the restored states hold their own input values
@@ -264,7 +278,7 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
     recorder = Recorder()
     began = time.perf_counter()
     with opened(system) as slaves:
-        execution = Execution(slaves, system.connections, options)
+        execution = Execution(slaves, system.connections, options, system.balances)
         for slave, component in zip(slaves, system.components):
             slave.initialize(start, stop, component.parameters)
         adaptive = None
@@ -274,4 +288,5 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
             adaptive = execution.run_adaptive(start, stop, control, [recorder, *observers])
             stats = execution.coupling.stats
     steps = step_count(start, stop, options.step) if adaptive is None else adaptive.accepted
-    return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive)
+    return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive,
+                     system.balances)

@@ -39,7 +39,7 @@ from typing import Any, Iterable, Sequence
 from lxml import etree
 
 from .errors import ConfigurationError
-from .system import Component, Connection, Endpoint, ParameterValue, System
+from .system import Balance, Component, Connection, Endpoint, ParameterValue, System
 
 log = logging.getLogger("orchestrator")
 
@@ -47,6 +47,9 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: Our annotation of a system's balances (``system.Balance``): <cpo:Balance name received given/>.
+BALANCE_NS = "urn:cosim-pde-ode:ssp:balances"
+BALANCE_ANNOTATION = "org.cosim-pde-ode.balances"
 #: The prefixes libcosim needs literally (it matches tag names, not namespaces).
 PREFIXES = {SSD_NS: "ssd", SSC_NS: "ssc", SSV_NS: "ssv"}
 
@@ -259,6 +262,7 @@ class SsdDocument:
     components: list[SsdComponent] = field(default_factory=list)
     connections: list[SsdConnection] = field(default_factory=list)
     system_bindings: list[Binding] = field(default_factory=list)
+    balances: list[tuple[Balance, Any]] = field(default_factory=list)  #: with the element declaring each
     start: float = 0.0
     stop: float | None = None
     step: float | None = None
@@ -342,10 +346,32 @@ def parse_ssd(archive: SspArchive, report: _Report) -> SsdDocument:
         if connection is not None:
             doc.connections.append(connection)
 
+    for annotation in _annotations(system):
+        if annotation.get("type") == BALANCE_ANNOTATION:
+            for node in annotation.iter(_q(BALANCE_NS, "Balance")):
+                balance = _parse_balance(report, node)
+                if balance is not None:
+                    doc.balances.append((balance, node))
+
     experiment = root.find(_q(SSD_NS, "DefaultExperiment"))
     if experiment is not None:
         _parse_experiment(report, experiment, doc)
     return doc
+
+
+def _parse_balance(report: _Report, node: Any) -> Balance | None:
+    """A <cpo:Balance name="..." received="component.output" given="component.output"/>."""
+    label = f"Balance {node.get('name', '')!r}"
+    values = {attr: node.get(attr) for attr in ("name", "received", "given")}
+    missing = [attr for attr, value in values.items() if not value]
+    if missing:
+        report.add(SSD_FILE, node, label, f"needs the attributes name, received and given (missing: {', '.join(missing)})")
+        return None
+    try:
+        return Balance(values["name"], Endpoint.parse(values["received"]), Endpoint.parse(values["given"]))
+    except ConfigurationError as error:
+        report.add(SSD_FILE, node, label, str(error))
+        return None
 
 
 def _children(node: Any, ns: str, container: str, child: str) -> list[Any]:
@@ -607,6 +633,7 @@ def check_ssp(path: Path | str) -> CheckedSsp:
     _check_connections(report, doc, by_name, variables)
     parameters = _merge_parameters(report, doc, by_name, variables)
     _check_inputs(report, doc, variables)
+    _check_balances(report, doc, variables)
     return CheckedSsp(archive, doc, fmus, variables, parameters, report.problems)
 
 
@@ -626,6 +653,21 @@ def _check_connectors(report: _Report, c: SsdComponent, fmu_vars: dict[str, FmuV
                        f"has no type (the FMU says {var.type}; libcosim needs <ssc:{var.type}/>)", warning=True)
         elif conn.type != var.type:
             report.add(SSD_FILE, conn.node, label, f"type ssc:{conn.type} does not match the FMU variable's type {var.type}")
+
+
+def _check_balances(report: _Report, doc: SsdDocument, variables: dict[str, dict[str, FmuVariable]]) -> None:
+    """Each balance's received and given must be Real outputs of components of the system."""
+    for balance, node in doc.balances:
+        for end in (balance.received, balance.given):
+            fmu_vars = variables.get(end.component)
+            if fmu_vars is None:
+                if end.component not in {c.name for c in doc.components}:
+                    report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"no component {end.component!r}")
+                continue
+            var = fmu_vars.get(end.variable)
+            if var is None or var.causality != "output" or var.type != "Real":
+                report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"{end} is not a Real output of the FMU "
+                           f"({_known(fmu_vars, ('output',))})")
 
 
 def _known(fmu_vars: dict[str, FmuVariable], causalities: Sequence[str]) -> str:
@@ -801,7 +843,8 @@ def read_ssp(path: Path | str) -> System:
     connections = tuple(Connection(Endpoint(str(c.start_element), c.start_connector),
                                    Endpoint(str(c.end_element), c.end_connector), c.factor, c.offset)
                         for c in doc.connections)
-    return System(doc.name, components, connections, start=doc.start, stop=doc.stop, step=doc.step)
+    return System(doc.name, components, connections, start=doc.start, stop=doc.stop, step=doc.step,
+                  balances=tuple(balance for balance, _ in doc.balances))
 
 
 # --- packing ---------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ the connections between output and input variables. Running instances live in
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 from typing import Mapping
@@ -59,6 +59,20 @@ class Component:
 
 
 @dataclass(frozen=True)
+class Balance:
+    """A quantity handed from one component to another, counted by both as cumulative outputs:
+    per step, what ``received`` gained should equal what ``given`` handed over."""
+
+    name: str
+    received: Endpoint
+    given: Endpoint
+
+
+#: advection-msd's balance: the momentum the fluid hands the body (both outputs in N s).
+MOMENTUM_BALANCE = Balance("momentum_residual", Endpoint("body", "impulse"), Endpoint("fluid", "impulse"))
+
+
+@dataclass(frozen=True)
 class System:
     """Components, connections and the default experiment of a co-simulation."""
 
@@ -68,6 +82,8 @@ class System:
     start: float = 0.0
     stop: float | None = None
     step: float | None = None
+    #: quantities handed between components that the coupling should conserve (``orchestrator.balance``)
+    balances: tuple[Balance, ...] = ()
 
     def component(self, name: str) -> Component:
         """The component called ``name`` (ConfigurationError listing the known ones)."""
@@ -86,7 +102,7 @@ class System:
             components.append(Component(c.name, c.fmu, params))
         for e in overrides:
             self.component(e.component)
-        return System(self.name, tuple(components), self.connections, self.start, self.stop, self.step)
+        return replace(self, components=tuple(components))
 
 
 class BuiltinSystem(Enum):
@@ -113,4 +129,5 @@ class BuiltinSystem(Enum):
             Connection(Endpoint("body", "q"), Endpoint(field_name, "q")),
             Connection(Endpoint(field_name, "u_q"), Endpoint("body", "u")),
         )
-        return System(self.value, components, connections, start=0.0, stop=200.0, step=0.01)
+        balances = (MOMENTUM_BALANCE,) if self is BuiltinSystem.ADVECTION_MSD else ()
+        return System(self.value, components, connections, start=0.0, stop=200.0, step=0.01, balances=balances)

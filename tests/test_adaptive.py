@@ -125,7 +125,7 @@ def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys):
                  "--extrapolation", "1", "--stop", "5", "--output", str(out)]) == 0
     printed = capsys.readouterr().out
     header = out.read_text().splitlines()[0].split(",")
-    assert header == ["time", "wave.u_q", "body.q", "body.qdot", "step"]
+    assert header == ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse", "step"]
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     accepted = int(printed.split(" accepted")[0])
     assert data.shape[0] == accepted + 1 and "rejected steps" in printed

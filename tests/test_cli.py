@@ -31,9 +31,10 @@ STOP = 2.0
 N = 20  # STOP / H
 
 RUN_HEADERS = {
-    "advection-msd": ["time", "fluid.u_q", "fluid.u_in", "body.q", "body.qdot"],
-    "wave-msd": ["time", "wave.u_q", "body.q", "body.qdot"],
-    "wave-underwater-msd": ["time", "wave.u_q", "body.q", "body.qdot"],
+    "advection-msd": ["time", "fluid.u_q", "fluid.u_in", "fluid.impulse", "body.q", "body.qdot", "body.impulse",
+                      "momentum_residual"],
+    "wave-msd": ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse"],
+    "wave-underwater-msd": ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse"],
 }
 REFERENCE_HEADER = ["time", "q", "qdot", "u_q"]
 REFERENCE_MODELS = ["pde-ode", "characteristics", "travelling-wave", "underwater"]
@@ -150,10 +151,10 @@ def test_run_csv_is_plain_comma_separated(capsys, build_dir, tmp_path):
     assert cli(capsys, build_dir, "run", "advection-msd", "--step", "0.1", "--stop", "2",
                "--output", str(out)).status == 0
     lines = out.read_text().splitlines()
-    assert lines[0] == "time,fluid.u_q,fluid.u_in,body.q,body.qdot"
+    assert lines[0] == "time,fluid.u_q,fluid.u_in,fluid.impulse,body.q,body.qdot,body.impulse,momentum_residual"
     assert len(lines) == N + 1 + 1
     rows = list(csv.reader(lines[1:]))
-    assert all(len(r) == 5 for r in rows)
+    assert all(len(r) == 8 for r in rows)
     assert [float(r[0]) for r in rows] == [i * 0.1 for i in range(N + 1)]
 
 
@@ -311,6 +312,9 @@ RUN_ERRORS = {
     "order: repeated component": (["--algorithm", "gauss-seidel", "--order", "body,body"], ["--order"]),
     "order without gauss-seidel": (["--order", "body,fluid"], ["--order"]),
     "tolerance without iterate": (["--tolerance", "1e-6"], ["--tolerance"]),
+    "estimator without adaptive": (["--estimator", "balance"], ["--estimator"]),
+    "balance estimator without a balance": (["run", "wave-msd", "--adaptive", "--tolerance", "1e-3", "--stop", "2",
+                                             "--estimator", "balance"], ["--estimator balance", "no balance"]),
 }
 
 

@@ -195,8 +195,8 @@ def test_body_outputs_do_not_depend_on_u_at_the_same_instant(open_fmu: OpenFmu) 
 # ---------------------------------------------------------------------------------------------
 
 EXPECTED_DEPENDENCIES = {
-    FLUID: {"u_q": ["q"], "u_in": []},
-    BODY: {"q": [], "qdot": []},
+    FLUID: {"u_q": ["q"], "u_in": [], "impulse": []},
+    BODY: {"q": [], "qdot": [], "impulse": []},
     WAVE: {"u_q": ["q"]},
 }
 

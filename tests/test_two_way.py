@@ -194,7 +194,7 @@ def test_fmu_two_way_matches_the_physics_core_exactly(open_fmu: OpenFmu) -> None
         q = 0.1 + 0.15 * k
         fluid.set("q", q)
         fluid.do_step(0.3 * k, 0.3)
-        states = tw.propagate_path(states, 0.3 * k, 0.3, q, 0.0, 0.0)
+        states = tw.propagate_path(states, 0.3 * k, 0.3, q, 0.0, 0.0)[0]
         nodes = advection.nodes_with_inflow(states, 0.3 * k + 0.3, params)
         assert fluid.get("u_q") == advection.interpolate(nodes, params.dx, min(q, params.L))
 

@@ -21,6 +21,7 @@ divided by dx. Node 0 is prescribed (the inflow), so the share of the weight tha
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -142,7 +143,7 @@ class Upwind1:
         i = np.arange(1, params.n)
         ratio = self.c / (self.c + 1j * params.omega)
         self._z = (1j * params.A) * ratio**i
-        self._weights_cache: dict[float, tuple[int, np.ndarray]] = {}
+        self._cache: dict[tuple[str, float], object] = {}
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
@@ -160,28 +161,46 @@ class Upwind1:
         """The periodic particular solution u_p(t) of the forced MOL system."""
         return (self._z * complex(math.cos(self.params.omega * t), math.sin(self.params.omega * t))).real
 
+    @staticmethod
+    def poisson_band(a: float, k_max: int) -> tuple[int, np.ndarray]:
+        """Significant Poisson(a) weights a^k e^-a / k! for k in [0, k_max]: (first k, weights)."""
+        # Poisson(a) mass lies within a +- 40 sqrt(a) + 40 to far below WEIGHT_CUTOFF.
+        spread = 40.0 * math.sqrt(a) + 40.0
+        lo = max(0, int(a - spread))
+        hi = min(k_max, int(a + spread) + 1)
+        if lo > k_max:
+            return 0, np.zeros(0)
+        k = np.arange(lo, hi + 1)
+        w = np.exp(k * math.log(a) - a - special.gammaln(k + 1.0)) if a > 0 else (k == 0).astype(float)
+        keep = np.nonzero(w > Upwind1.WEIGHT_CUTOFF)[0]
+        return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
+
+    def _cached(self, H: float, compute: Callable[[float], object]) -> object:
+        """compute(H), remembered per step size (and per function) for the next steps."""
+        key = (compute.__name__, H)
+        value = self._cache.get(key)
+        if value is None:
+            if len(self._cache) > 128:
+                self._cache.clear()
+            value = self._cache[key] = compute(H)
+        return value
+
     def _weights(self, H: float) -> tuple[int, np.ndarray]:
         """Significant Poisson weights of exp(M H): (first diagonal index, weights)."""
-        cached = self._weights_cache.get(H)
-        if cached is None:
-            a = self.c * H
-            n_states = self.params.n - 1
-            k_max = n_states - 1
-            # Poisson(a) mass lies within a +- 40 sqrt(a) + 40 to far below WEIGHT_CUTOFF.
-            spread = 40.0 * math.sqrt(a) + 40.0
-            lo = max(0, int(a - spread))
-            hi = min(k_max, int(a + spread) + 1)
-            if lo > k_max:
-                cached = (0, np.zeros(0))
-            else:
-                k = np.arange(lo, hi + 1)
-                w = np.exp(k * math.log(a) - a - special.gammaln(k + 1.0))  # Poisson(a) pmf
-                keep = np.nonzero(w > self.WEIGHT_CUTOFF)[0]
-                cached = (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
-            if len(self._weights_cache) > 64:
-                self._weights_cache.clear()
-            self._weights_cache[H] = cached
-        return cached
+        def poisson_weights(H: float) -> tuple[int, np.ndarray]:
+            return self.poisson_band(self.c * H, self.params.n - 2)
+        return self._cached(H, poisson_weights)  # type: ignore[return-value]
+
+    def _integrated_weights(self, H: float) -> np.ndarray:
+        """int_0^H of the Poisson weights of exp(M s) ds, k = 0..n-2:
+
+            int_0^H e^(-c s) (c s)^k / k! ds = P(k + 1, c H) / c
+
+        with P the regularised lower incomplete gamma function (= the probability that a
+        Poisson(c H) count is at least k + 1)."""
+        def integrated_poisson_weights(H: float) -> np.ndarray:
+            return special.gammainc(np.arange(1, self.params.n, dtype=float), self.c * H) / self.c
+        return self._cached(H, integrated_poisson_weights)  # type: ignore[return-value]
 
     def homogeneous(self, w: np.ndarray, H: float) -> np.ndarray:
         """exp(M H) w: the unforced propagation of the state vector w over H seconds."""
@@ -198,6 +217,85 @@ class Upwind1:
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: u_p(t+H) + exp(M H) (u(t) - u_p(t))."""
         return self.particular(t + H) + self.homogeneous(states - self.particular(t), H)
+
+    def particular_integral(self, t: float, H: float) -> np.ndarray:
+        """int_0^H u_p(t + s) ds = Re(z (e^{i omega (t+H)} - e^{i omega t}) / (i omega))."""
+        omega = self.params.omega
+        if omega == 0.0:
+            return self.particular(t) * H
+        start, end = complex(math.cos(omega * t), math.sin(omega * t)), \
+            complex(math.cos(omega * (t + H)), math.sin(omega * (t + H)))
+        return (self._z * ((end - start) / (1j * omega))).real
+
+    def node_integrals(self, states: np.ndarray, t: float, H: float, nodes: tuple[int, int]) -> np.ndarray:
+        """int_0^H u_j(t + s) ds for the two grid nodes j in ``nodes`` (0 = the inflow), exact.
+
+        States: u_p + exp(M s)(u(t) - u_p(t)), integrated with ``_integrated_weights``; the
+        inflow: int U = A (cos(omega (t+H)) - cos(omega t)) / omega.
+        """
+        p = self.params
+        out = np.empty(2)
+        deviation = None
+        for m, j in enumerate(nodes):
+            if j == 0:
+                out[m] = 0.0 if p.omega == 0.0 else p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega
+                continue
+            if deviation is None:
+                deviation = states - self.particular(t)
+                particular = self.particular_integral(t, H)
+                weights = self._integrated_weights(H)
+            out[m] = particular[j - 1] + float(weights[:j] @ deviation[j - 1 :: -1])
+        return out
+
+    def node_values(self, states: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
+        """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
+        exact: shape (len(s), 2)."""
+        p = self.params
+        s = np.asarray(s, dtype=float)
+        out = np.empty((s.size, 2))
+        deviation = states - self.particular(t)
+        a = self.c * s
+        top = min(max(nodes) - 1, int(a.max() + 40.0 * math.sqrt(a.max()) + 40.0))  # beyond: < 1e-20
+        k = np.arange(top + 1)
+        poisson = np.exp(k[None, :] * np.log(a)[:, None] - a[:, None] - special.gammaln(k + 1.0)[None, :])
+        phase = np.exp(1j * p.omega * (t + s))
+        for m, j in enumerate(nodes):
+            if j == 0:
+                out[:, m] = inflow(t + s, p.A, p.omega)
+            else:
+                reach = min(j, top + 1)   # diagonals k < j reach node j
+                out[:, m] = (self._z[j - 1] * phase).real + poisson[:, :reach] @ deviation[j - 1 :: -1][:reach]
+        return out
+
+    def field_integral(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
+                       q_der2: float) -> float:
+        """int_0^H u(q(s), t + s) ds along the in-step path q(s) (``position_path``), in u s.
+
+        A held q (both derivatives 0) is exact (``node_integrals``). A moving q is integrated
+        piece by piece between node crossings (``path_pieces``; u is smooth on each) by
+        Gauss-Legendre quadrature with 12 + 2 c H points per piece on exact node values: the
+        integrand is a sum of exponentials in c s and sinusoids, integrated to about 1e-13.
+        """
+        p = self.params
+        if q_der1 == 0.0 and q_der2 == 0.0:
+            i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
+            return float(np.array([w_lo, w_hi]) @ self.node_integrals(states, t, H, (i, i + 1)))
+        total = 0.0
+        for piece in path_pieces(q, q_der1, q_der2, t, H, p):
+            points, weights = _gauss_legendre(12 + 2 * math.ceil(self.c * (piece.end - piece.start)))
+            half = 0.5 * (piece.end - piece.start)
+            s = piece.start + half * (points + 1.0)
+            cells = [piece.weights_at(x) for x in s]   # one cell per piece: the same i throughout
+            i = cells[0][0]
+            values = self.node_values(states, t, s, (i, i + 1))
+            total += half * float(weights @ (values[:, 0] * [c[1] for c in cells] + values[:, 1] * [c[2] for c in cells]))
+        return total
+
+
+@functools.lru_cache(maxsize=64)
+def _gauss_legendre(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1]."""
+    return np.polynomial.legendre.leggauss(points)
 
 
 #: Registry: scheme -> implementation class (all offer rates, propagate).
@@ -245,6 +343,65 @@ def interpolation_weights(n: int, dx: float, x: float) -> tuple[int, float, floa
 def position_path(q: float, q_der1: float, q_der2: float) -> Callable[[float], float]:
     """The in-step position q(s) = q + q_der1 s + q_der2 s^2 / 2, s from the step's start."""
     return lambda s: q + q_der1 * s + 0.5 * q_der2 * s * s
+
+
+def _crossings(q: float, q_der1: float, q_der2: float, H: float, nodes: np.ndarray) -> list[float]:
+    """The s in (0, H) where q + q_der1 s + q_der2 s^2/2 equals one of the ``nodes``."""
+    gap = q - nodes   # roots of q_der2/2 s^2 + q_der1 s + gap = 0, for every node at once
+    if q_der2 == 0.0:
+        roots = -gap / q_der1 if q_der1 != 0.0 else np.zeros(0)
+    else:
+        disc = q_der1 * q_der1 - 2.0 * q_der2 * gap
+        real = disc >= 0.0
+        root = np.sqrt(disc[real])
+        half = -0.5 * (q_der1 + math.copysign(1.0, q_der1) * root)   # the stable pair of formulas
+        with np.errstate(divide="ignore", invalid="ignore"):
+            roots = np.concatenate([half / (0.5 * q_der2), gap[real] / half])
+    roots = roots[np.isfinite(roots)]
+    return roots[(roots > 0.0) & (roots < H)].tolist()
+
+
+@dataclass(frozen=True)
+class PathPiece:
+    """A part [start, end] of a step (s from the step's start) on which the body stays in one
+    grid cell, or clamped at an end of [0, L]: ``weights_at(s)`` gives the interpolation
+    (cell i, 1 - theta, theta) at s, a straight line in q(s) on the piece."""
+
+    start: float
+    end: float
+    weights_at: Callable[[float], tuple[int, float, float]]
+
+
+def path_pieces(q: float, q_der1: float, q_der2: float, t: float, H: float,
+                params: AdvectionParams) -> list[PathPiece]:
+    """The step [0, H] cut where q(s) = q + q_der1 s + q_der2 s^2/2 crosses a grid node.
+
+    With ``outside = 1`` a path that leaves [0, L] inside the step raises ModelError naming q
+    and the time; with ``outside = 0`` the parts outside are clamped to the end.
+    """
+    p = params
+    path = position_path(q, q_der1, q_der2)
+    cuts = [0.0, H, *_crossings(q, q_der1, q_der2, H, p.grid)]
+    cuts = sorted(set(cuts))
+    pieces = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if b - a <= 1e-15 * H:
+            continue
+        try:
+            x_mid, outside = clamp_position(path(0.5 * (a + b)), p.L, p.outside)
+        except ModelError as error:
+            raise ModelError(f"{error} at t = {t + 0.5 * (a + b):.9g} inside the step (q_der1 = "
+                             f"{q_der1!r}, q_der2 = {q_der2!r})") from None
+        i, w_lo, w_hi = interpolation_weights(p.n, p.dx, x_mid)
+        if outside:   # the clamped end: the weights do not move
+            def weights_at(s: float, fixed: tuple[int, float, float] = (i, w_lo, w_hi)) -> tuple[int, float, float]:
+                return fixed
+        else:
+            def weights_at(s: float, i: int = i) -> tuple[int, float, float]:
+                theta = path(s) / p.dx - i   # the cell's straight line, also just beyond it
+                return i, 1.0 - theta, theta
+        pieces.append(PathPiece(a, b, weights_at))
+    return pieces
 
 
 class TwoWay:
@@ -319,10 +476,15 @@ class TwoWay:
 
     # -- the steps -------------------------------------------------------------------------
     def generator(self, x: float) -> np.ndarray:
-        """G of z' = G z, z = (states, U(t), A cos(-omega t)), for the body held at x."""
+        """G of z' = G z, z = (states, U(t), A cos(-omega t), J), for the body held at x.
+
+        J' = w0 U + sigma . u = u(x, t): J(H) is the field's integral at x over the step.
+        """
         w0, sigma = self.weights(x)
         N = self.params.n - 1
-        G = np.zeros((N + 2, N + 2))
+        G = np.zeros((N + 3, N + 3))
+        G[N + 2, :N] = sigma
+        G[N + 2, N] = w0
         G[:N, :N] = self.M + self.beta * np.outer(sigma, sigma)
         G[:N, N] = self.b + self.beta * w0 * sigma
         omega = self.params.omega
@@ -330,67 +492,49 @@ class TwoWay:
         G[N + 1, N] = omega    # (A cos(-omega t))' = omega A sin(-omega t) = omega U
         return G
 
-    def propagate_held(self, states: np.ndarray, t: float, H: float, x: float) -> np.ndarray:
-        """States at t + H with the body held at x (clamped into [0, L]): one matrix exponential."""
+    def propagate_held(self, states: np.ndarray, t: float, H: float, x: float) -> tuple[np.ndarray, float]:
+        """(states at t + H, int_0^H u(x, t + s) ds) with the body held at x (clamped into
+        [0, L]): one matrix exponential."""
         p = self.params
-        z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t)]])
-        return (linalg.expm(self.generator(x) * H) @ z)[: p.n - 1]
+        z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t), 0.0]])
+        end = linalg.expm(self.generator(x) * H) @ z
+        return end[: p.n - 1], float(end[-1])
 
     def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
-                       q_der2: float) -> np.ndarray:
-        """States at t + H with the body on q(s) = q + q_der1 s + q_der2 s^2/2 (Radau per piece).
+                       q_der2: float) -> tuple[np.ndarray, float]:
+        """(states at t + H, int_0^H u(q(s), t + s) ds) with the body on q(s) = q + q_der1 s +
+        q_der2 s^2/2: exact for a held q, else Radau per piece (``path_pieces``).
 
+        The integral J (the impulse over h) rides along as one more state, J' = w0 U + sigma . u.
         The field is felt at clamp(q(s)) (``params.outside``; with ``outside = 1`` a path that
         leaves [0, L] inside the step raises ModelError naming q and the time).
         """
         if q_der1 == 0.0 and q_der2 == 0.0:
             return self.propagate_held(states, t, H, clamp_position(q, self.params.L, self.params.outside)[0])
         p = self.params
-        path = position_path(q, q_der1, q_der2)
-        cuts = [0.0, H]
-        for node in p.grid:   # roots of q(s) = node in (0, H)
-            coeffs = [0.5 * q_der2, q_der1, q - node] if q_der2 != 0.0 else [q_der1, q - node]
-            for root in np.roots(coeffs):
-                if abs(root.imag) <= 1e-14 * max(1.0, abs(root.real)) and 0.0 < root.real < H:
-                    cuts.append(float(root.real))
-        cuts = sorted(set(cuts))
-        y = np.asarray(states, dtype=float)
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            if b - a <= 1e-15 * H:
-                continue
-            mid = path(0.5 * (a + b))
-            try:
-                x_mid, outside = clamp_position(mid, p.L, p.outside)
-            except ModelError as error:
-                raise ModelError(f"{error} at t = {t + 0.5 * (a + b):.9g} inside the step (q_der1 = "
-                                 f"{q_der1!r}, q_der2 = {q_der2!r})") from None
-            i, w_lo, w_hi = interpolation_weights(p.n, p.dx, x_mid)
-            if outside:   # the clamped end: the weights do not move
-                fixed = self._weights_in_cell(i, w_lo, w_hi)
-
-                def weights_at(s: float, fixed=fixed) -> tuple[float, np.ndarray]:
-                    return fixed
-            else:
-                def weights_at(s: float, i=i) -> tuple[float, np.ndarray]:
-                    theta = path(s) / p.dx - i   # the cell's straight line, also just beyond it
-                    return self._weights_in_cell(i, 1.0 - theta, theta)
-
-            def rhs(s: float, u: np.ndarray, weights_at=weights_at) -> np.ndarray:
-                w0, sigma = weights_at(s)
+        N = p.n - 1
+        y = np.append(np.asarray(states, dtype=float), 0.0)
+        for piece in path_pieces(q, q_der1, q_der2, t, H, p):
+            def rhs(s: float, z: np.ndarray, piece: PathPiece = piece) -> np.ndarray:
+                w0, sigma = self._weights_in_cell(*piece.weights_at(s))
                 U = p.A * math.sin(-p.omega * (t + s))
-                return self.M_sparse @ u + self.b * U + self.beta * (w0 * U + sigma @ u) * sigma
+                u = z[:N]
+                felt = w0 * U + sigma @ u
+                return np.append(self.M_sparse @ u + self.b * U + self.beta * felt * sigma, felt)
 
-            def jac(s: float, u: np.ndarray, weights_at=weights_at) -> sparse.csc_matrix:
-                sigma = weights_at(s)[1]
+            def jac(s: float, z: np.ndarray, piece: PathPiece = piece) -> sparse.csc_matrix:
+                sigma = self._weights_in_cell(*piece.weights_at(s))[1]
                 idx = np.flatnonzero(sigma)   # at most two nodes: the rank-one part is a 2x2 block
                 rows, cols = np.meshgrid(idx, idx, indexing="ij")
                 block = self.beta * np.outer(sigma[idx], sigma[idx])
-                return self.M_sparse + sparse.csc_matrix((block.ravel(), (rows.ravel(), cols.ravel())),
-                                                         shape=self.M.shape)
+                field = self.M_sparse + sparse.csc_matrix((block.ravel(), (rows.ravel(), cols.ravel())),
+                                                          shape=self.M.shape)
+                column = sparse.csc_matrix((N, 1))   # nothing depends on J
+                return sparse.bmat([[field, column], [sparse.csr_matrix(sigma), None]], format="csc")
 
-            solution = integrate.solve_ivp(rhs, (a, b), y, method="Radau", jac=jac, rtol=self.RTOL,
-                                           atol=self.ATOL)
+            solution = integrate.solve_ivp(rhs, (piece.start, piece.end), y, method="Radau", jac=jac,
+                                           rtol=self.RTOL, atol=self.ATOL)
             if not solution.success:
                 raise ModelError(f"two-way step at t = {t!r} failed: {solution.message}")
             y = solution.y[:, -1]
-        return y
+        return y[:N], float(y[N])

@@ -53,6 +53,12 @@ def acceleration(q: float | np.ndarray, qdot: float | np.ndarray, u: float | np.
     return force / p.inertia
 
 
+def input_impulse(h: float, u: float, u_der1: float, u_der2: float, H: float) -> float:
+    """Impulse of the input force over a step, N s: int_0^H h (u + u_der1 s + u_der2 s^2/2) ds
+    = h (u H + u_der1 H^2/2 + u_der2 H^3/6)."""
+    return h * H * (u + H * (u_der1 / 2.0 + H * u_der2 / 6.0))
+
+
 class BodyPropagator:
     """Advances (q, q') over a step with a quadratic input: exact when linear, DOP853 otherwise."""
 

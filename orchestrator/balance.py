@@ -1,0 +1,49 @@
+"""Balances: a quantity one component hands another, counted by both, that coupling must conserve.
+
+A ``system.Balance`` names two cumulative outputs of the same quantity: what the receiver got so far
+and what the giver handed over by its own account. In ``advection-msd`` it is the momentum
+the fluid hands the body, ``body.impulse`` (int h u dt over the inputs the body was given)
+against ``fluid.impulse`` (int h u(q(t), t) dt along the q the fluid was given). The residual
+of a macro step from t_i to t_{i+1} is
+
+    r_i = (received(t_{i+1}) - received(t_i)) - (given(t_{i+1}) - given(t_i))     (N s)
+
+zero for an exact exchange; a held or extrapolated input makes it O(H^(k+2)) per step (the
+mismatch between the two sides' inputs, O(H^(k+1)), integrated over the step). Divided by H
+it is the step's mean force mismatch, which the adaptive step can control
+(``adaptive.Estimator.BALANCE``).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ConfigurationError
+from .system import Balance
+
+
+def balance_columns(balance: Balance, columns: Sequence[str]) -> tuple[int, int]:
+    """Positions of (received, given) among the recorded ``columns`` (error if missing)."""
+    found = []
+    for end in (balance.received, balance.given):
+        if str(end) not in columns:
+            raise ConfigurationError(f"balance {balance.name!r}: {end} is not an output of the system "
+                                     f"(outputs: {', '.join(columns)})")
+        found.append(list(columns).index(str(end)))
+    return found[0], found[1]
+
+
+def residuals(balance: Balance, columns: Sequence[str], values: np.ndarray) -> np.ndarray:
+    """r_i per communication point (rows of ``values``): 0 at the first, then per step."""
+    received, given = balance_columns(balance, columns)
+    out = np.zeros(values.shape[0])
+    out[1:] = np.diff(values[:, received]) - np.diff(values[:, given])
+    return out
+
+
+def step_residual(columns: tuple[int, int], before: np.ndarray, after: np.ndarray) -> float:
+    """The residual of one step from the outputs at its start and end (``balance_columns``)."""
+    received, given = columns
+    return float((after[received] - before[received]) - (after[given] - before[given]))

@@ -1,24 +1,38 @@
 """Adaptive macro step: the coupling-error estimate of a step and the PI step-size controller.
 
-Two estimators (``Estimator``); the default, ``interface``, compares, at the end t1 of a step, the interface values the exchange reads
-there with the values the master's order-k extrapolation predicted for t1 from the past:
+Two estimators (``Estimator``, ``--estimator``). The default, ``interface``, compares at the end
+t1 of a step the interface values the exchange reads there with the values the master's
+order-k extrapolation p predicted for t1 from the past, m = max_i |y_i(t1) - p_i(t1)|. p is the
+polynomial the inputs of the step were made from, so m measures how far the trajectory the
+FMUs were fed strays from the one they produced: the local coupling error, O(H^(k+1)). It is
+sound with direct feedthrough because y(t1) comes from the exchange at t1 (with the ordered
+exchange, the fluid's u_q is read at the body's new q), and it costs no extra doStep. Plain
+Richardson extrapolation (step doubling) is not: with feedthrough the coupling error of a
+step is not a smooth function of H of the assumed order (the exchange order and the held
+inputs add terms of lower order; design.md section 2), and it doubles the cost.
 
-    err = max_i |y_i(t1) - p_i(t1)| / TOL
+The second, ``balance`` (the idea of libcosim's energy-conserving ECCO, applied to a quantity
+both sides count, ``orchestrator.balance``), needs a system that declares a balance
+(advection-msd: the momentum the fluid hands the body) and takes the step's residual r: the
+two sides' input mismatch integrated over the step. It sees only what crosses the balance: an
+error in the q the fluid was given shows only through u(q).
 
-p is the polynomial the inputs of the step were made from, so err measures how far the
-trajectory the FMUs were fed strays from the one they produced: the local coupling error,
-O(H^(k+1)). It is sound with direct feedthrough because y(t1) comes from the exchange at t1
-(with the ordered exchange, the fluid's u_q is read at the body's new q), and it costs no
-extra doStep. Plain Richardson extrapolation (step doubling) is not: with feedthrough the
-coupling error of a step is not a smooth function of H of the assumed order (the exchange
-order and the held inputs add terms of lower order; design.md section 2), and it doubles
-the cost.
+What TOL bounds (``ErrorPer``, ``--error-per``):
 
-Controller (Gustafsson's PI, exponents for the order p = k + 1 of the local estimate):
+    step (default):  err = m H / (k + 2) / TOL   or  |r| / TOL          order p = k + 2
+    unit-time:       err = m / TOL               or  |r| / (H TOL)      order p = k + 1
+
+"step" is the mismatch integrated over the step (it grows like s^(k+1) inside the step), the
+share of the error the step adds; holding it equal in every step gives, for a given number
+of steps, the smallest accumulated error (the classical error-per-step argument), so at
+equal doSteps the adaptive run beats a fixed step. "unit-time" puts the same bound on every
+instant and spends more steps where the mismatch is large.
+
+Controller (Gustafsson's PI, exponents for the order p of the estimate):
 
     H_next = H * safety * err^(-0.7/p) * err_prev^(0.4/p),   limited to [0.2, 5] x H
 
-and after a rejection H * max(0.1, safety * err^(-1/p)).
+and after a rejection H * max(0.1, safety * err^(-1/p)). err <= 1 accepts the step.
 """
 
 from __future__ import annotations
@@ -39,6 +53,17 @@ class StepSizeError(OrchestratorError):
     """A step was rejected at the minimum step size."""
 
 
+class ErrorPer(Enum):
+    """What an estimate measures (``--error-per``): the error a step adds, or its rate."""
+
+    #: the mismatch integrated over the step (interface: |y(t1) - p(t1)| H / (k + 2), as the
+    #: mismatch grows like s^(k+1); balance: the residual itself), order k + 2. Equal shares per
+    #: step: for a given number of steps the smallest accumulated error, hence the default.
+    STEP = "step"
+    #: the mismatch itself (interface) or the residual per unit time (balance), order k + 1
+    UNIT_TIME = "unit-time"
+
+
 class Estimator(Enum):
     """What the adaptive step controls (``--estimator``)."""
 
@@ -56,6 +81,11 @@ class StepControl:
     max_step: float | None = None
     safety: float = 0.9
     estimator: Estimator = Estimator.INTERFACE
+    error_per: ErrorPer = ErrorPer.STEP
+
+    def order(self, extrapolation: int) -> int:
+        """The order in H of the estimate with extrapolation order k: k + 2 per step, k + 1 per unit time."""
+        return extrapolation + (2 if self.error_per is ErrorPer.STEP else 1)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.tolerance, (int, float)) and math.isfinite(self.tolerance) and self.tolerance > 0):
@@ -114,7 +144,7 @@ class PIController:
 
     def after_reject(self, error: float) -> float:
         """Factor for the retry after a rejected step."""
-        return max(self.REJECT_MIN, min(0.9, self.safety * error ** (-1.0 / self.p)))
+        return max(self.REJECT_MIN, min(0.9, self.safety * error ** (-1.0 / min(self.p, 2))))
 
 
 def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float, before: np.ndarray,
@@ -125,11 +155,13 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
     balance (``balance.balance_columns``), used by ``Estimator.BALANCE``.
     """
     c = macro_step.c
+    H = t1 - t0
     predicted = c.history.point(c.order, t1, t0, t1)
     outputs = macro_step.step(t0, t1)
+    per_step = control.error_per is ErrorPer.STEP
     if control.estimator is Estimator.BALANCE:
         worst = max(abs(step_residual(columns, before, outputs)) for columns in balances)
-        return outputs, worst / ((t1 - t0) * control.tolerance)
+        return outputs, worst / ((1.0 if per_step else H) * control.tolerance)
     end = outputs[c.interface.signal_columns]
-    error = float(np.max(np.abs(end - predicted))) / control.tolerance if end.size else 0.0
-    return outputs, error
+    mismatch = float(np.max(np.abs(end - predicted))) if end.size else 0.0
+    return outputs, mismatch * (H / (c.order + 2) if per_step else 1.0) / control.tolerance

@@ -19,7 +19,7 @@ import numpy as np
 from fmus.physics.errors import ModelError
 
 from . import references
-from .adaptive import Estimator, StepControl
+from .adaptive import ErrorPer, Estimator, StepControl
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode, InputPolynomial
@@ -73,7 +73,7 @@ def resolve_system(name: str, build_dir: Path) -> System:
 
 def step_control(args: argparse.Namespace) -> StepControl | None:
     """The adaptive step's control from the ``run`` options (None without --adaptive)."""
-    step_options = ("initial_step", "min_step", "max_step", "estimator")
+    step_options = ("initial_step", "min_step", "max_step", "estimator", "error_per")
     if not args.adaptive:
         given = [f"--{name.replace('_', '-')}" for name in step_options if getattr(args, name) is not None]
         if given:
@@ -86,7 +86,9 @@ def step_control(args: argparse.Namespace) -> StepControl | None:
     if args.tolerance is None:
         raise ConfigurationError("--adaptive needs --tolerance")
     estimator = Estimator(args.estimator) if args.estimator else Estimator.INTERFACE
-    return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step, estimator=estimator)
+    error_per = ErrorPer(args.error_per) if args.error_per else ErrorPer.STEP
+    return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step, estimator=estimator,
+                       error_per=error_per)
 
 
 def master_options(args: argparse.Namespace, control: StepControl | None = None) -> MasterOptions:
@@ -287,6 +289,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--initial-step", type=float, default=None, help="adaptive: first step in s (default T/1000)")
     r.add_argument("--min-step", type=float, default=None, help="adaptive: smallest step in s (default T*1e-9)")
     r.add_argument("--max-step", type=float, default=None, help="adaptive: largest step in s (default T/10)")
+    r.add_argument("--error-per", choices=[e.value for e in ErrorPer], default=None,
+                   help="adaptive: what --tolerance bounds per step (step: the mismatch integrated over "
+                        "the step, the default; unit-time: the mismatch itself)")
     r.add_argument("--estimator", choices=[e.value for e in Estimator], default=None,
                    help="adaptive: what --tolerance bounds (interface: the interface values at the step's end "
                         "against their extrapolation, the default; balance: the residual of the system's "

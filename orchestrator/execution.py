@@ -191,7 +191,7 @@ class Execution:
             raise ConfigurationError("--estimator balance: the system declares no balance "
                                      "(advection-msd's is the momentum the fluid hands the body)")
         self.coupling.nominal_step = None
-        controller = PIController(self.options.extrapolation + 1, control.safety)
+        controller = PIController(control.order(self.options.extrapolation), control.safety)
         stats = AdaptiveStats()
         for o in observers:
             o.start(self.interface.columns, None)

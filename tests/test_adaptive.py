@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from orchestrator import references
-from orchestrator.adaptive import PIController, StepControl, StepSizeError
+from orchestrator.adaptive import ErrorPer, PIController, StepControl, StepSizeError
 from orchestrator.cli import main
 from orchestrator.compare import error_against
 from orchestrator.errors import ConfigurationError
@@ -29,15 +29,22 @@ def adaptive_mock(tolerance: float, stop: float = 10.0, **control) -> tuple[Reco
     return rec, stats, plant
 
 
-def test_error_falls_in_proportion_to_the_tolerance():
+@pytest.mark.parametrize("error_per, low, high", [
+    # unit-time: the mismatch m = C H^(k+1) is held at TOL, so every instant's error rate is
+    # TOL: the global error is proportional to TOL (measured 9.99..10.00 per decade).
+    (ErrorPer.UNIT_TIME, 8.0, 12.5),
+    # step: m H/(k+2) = C' H^(k+2) is held at TOL, so H ~ TOL^(1/(k+2)) and the global error
+    # (N C' H^(k+2) / H ~ H^(k+1)) ~ TOL^((k+1)/(k+2)): 10^(2/3) = 4.64 per decade for k = 1
+    # (measured 4.62..4.67). The bands allow for the controller's variation.
+    (ErrorPer.STEP, 4.64 / 1.25, 4.64 * 1.25),
+])
+def test_error_falls_with_the_tolerance_as_theory_says(error_per, low, high):
     errors = []
     for tol in (1e-3, 1e-4, 1e-5):
-        rec, stats, _ = adaptive_mock(tol)
+        rec, stats, _ = adaptive_mock(tol, error_per=error_per)
         errors.append(float(np.max(np.abs(rec.column("plant.x") - mocks.exact_x(rec.times)))))
-    # the local estimate is held at TOL per step: the global error follows TOL (measured ratios
-    # ~10 per decade); the band 4..25 allows for the controller's variation
     for a, b in zip(errors, errors[1:]):
-        assert 4 <= a / b <= 25
+        assert low <= a / b <= high
 
 
 def test_the_clock_lands_on_stop_and_the_steps_add_up():
@@ -50,7 +57,7 @@ def test_the_clock_lands_on_stop_and_the_steps_add_up():
 
 
 def test_a_rejected_step_is_rolled_back_and_retried_smaller():
-    rec, stats, plant = adaptive_mock(1e-4, initial_step=2.0, max_step=2.0)
+    rec, stats, plant = adaptive_mock(1e-4, initial_step=2.0, max_step=2.0, error_per=ErrorPer.UNIT_TIME)
     assert stats.rejected >= 1 and plant.restores == stats.rejected
     assert stats.steps[0] < 2.0
     # the accepted result still meets the tolerance's accuracy (error ~ TOL, within 10x)
@@ -102,21 +109,32 @@ def test_controller_factors_are_bounded():
     assert pi.after_reject(1e9) == PIController.REJECT_MIN and pi.after_reject(1.01) < 1.0
 
 
-def test_advection_msd_adaptive_against_fixed_steps(fmu_dir):
-    # Paper's case, t in [0, 50], linear extrapolation. Measured: error ~0.17 TOL (2.2e-3 at
-    # TOL 1e-2, 1.8e-4 at 1e-3) and, at the same number of doSteps, 0.98x and 0.90x the error
-    # of the fixed step; asserted: a decade of TOL gives 5..20x less error, and adaptive is no
-    # worse than fixed at equal cost within 15 % (the fixed step is rounded to a whole number).
+def fixed_error_at(system, reference, do_steps: int, extrapolation: int) -> float:
+    """The fixed step's error at ``do_steps`` doSteps (two FMUs), interpolated in log-log between
+    the two whole numbers of steps on [0, 50] around it."""
+    steps = do_steps / 2
+    points = []
+    for n in (math.floor(steps), math.ceil(steps) + 1):
+        run = simulate(system, MasterOptions(step=50.0 / n, extrapolation=extrapolation), stop=50.0)
+        points.append((math.log(run.stats.do_steps), math.log(error_against(run, reference).max)))
+    (x0, y0), (x1, y1) = points
+    return math.exp(y0 + (y1 - y0) * (math.log(do_steps) - x0) / (x1 - x0))
+
+
+def test_advection_msd_adaptive_beats_the_fixed_step_at_equal_doSteps(fmu_dir):
+    # Paper's case, t in [0, 50], linear extrapolation, the default error per step. Measured:
+    # 0.92x, 0.77x, 0.72x, 0.73x the fixed step's error at the same doSteps for TOL = 1e-3 ..
+    # 1e-6, and 5.5, 5.5, 5.0 times less error per decade of TOL (theory 10^(2/3) = 4.6).
+    # Asserted: the issue's criterion (no worse than fixed at equal doSteps) at two tolerances,
+    # and the error falling 3.5..8x per decade.
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
     errors = []
-    for tol in (1e-2, 1e-3):
+    for tol in (1e-4, 1e-5):
         run = simulate(system, MasterOptions(step=1.0, extrapolation=1), stop=50.0, control=StepControl(tol))
         errors.append(error_against(run, reference).max)
-        n = max(1, round(50.0 / (50.0 / (run.stats.do_steps // 2))))
-        fixed = simulate(system, MasterOptions(step=50.0 / n, extrapolation=1), stop=50.0)
-        assert errors[-1] <= 1.15 * error_against(fixed, reference).max
-    assert 5 <= errors[0] / errors[1] <= 20
+        assert errors[-1] <= fixed_error_at(system, reference, run.stats.do_steps, 1)
+    assert 3.5 <= errors[0] / errors[1] <= 8
 
 
 def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys):

@@ -23,7 +23,7 @@ from .test_two_way import PARAMS as TWO_WAY_PARAMS
 from .test_two_way import two_way_rhs
 from fmus.build import FmuName
 from fmus.physics import advection, body
-from orchestrator.adaptive import Estimator, StepControl
+from orchestrator.adaptive import ErrorPer, Estimator, StepControl
 from orchestrator.balance import balance_columns, residuals, step_residual
 from orchestrator.errors import ConfigurationError
 from orchestrator.execution import MasterOptions, simulate
@@ -174,18 +174,21 @@ def test_two_way_cosimulation_residual_vanishes_with_the_step(advection_msd) -> 
     assert sums[0] / sums[1] >= 1.6, sums
 
 
-def test_adaptive_balance_estimator_error_falls_with_tolerance(advection_msd) -> None:
+@pytest.mark.parametrize("error_per", list(ErrorPer))
+def test_adaptive_balance_estimator_bounds_the_residual(advection_msd, error_per) -> None:
     residuals_max, do_steps = [], []
-    for tol in (1e-2, 1e-3):
+    for tol in (1e-3, 1e-4):
         run = simulate(advection_msd, MasterOptions(step=1.0, extrapolation=1), stop=20.0,
-                       control=StepControl(tol, estimator=Estimator.BALANCE))
+                       control=StepControl(tol, estimator=Estimator.BALANCE, error_per=error_per))
         residual = run.balance_residuals()["momentum_residual"]
         steps = np.concatenate([[1.0], run.adaptive.steps])
-        # every accepted step keeps its mean force mismatch within the tolerance (h = 1: in u)
-        assert np.all(np.abs(residual[1:]) / steps[1:] <= tol * (1 + 1e-12))
+        # every accepted step keeps its residual (step) or its mean force mismatch (unit-time,
+        # h = 1: in u) within the tolerance
+        bound = tol * (steps[1:] if error_per is ErrorPer.UNIT_TIME else 1.0)
+        assert np.all(np.abs(residual[1:]) <= bound * (1 + 1e-12))
         residuals_max.append(float(np.max(np.abs(residual))))
         do_steps.append(run.stats.do_steps)
-    assert residuals_max[1] < residuals_max[0] / 3   # measured ~ 1/10 per decade of TOL
+    assert residuals_max[1] < residuals_max[0] / 3   # measured 1/5 .. 1/10 per decade of TOL
     assert do_steps[1] > do_steps[0]
 
 

@@ -5,6 +5,14 @@ tests. Inside an FMU this package travels under a unique name (``<fmu module>_su
 so its modules import each other relatively only.
 """
 
+import os
+
+# One BLAS thread. Our matrices are small (8x8 to (n+3)^2 exponentials), where OpenBLAS's threads
+# only cost, and on a loaded machine they spin: an 8x8 expm took 7.8 ms with the default threads
+# against 13 us with one (2 cores, another process busy; 2026-12-13). It must be set before numpy
+# loads OpenBLAS, so it is done on import; a value set in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from . import advection, body, errors, wave
 
 __all__ = ["advection", "body", "errors", "wave"]

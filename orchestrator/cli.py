@@ -235,6 +235,7 @@ def command_study(args: argparse.Namespace) -> int:
         adaptive_tolerances=tuple(parse_list(args.adaptive_tolerances, "--adaptive-tolerances",
                                              lambda x: float(parse_number(x, "--adaptive-tolerances"))))
         if args.adaptive_tolerances else (),
+        adaptive_estimators=tuple(parse_list(args.adaptive_estimators, "--adaptive-estimators", Estimator)),
     )
     runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.jobs)
     result = run_study(config, runner)
@@ -334,6 +335,8 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--adaptive-tolerances", default="",
                     help="add adaptive-step runs at these tolerances, e.g. 1e-2,1e-3,1e-4 (first algorithm, "
                          "ordered exchange, each extrapolation order; default none)")
+    st.add_argument("--adaptive-estimators", default="interface",
+                    help="comma-separated estimators of the adaptive runs: interface, balance (default interface)")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on instead")
     st.add_argument("--output-dir", required=True, help="folder for errors.csv, orders.csv, plots, report.md")

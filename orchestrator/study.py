@@ -24,9 +24,9 @@ from . import references
 from .algorithms import Algorithm
 from .errors import ConfigurationError
 from .exchange import ExchangeMode, InputPolynomial
-from .adaptive import StepControl
+from .adaptive import Estimator, StepControl
 from .compare import error_of
-from .execution import MasterOptions, simulate, step_count
+from .execution import MasterOptions, RunResult, simulate, step_count
 from .references import ReferenceModel
 from .runners import Runner, TaskFailure
 from .system import Component, Endpoint, System
@@ -76,6 +76,23 @@ class CosimOutcome:
     do_steps: int
     warnings: tuple[str, ...] = ()
     polynomial: bool = False  #: inputs were set as in-step polynomials (some FMU accepts them)
+    balance: BalanceSummary | None = None  #: the system's first balance, if it declares one
+
+
+@dataclass(frozen=True)
+class BalanceSummary:
+    """A run's balance residual (``orchestrator.balance``): largest per step and the sum."""
+
+    name: str
+    largest: float
+    total: float
+
+    @classmethod
+    def of(cls, result: RunResult) -> BalanceSummary | None:
+        """The first balance of a finished run, or None if the system declares none."""
+        for name, residual in result.balance_residuals().items():
+            return cls(name, float(np.max(np.abs(residual))), float(np.sum(residual)))
+        return None
 
 
 @dataclass(frozen=True)
@@ -97,7 +114,7 @@ class CosimTask:
         with captured_warnings() as warnings:
             result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop)
         return CosimOutcome(result.recorder.column("body.q").copy(), result.wall_s, result.stats.do_steps,
-                            tuple(warnings), result.polynomial)
+                            tuple(warnings), result.polynomial, BalanceSummary.of(result))
 
     def fmu_paths(self) -> list[Path]:
         return [c.fmu for c in self.system.components]
@@ -180,11 +197,12 @@ class AdaptiveTask:
     start: float
     stop: float
     order: tuple[str, ...] | None = None
+    estimator: Estimator = Estimator.INTERFACE
 
     def run(self) -> AdaptiveOutcome:
         with captured_warnings():
             result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
-                              control=StepControl(self.tolerance))
+                              control=StepControl(self.tolerance, estimator=self.estimator))
         assert result.adaptive is not None
         return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column("body.q").copy(), result.wall_s,
                                result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected)
@@ -208,6 +226,7 @@ class AdaptiveRow:
     accepted: int = 0
     rejected: int = 0
     failure: str | None = None
+    estimator: Estimator = Estimator.INTERFACE
 
 
 def with_local_fmus(system: System, local: Mapping[str, Path]) -> System:
@@ -235,10 +254,13 @@ class StudyConfig:
     order: tuple[str, ...] | None = None
     budget_ns: tuple[int, ...] = ()
     adaptive_tolerances: tuple[float, ...] = ()
+    adaptive_estimators: tuple[Estimator, ...] = (Estimator.INTERFACE,)
 
     def __post_init__(self) -> None:
         if not self.steps or not self.schemes:
             raise ConfigurationError("a study needs at least one step and one scheme")
+        if Estimator.BALANCE in self.adaptive_estimators and self.adaptive_tolerances and not self.system.balances:
+            raise ConfigurationError(f"--adaptive-estimators balance: system {self.system.name!r} declares no balance")
         for tol in self.adaptive_tolerances:
             StepControl(tol)  # validates
         for h in self.steps:
@@ -261,6 +283,7 @@ class RunRow:
     failure: str | None = None
     warnings: tuple[str, ...] = ()
     polynomial: bool = False
+    balance: BalanceSummary | None = None
 
 
 @dataclass(frozen=True)
@@ -347,8 +370,8 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                    for n in c.budget_ns for s in budget_schemes for h in c.steps]
     if c.budget_ns:
         tasks += [exact_field, *budget_refs.values(), *budget_runs]
-    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order)
-                     for s in budget_schemes for tol in c.adaptive_tolerances]
+    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator)
+                     for estimator in c.adaptive_estimators for s in budget_schemes for tol in c.adaptive_tolerances]
     tasks += adaptive_runs
     results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
 
@@ -394,17 +417,19 @@ def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mappi
     try:
         reference = references.solve(c.reference, stop=c.stop, start=c.start)
     except Exception as error:  # reported per row like any failed run
-        return [AdaptiveRow(t.scheme, t.tolerance, failure=f"reference failed: {error}") for t in tasks]
+        return [AdaptiveRow(t.scheme, t.tolerance, failure=f"reference failed: {error}", estimator=t.estimator)
+                for t in tasks]
     rows = []
     for task in tasks:
         out = results[id(task)]
         if isinstance(out, TaskFailure):
-            rows.append(AdaptiveRow(task.scheme, task.tolerance, failure=f"{out.kind}: {out.message}"))
+            rows.append(AdaptiveRow(task.scheme, task.tolerance, failure=f"{out.kind}: {out.message}",
+                                    estimator=task.estimator))
             continue
         assert isinstance(out, AdaptiveOutcome)
         err = error_of(out.q, reference.sample(out.times)["q"])
         rows.append(AdaptiveRow(task.scheme, task.tolerance, err.max, err.rms, out.wall_s, out.do_steps,
-                                out.accepted, out.rejected))
+                                out.accepted, out.rejected, estimator=task.estimator))
     return rows
 
 
@@ -417,7 +442,7 @@ def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:
                       failure=f"reference failed: {reference.message}", warnings=outcome.warnings)
     err = error_of(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
     return RunRow(task.scheme, task.step, err.max, err.rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
-                  polynomial=outcome.polynomial)
+                  polynomial=outcome.polynomial, balance=outcome.balance)
 
 
 def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int], exchanges: Sequence[ExchangeMode],

@@ -18,14 +18,15 @@ from typing import Sequence
 from .algorithms import Algorithm
 from .exchange import ExchangeMode
 from .results import atomic_paths, pyplot, save_figure
-from .study import BUDGET_GRID, BudgetRow, RunRow, Scheme, StudyResult
+from .study import BUDGET_GRID, BudgetRow, RunRow, Scheme, StudyResult, asymptotic_fit
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
-                 "do_steps", "status", "message", "input_polynomial"]
+                 "do_steps", "status", "message", "input_polynomial", "balance", "balance_residual_max",
+                 "balance_residual_sum"]
 ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
                  "input_polynomial"]
 ADAPTIVE_HEADER = ["algorithm", "extrapolation", "exchange", "tolerance", "error_max", "error_rms", "wall_s",
-                   "do_steps", "accepted", "rejected", "status", "message"]
+                   "do_steps", "accepted", "rejected", "status", "message", "estimator"]
 BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
                  "discretisation_error", "total_error", "dominant"]
 #: A measured order this close to the theory's counts as agreeing.
@@ -65,7 +66,8 @@ def _csv_text(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
 def errors_rows(rows: Sequence[RunRow]) -> list[list[object]]:
     return [[r.scheme.algorithm.value, r.scheme.extrapolation, r.scheme.exchange.value, repr(r.step),
              repr(r.error_max), repr(r.error_rms), f"{r.wall_s:.4f}", r.do_steps,
-             "failed" if r.failure else "ok", r.failure or "", _polynomial_label(r.scheme, r.polynomial)]
+             "failed" if r.failure else "ok", r.failure or "", _polynomial_label(r.scheme, r.polynomial),
+             *((r.balance.name, repr(r.balance.largest), repr(r.balance.total)) if r.balance else ("", "", ""))]
             for r in rows]
 
 
@@ -99,7 +101,7 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
             tmp["adaptive.csv"].write_text(_csv_text(ADAPTIVE_HEADER, [
                 [a.scheme.algorithm.value, a.scheme.extrapolation, a.scheme.exchange.value, repr(a.tolerance),
                  repr(a.error_max), repr(a.error_rms), f"{a.wall_s:.4f}", a.do_steps, a.accepted, a.rejected,
-                 "failed" if a.failure else "ok", a.failure or ""] for a in result.adaptive]))
+                 "failed" if a.failure else "ok", a.failure or "", a.estimator.value] for a in result.adaptive]))
         plot_error_vs_step(result, tmp["error_vs_step.png"])
         plot_error_vs_cost(result, tmp["error_vs_cost.png"])
         tmp["report.md"].write_text(report_markdown(result))
@@ -148,10 +150,11 @@ def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
             rows = sorted(rows, key=lambda r: getattr(r, cost))
             ax.loglog([getattr(r, cost) for r in rows], [r.error_max for r in rows], style, marker="o", ms=4,
                       label=scheme.label)
-        for scheme in dict.fromkeys(a.scheme for a in adaptive):
-            mine = sorted((a for a in adaptive if a.scheme == scheme), key=lambda a: a.do_steps)
+        for scheme, estimator in dict.fromkeys((a.scheme, a.estimator) for a in adaptive):
+            mine = sorted((a for a in adaptive if (a.scheme, a.estimator) == (scheme, estimator)),
+                          key=lambda a: a.do_steps)
             ax.loglog([getattr(a, cost) for a in mine], [a.error_max for a in mine], "-.", marker="s", ms=5,
-                      label=f"{scheme.label}, adaptive")
+                      label=f"{scheme.label}, adaptive ({estimator.value})")
         ax.set_xlabel("FMU doSteps of the run" if cost == "do_steps" else "wall time of the run (s)")
     axes[0].set_ylabel("max |q - q_ref| (m)")
     fig.suptitle(f"{result.config.system.name}: error against cost (fixed steps: o, adaptive: squares)")
@@ -274,6 +277,8 @@ def report_markdown(result: StudyResult) -> str:
                 "depend on q, so the ordering acts only through the values exchanged: fluid first, the "
                 "body is held at u(q_hat, t_k+1) with q_hat predicted; body first, the result equals "
                 "Jacobi's.", "", *ordering_lines, ""]
+    if any(r.balance for r in result.rows):
+        out += balance_section(result)
     if result.budget:
         out += budget_section(result)
     if result.adaptive:
@@ -301,25 +306,51 @@ def _warnings_lines(rows: Sequence[RunRow]) -> list[str]:
 def adaptive_section(result: StudyResult) -> list[str]:
     """Adaptive runs: error against TOL, and against a fixed step of the same cost."""
     out = ["## Adaptive macro step", "",
-           "Each step's estimate (interface values at its end against the extrapolation's prediction) "
-           "must stay within TOL; rejected steps are rolled back. Error against the same reference.", "",
+           "Each step's estimate must stay within TOL (per step: the mismatch integrated over the step); "
+           "rejected steps are rolled back. Estimators: `interface` (the interface values at the step's "
+           "end against the extrapolation's prediction), `balance` (the step's balance residual). Error "
+           "against the same reference.", "",
            "![error against cost](error_vs_cost.png)", ""]
     fixed = {s: sorted(((r.do_steps, r.error_max) for r in rows), key=lambda x: x[0])
              for s, rows in _series(result).items()}
     rows = []
     for a in result.adaptive:
         if a.failure:
-            rows.append([a.scheme.label, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
+            rows.append([a.scheme.label, a.estimator.value, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
             continue
         same_cost = _interpolate_loglog(fixed.get(a.scheme, []), a.do_steps)
-        rows.append([a.scheme.label, f"{a.tolerance:g}", _fmt(a.error_max), _fmt(a.error_max / a.tolerance, 2),
+        rows.append([a.scheme.label, a.estimator.value, f"{a.tolerance:g}", _fmt(a.error_max),
+                     _fmt(a.error_max / a.tolerance, 2),
                      str(a.do_steps), f"{a.rejected} of {a.accepted + a.rejected}",
                      "-" if same_cost is None else _fmt(a.error_max / same_cost, 2)])
-    out += [_table(["scheme", "TOL", "max error", "error / TOL", "doSteps", "rejected",
+    out += [_table(["scheme", "estimator", "TOL", "max error", "error / TOL", "doSteps", "rejected",
                     "error / fixed-step error at equal doSteps"], rows), "",
             "The last column interpolates the fixed-step errors (log-log) at the adaptive run's number of "
             "doSteps; below 1 the adaptive run is more accurate for the same number of doSteps ('-': outside "
             "the fixed steps' range).", ""]
+    return out
+
+
+def balance_section(result: StudyResult) -> list[str]:
+    """The balance residual per run: largest per step, its order in H, and the sum."""
+    name = next(r.balance.name for r in result.rows if r.balance)
+    steps = sorted(result.config.steps, reverse=True)
+    cell = {(r.scheme, r.step): r.balance for r in result.rows if r.balance and not r.failure}
+    out = [f"## Balance: `{name}`", "",
+           f"What one component received minus what the other handed over, per step (the system's "
+           f"balance; advection-msd: the momentum the fluid hands the body, N s, 0 for an exact exchange). "
+           f"Largest |residual| of a step, then (last columns) the fitted order of that largest value and the "
+           f"sum over the run. Theory: O(H^(k+2)) per step where u(q(t)) is smooth; the largest steps are "
+           f"where q crosses a grid node or leaves [0, L], and fall at order 2.", ""]
+    rows = []
+    for s in result.config.schemes:
+        mine = [(h, cell[(s, h)]) for h in steps if (s, h) in cell]
+        order = None
+        if len(mine) >= 2 and all(b.largest > 0 for _, b in mine):
+            order, _, _ = asymptotic_fit([h for h, _ in mine], [b.largest for _, b in mine])
+        rows.append([s.label, *[_fmt(cell[(s, h)].largest) if (s, h) in cell else "-" for h in steps],
+                     _fmt(order, 3), _fmt(mine[-1][1].total) if mine else "-"])
+    out += [_table(["scheme", *[f"H = {h:g}" for h in steps], "order", "sum, smallest H"], rows), ""]
     return out
 
 

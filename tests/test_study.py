@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from orchestrator.adaptive import Estimator
 from orchestrator.algorithms import Algorithm
+from orchestrator.errors import ConfigurationError
 from orchestrator.exchange import ExchangeMode
 from orchestrator.references import ReferenceModel
 from orchestrator.runners import LocalRunner, TaskFailure, run_task
@@ -72,6 +74,12 @@ def test_files_of_a_study(study, tmp_path):
     first = study.rows[0]
     assert f"{first.error_max:.3g}" in report  # the report's numbers come from the run
     assert "discretisation error falls by" in report
+    # the momentum balance of every run: largest per-step residual, in errors.csv and the report
+    assert all(r["balance"] == "momentum_residual" and float(r["balance_residual_max"]) > 0 for r in rows)
+    assert "## Balance: `momentum_residual`" in report
+    hold = [r for r in study.rows if r.scheme.extrapolation == 0]
+    # per step O(H^2) with the hold (measured ratio 4.0 per halving of H)
+    assert 3.0 <= hold[0].balance.largest / hold[1].balance.largest <= 5.0
 
 
 def test_asymptotic_range_drops_the_pre_asymptotic_step():
@@ -157,16 +165,28 @@ def test_dask_cluster_gives_the_same_table(fmu_dir):
 
 def test_adaptive_series_beside_the_fixed_steps(fmu_dir, tmp_path):
     cfg = replace(config(fmu_dir, budget_ns=(), stop=10.0), adaptive_tolerances=(1e-2, 1e-3),
-                  schemes=schemes([Algorithm.JACOBI], [1], [ExchangeMode.ORDERED]))
+                  schemes=schemes([Algorithm.JACOBI], [1], [ExchangeMode.ORDERED]),
+                  adaptive_estimators=(Estimator.INTERFACE, Estimator.BALANCE))
     result = run_study(cfg, LocalRunner(jobs=1))
-    assert [a.tolerance for a in result.adaptive] == [1e-2, 1e-3]
+    assert [(a.estimator, a.tolerance) for a in result.adaptive] == [
+        (e, tol) for e in (Estimator.INTERFACE, Estimator.BALANCE) for tol in (1e-2, 1e-3)]
     assert all(a.failure is None and a.accepted > 0 for a in result.adaptive)
-    # a tighter tolerance costs more doSteps and gives a smaller error (measured 0.2 TOL)
-    loose, tight = result.adaptive
-    assert tight.do_steps > loose.do_steps and tight.error_max < loose.error_max / 4
+    # a tighter tolerance costs more doSteps and gives a smaller error (error per step: theory
+    # TOL^(2/3) for k = 1, 4.6x per decade; 3x leaves room for the controller)
+    for loose, tight in (result.adaptive[:2], result.adaptive[2:]):
+        assert tight.do_steps > loose.do_steps and tight.error_max < loose.error_max / 3
     paths = write_study(result, tmp_path)
     assert (tmp_path / "adaptive.csv") in paths
     with (tmp_path / "adaptive.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert [float(r["tolerance"]) for r in rows] == [1e-2, 1e-3]
+    assert [(r["estimator"], float(r["tolerance"])) for r in rows] == [
+        (e.value, tol) for e in (Estimator.INTERFACE, Estimator.BALANCE) for tol in (1e-2, 1e-3)]
     assert "## Adaptive macro step" in (tmp_path / "report.md").read_text()
+
+
+def test_balance_estimator_needs_a_system_with_a_balance(fmu_dir):
+    with pytest.raises(ConfigurationError, match="--adaptive-estimators balance: system 'wave-msd' declares no balance"):
+        StudyConfig(system=BuiltinSystem.WAVE_MSD.build(fmu_dir), steps=STEPS,
+                    schemes=schemes([Algorithm.JACOBI], [0], [ExchangeMode.ORDERED]),
+                    reference=ReferenceModel.TRAVELLING_WAVE, adaptive_tolerances=(1e-3,),
+                    adaptive_estimators=(Estimator.BALANCE,))

@@ -1,8 +1,10 @@
-"""FMU ``AdvectionMOL``: the fluid, linear advection by the method of lines.
+"""FMU ``AdvectionMOL``: the fluid, linear advection (or Burgers) by the method of lines.
 
 Input ``q`` (body position, m); outputs ``u_q`` (field at q, direct feedthrough from q) and
 ``u_in`` (inflow value U(t)). The state (n - 1 nodes) is propagated exactly over each step
-(``physics.advection.Upwind1``); equations in ``fmus/physics/advection.py``. With ``two_way = 1``
+(``physics.advection.Upwind1``); equations in ``fmus/physics/advection.py``. With ``equation``
+1 or 2 the fluid is inviscid or viscous Burgers (``physics.burgers.BurgersMOL``: conservative
+Godunov MOL, sub-stepped by DOP853 within the CFL bound). With ``two_way = 1``
 the body's momentum is taken out of the fluid at q (``physics.advection.TwoWay``): exactly for
 a held q, by Radau at rtol 1e-12 when ``q_der1``/``q_der2`` move q inside the step.
 """
@@ -12,14 +14,17 @@ import importlib
 # The support package travels inside the FMU under a name unique to it (fmus/build.py).
 _support = importlib.import_module(f"{__name__}_support")
 advection = _support.physics.advection
+fluid = _support.physics.fluid
 require_finite = _support.physics.errors.require_finite
 
 
 class AdvectionMOL(_support.slave_base.ProjectSlave):
-    """Advection MOL fluid: u_t = -v u_x on [0, L], inflow U(t) = A sin(-omega t) at x = 0."""
+    """MOL fluid on [0, L], inflow U(t) = U0 + A sin(-omega t) at x = 0: u_t = -v u_x (equation 0),
+    u_t + (u^2/2)_x = 0 (1) or u_t + (u^2/2)_x = nu u_xx (2)."""
 
     author = "cosim-pde-ode project"
-    description = "Linear advection u_t = -v u_x by the method of lines; u_q = u(q, t) by linear interpolation"
+    description = ("Linear advection u_t = -v u_x or Burgers u_t + (u^2/2)_x = nu u_xx by the method of lines; "
+                   "u_q = u(q, t) by linear interpolation")
     output_dependencies = {"u_q": ("q",), "u_in": ()}
     saved_attributes = ("field",)
 
@@ -33,12 +38,17 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
                    "only: otherwise the fluid's state does not depend on q)")
         self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)")
         self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
-        self.output("u_in", self._u_in, "Inflow boundary value U(t) = A sin(-omega t)")
-        self.parameter("v", defaults.v, "Advection speed, m/s (> 0)")
+        self.output("u_in", self._u_in, "Inflow boundary value U(t) = U0 + A sin(-omega t)")
+        self.parameter("equation", int(defaults.equation),
+                       "0 = linear advection u_t = -v u_x; 1 = inviscid Burgers u_t + (u^2/2)_x = 0; "
+                       "2 = viscous Burgers u_t + (u^2/2)_x = nu u_xx (Burgers needs U0 > |A|)")
+        self.parameter("v", defaults.v, "Advection speed, m/s (> 0; linear advection only)")
         self.parameter("L", defaults.L, "Domain length, m (> 0)")
         self.parameter("n", defaults.n, "Number of grid points including the inflow node (>= 2)")
         self.parameter("A", defaults.A, "Inflow amplitude")
         self.parameter("omega", defaults.omega, "Inflow angular frequency, rad/s")
+        self.parameter("U0", defaults.U0, "Base flow: inflow U0 + A sin(-omega t) and initial field U0")
+        self.parameter("nu", defaults.nu, "Viscosity, m^2/s (>= 0; viscous Burgers, equation = 2, only)")
         self.parameter("scheme", int(defaults.scheme), "Spatial scheme: 1 = first-order upwind")
         self.parameter("outside", int(defaults.outside),
                        "Reading outside [0, L]: 0 = clamp to the nearest end (logged once), 1 = error")
@@ -52,15 +62,16 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
     def build_model(self):
         self.params = advection.AdvectionParams(v=self.v, L=self.L, n=self.n, A=self.A, omega=self.omega,
                                                 scheme=self.scheme, outside=self.outside, two_way=self.two_way,
-                                                mu=self.mu, h=self.h)
-        self.scheme_impl = advection.SCHEMES[self.params.scheme](self.params)
+                                                mu=self.mu, h=self.h, equation=self.equation, nu=self.nu,
+                                                U0=self.U0)
+        self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = advection.TwoWay(self.params) if self.params.two_way else None
 
     def initial_state(self):
         self.field = self.params.initial_states()
 
     def _u_in(self):
-        return float(advection.inflow(self.time, self.params.A, self.params.omega))
+        return float(advection.inflow(self.time, self.params.A, self.params.omega, self.params.U0))
 
     def _u_q(self):
         x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)

@@ -54,7 +54,8 @@ from types import MappingProxyType
 import numpy as np
 from scipy import integrate, optimize
 
-from fmus.physics import advection, body, wave
+from fmus.physics import advection, body, burgers, wave
+from fmus.physics import fluid as fluid_models
 from fmus.physics.errors import ModelError, require_finite
 from orchestrator.errors import ConfigurationError
 
@@ -96,8 +97,9 @@ class UnknownParameter(ConfigurationError, ValueError):
 
 # --- parameter tables (names as in the FMUs' parameter tables) -----------------------------------
 
-_FLUID_NAMES = ("v", "L", "n", "A", "omega", "scheme", "outside", "two_way", "mu")   # + the body's h
-_EXACT_FIELD_NAMES = ("v", "L", "A", "omega", "outside")   # the exact field has no grid
+_FLUID_NAMES = ("equation", "v", "L", "n", "A", "omega", "U0", "nu", "scheme", "outside", "two_way",
+                "mu")   # + the body's h
+_EXACT_FIELD_NAMES = ("v", "L", "A", "omega", "U0", "outside")   # linear advection's exact field: no grid
 _WAVE_NAMES = ("A", "omega", "kappa")
 _BODY_NAMES = ("m", "k", "b", "h", "q_rest", "m_a", "gamma")
 _INITIAL = {"q0": 0.5, "qdot0": 0.0}                     # m, m/s (as the body FMU)
@@ -214,6 +216,9 @@ class _Problem:
     regions: tuple[_Region, ...]
     first_region: int
     felt: Callable[[float, np.ndarray], float]   #: u_q at (t, state), straight from the physics
+    #: must stay > 0 along the solution (checked after every step), else ``violation(t)`` is raised
+    margin: Callable[[float, np.ndarray], float] | None = None
+    violation: Callable[[float], Exception] | None = None
     domain: tuple[float, float] | None = None
     rule: advection.Outside | None = None
     jac_sparsity: np.ndarray | None = None
@@ -264,7 +269,7 @@ def _region_of(q: float, breaks: np.ndarray) -> int:
 def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     # two-way coupling: the fluid's F = h u_q uses the body's h (one parameter for both)
     fluid = advection.AdvectionParams(**_pick(values, _FLUID_NAMES), h=values["h"])
-    scheme = advection.SCHEMES[fluid.scheme](fluid)
+    scheme = fluid_models.mol(fluid)   # linear advection or Burgers: the FMU's own rates
     two_way = advection.TwoWay(fluid) if fluid.two_way else None
     params, body0 = _body_of(values)
     advection.clamp_position(body0[0], fluid.L, fluid.outside)  # outside = 1 refuses a q0 outside
@@ -327,9 +332,14 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     sparsity[-1, :] = True                # qdot' reads the field wherever q is
     if two_way is not None:
         sparsity[:n_fluid, :-1] = True    # the sink: any node, wherever q is, and q itself
+    burgers_mol = scheme if isinstance(scheme, burgers.BurgersMOL) else None
+    if burgers_mol is not None:
+        sparsity[idx[:-1], idx[1:]] = True   # Godunov (either direction) and viscosity: u_{i+1} too
     return _Problem(y0=np.concatenate([fluid.initial_states(), body0]),
                     regions=_piecewise_regions(grid, make_rhs), first_region=_region_of(body0[0], grid),
-                    felt=felt, domain=(0.0, fluid.L), rule=fluid.outside, jac_sparsity=sparsity)
+                    felt=felt, domain=(0.0, fluid.L), rule=fluid.outside, jac_sparsity=sparsity,
+                    margin=None if burgers_mol is None else burgers_mol.inflow_margin,
+                    violation=None if burgers_mol is None else burgers.reversal)
 
 
 def _characteristics(values: Mapping[str, Number], start: float) -> _Problem:
@@ -342,8 +352,8 @@ def _characteristics(values: Mapping[str, Number], start: float) -> _Problem:
 
     def field_at(x: float, t: float) -> float:
         if t - x / fluid.v < start:   # the front of the field released at `start` is not there yet
-            return 0.0
-        return float(advection.exact_field(x, t, fluid.v, fluid.A, fluid.omega))
+            return fluid.U0
+        return float(advection.exact_field(x, t, fluid.v, fluid.A, fluid.omega, fluid.U0))
 
     breaks = np.array([0.0, fluid.L])
 
@@ -473,6 +483,9 @@ def _integrate(problem: _Problem, start: float, stop: float, solver_cls: type[in
                 raise ModelError(f"integration failed at t = {solver.t!r}: {message}")
             t_old, t_new = solver.t_old, solver.t
             sol = solver.dense_output()
+            if problem.margin is not None and not problem.margin(t_new, solver.y) > 0:
+                margin = problem.margin
+                raise problem.violation(_root(lambda s: margin(s, sol(s)), t_old, t_new))  # type: ignore[misc]
             hit = _first_exit(region.exits, sol, t_old, t_new)
             t_end = t_new if hit is None else hit[0]
             if t_end > t_old:

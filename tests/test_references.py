@@ -263,9 +263,9 @@ def test_underwater_with_drag_agrees_with_radau() -> None:
 
 def test_parameter_tables() -> None:
     body_names = {"m", "k", "b", "h", "q_rest", "m_a", "gamma", "q0", "qdot0"}
-    assert set(parameters("pde-ode")) == ({"v", "L", "n", "A", "omega", "scheme", "outside", "two_way", "mu"}
-                                          | body_names)   # two-way: F uses the body's h
-    assert set(parameters("characteristics")) == {"v", "L", "A", "omega", "outside"} | body_names
+    assert set(parameters("pde-ode")) == ({"equation", "v", "L", "n", "A", "omega", "U0", "nu", "scheme",
+                                           "outside", "two_way", "mu"} | body_names)   # two-way: F uses the body's h
+    assert set(parameters("characteristics")) == {"v", "L", "A", "omega", "U0", "outside"} | body_names
     assert set(parameters("travelling-wave")) == {"A", "omega", "kappa"} | body_names
     assert set(parameters(ReferenceModel.UNDERWATER)) == set(parameters("travelling-wave"))
     uw, tw = parameters(ReferenceModel.UNDERWATER), parameters(ReferenceModel.TRAVELLING_WAVE)

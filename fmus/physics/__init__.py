@@ -5,6 +5,6 @@ tests. Inside an FMU this package travels under a unique name (``<fmu module>_su
 so its modules import each other relatively only.
 """
 
-from . import advection, body, errors, wave
+from . import advection, body, burgers, errors, fluid, wave
 
-__all__ = ["advection", "body", "errors", "wave"]
+__all__ = ["advection", "body", "burgers", "errors", "fluid", "wave"]

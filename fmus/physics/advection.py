@@ -1,7 +1,11 @@
 """Linear advection u_t = -v u_x on x in [0, L] by the method of lines (design.md section 1).
 
 Grid: n points x_i = i dx, dx = L / (n - 1). Node 0 is the inflow boundary,
-u_0(t) = U(t) = A sin(-omega t); nodes 1..n-1 are the n - 1 states. Initial field u(x, 0) = 0.
+u_0(t) = U(t) = U0 + A sin(-omega t); nodes 1..n-1 are the n - 1 states. Initial field
+u(x, 0) = U0 (the fluid at rest relative to the base flow U0; the paper has U0 = 0).
+
+The parameters also select the equation (``Equation``): linear advection (here) or inviscid or
+viscous Burgers (``burgers.py``, which shares the grid, the inflow and the reading of the field).
 
 Units: x, L, q in m; t in s; v in m/s; omega in rad/s; u (and A) in the unit of the field.
 
@@ -38,6 +42,19 @@ class Scheme(IntEnum):
     UPWIND1 = 1  #: first-order upwind (u_i - u_{i-1}) / dx, the paper's eq. (7)
 
 
+class Equation(IntEnum):
+    """The fluid's equation (the FMU parameter ``equation``)."""
+
+    LINEAR = 0            #: u_t + v u_x = 0 (the paper's)
+    INVISCID_BURGERS = 1  #: u_t + (u^2/2)_x = 0 (``burgers.py``)
+    VISCOUS_BURGERS = 2   #: u_t + (u^2/2)_x = nu u_xx (``burgers.py``)
+
+    @property
+    def is_burgers(self) -> bool:
+        """True for both Burgers equations (the field itself is the speed: it must enter at x = 0)."""
+        return self is not Equation.LINEAR
+
+
 class Outside(IntEnum):
     """What reading the field outside [0, L] does (the FMU parameter ``outside``)."""
 
@@ -59,16 +76,19 @@ def _member(kind: type[IntEnum], name: str, value: float, known: str) -> IntEnum
     return kind(number)
 
 
-def inflow(t: float | np.ndarray, A: float, omega: float) -> float | np.ndarray:
-    """Inflow boundary value U(t) = A sin(-omega t) (the travelling wave at x = 0)."""
-    return A * np.sin(-omega * t)
+def inflow(t: float | np.ndarray, A: float, omega: float, U0: float = 0.0) -> float | np.ndarray:
+    """Inflow boundary value U(t) = U0 + A sin(-omega t) (the travelling wave at x = 0 on the
+    base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit)."""
+    return U0 + A * np.sin(-omega * t)
 
 
-def exact_field(x: float | np.ndarray, t: float, v: float, A: float, omega: float) -> float | np.ndarray:
-    """Exact solution by characteristics: u(x, t) = U(t - x/v) for t >= x/v, else 0."""
+def exact_field(x: float | np.ndarray, t: float, v: float, A: float, omega: float,
+                U0: float = 0.0) -> float | np.ndarray:
+    """Exact linear-advection solution by characteristics: u(x, t) = U(t - x/v) for t >= x/v,
+    else the initial field U0."""
     x = np.asarray(x, dtype=float)
     arrival = t - x / v
-    return np.where(arrival >= 0.0, inflow(arrival, A, omega), 0.0)
+    return np.where(arrival >= 0.0, inflow(arrival, A, omega, U0), U0)
 
 
 @dataclass(frozen=True)
@@ -85,9 +105,12 @@ class AdvectionParams:
     two_way: int = 0     #: 0 = the fluid does not feel the body (the paper); 1 = momentum exchange
     mu: float = 1.0      #: fluid momentum per unit length and per unit u (two-way only), > 0
     h: float = 1.0       #: force per unit u, F = h u(q) (two-way only; the body's h)
+    equation: Equation = Equation.LINEAR
+    nu: float = 0.01     #: viscosity, m^2/s, >= 0 (viscous Burgers only; see burgers.py)
+    U0: float = 0.0      #: base flow: U(t) = U0 + A sin(-omega t), u(x, 0) = U0
 
     def __post_init__(self) -> None:
-        for name in ("v", "L", "A", "omega", "mu", "h"):
+        for name in ("v", "L", "A", "omega", "mu", "h", "nu", "U0"):
             require_finite(name, getattr(self, name))
         if self.v <= 0:
             raise ModelError(f"v = {self.v!r} must be > 0 (inflow at x = 0 needs flow towards +x)")
@@ -105,6 +128,15 @@ class AdvectionParams:
         object.__setattr__(self, "two_way", two_way)
         if self.mu <= 0:
             raise ModelError(f"mu = {self.mu!r} must be > 0 (the fluid's momentum per unit length and u)")
+        known = ", ".join(f"{e.value} = {e.name.lower().replace('_', ' ')}" for e in Equation)
+        object.__setattr__(self, "equation", _member(Equation, "equation", self.equation, known))
+        if self.nu < 0:
+            raise ModelError(f"nu = {self.nu!r} must be >= 0 (the viscosity, m^2/s)")
+        if self.equation.is_burgers and self.two_way:
+            raise ModelError(f"two_way = 1 is not supported with Burgers (equation = {int(self.equation)})")
+        if self.equation.is_burgers and not self.U0 > abs(self.A):
+            raise ModelError(f"U0 = {self.U0!r} must be > |A| = {abs(self.A)!r} for Burgers (equation = "
+                             f"{int(self.equation)}): the flow U0 + A sin(-omega t) must enter at x = 0")
 
     @property
     def dx(self) -> float:
@@ -117,8 +149,8 @@ class AdvectionParams:
         return np.linspace(0.0, self.L, self.n)
 
     def initial_states(self) -> np.ndarray:
-        """The n - 1 state nodes at rest: u(x, 0) = 0."""
-        return np.zeros(self.n - 1)
+        """The n - 1 state nodes at rest relative to the base flow: u(x, 0) = U0."""
+        return np.full(self.n - 1, self.U0)
 
 
 class Upwind1:
@@ -127,8 +159,10 @@ class Upwind1:
     In matrix form du/dt = M u + b U with M = c (S - I), S the shift u_i <- u_{i-1}, b = c e_1.
     Exact propagator: S is nilpotent, so exp(M H) = exp(-a) sum_k a^k S^k / k!, a = c H: a
     lower-triangular Toeplitz matrix whose k-th diagonal is the Poisson weight a^k e^-a / k!.
-    The forced part uses the particular solution u_p(t) = Re(z e^{i omega t}), with
-    U(t) = Re(U_hat e^{i omega t}), U_hat = i A and z_i = U_hat r^i, r = c / (c + i omega).
+    The forced part uses the particular solution u_p(t) = U0 + Re(z e^{i omega t}), with
+    U(t) = U0 + Re(U_hat e^{i omega t}), U_hat = i A and z_i = U_hat r^i, r = c / (c + i omega)
+    (the constant U0 is the steady state of the upwind system under constant inflow U0: M 1 +
+    b = 0).
     """
 
     #: Poisson weights below this are dropped (relative to 1): far below the 1e-8 budget.
@@ -158,7 +192,8 @@ class Upwind1:
 
     def particular(self, t: float) -> np.ndarray:
         """The periodic particular solution u_p(t) of the forced MOL system."""
-        return (self._z * complex(math.cos(self.params.omega * t), math.sin(self.params.omega * t))).real
+        return self.params.U0 + (self._z * complex(math.cos(self.params.omega * t),
+                                                   math.sin(self.params.omega * t))).real
 
     def _weights(self, H: float) -> tuple[int, np.ndarray]:
         """Significant Poisson weights of exp(M H): (first diagonal index, weights)."""
@@ -207,7 +242,7 @@ SCHEMES: dict[Scheme, type[Upwind1]] = {Scheme.UPWIND1: Upwind1}
 def nodes_with_inflow(states: np.ndarray, t: float, params: AdvectionParams) -> np.ndarray:
     """Prepend the inflow value U(t) to the n - 1 state nodes."""
     nodes = np.empty(params.n)
-    nodes[0] = inflow(t, params.A, params.omega)
+    nodes[0] = inflow(t, params.A, params.omega, params.U0)
     nodes[1:] = states
     return nodes
 

@@ -1,0 +1,37 @@
+"""The fluid's method of lines for its ``equation``: one entry point for the FMU and the reference.
+
+``mol(params)`` is ``advection.SCHEMES[params.scheme]`` (linear advection, exact propagator) for
+``Equation.LINEAR`` and ``burgers.BurgersMOL`` (CFL-bounded DOP853) for both Burgers equations.
+Each offers ``rates(nodes)`` (du/dt of the n - 1 states from all n nodes, node 0 = U(t)) and
+``propagate(states, t, H)`` (the states at t + H).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from .advection import SCHEMES, AdvectionParams
+from .burgers import BurgersMOL
+
+
+class FluidMOL(Protocol):
+    """What every fluid discretisation offers."""
+
+    params: AdvectionParams
+
+    def rates(self, nodes: np.ndarray) -> np.ndarray:
+        """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
+        ...
+
+    def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
+        """The states at t + H from the states at t (the inflow is known; no other input)."""
+        ...
+
+
+def mol(params: AdvectionParams) -> FluidMOL:
+    """The MOL of ``params.equation`` (and, for linear advection, ``params.scheme``)."""
+    if params.equation.is_burgers:
+        return BurgersMOL(params)
+    return SCHEMES[params.scheme](params)

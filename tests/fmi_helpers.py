@@ -23,6 +23,7 @@ import scipy.integrate  # noqa: F401
 import scipy.linalg  # noqa: F401
 import scipy.signal  # noqa: F401
 import scipy.stats  # noqa: F401
+import numpy as np
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -144,6 +145,18 @@ class Fmu:
     def messages(self, status: int) -> list[str]:
         """Texts of the recorded log messages of the given status."""
         return [r.message for r in self.logs if r.status == status]
+
+
+def fmu_nodes(fmu: Fmu, n: int, L: float) -> np.ndarray:
+    """The FMU's state nodes 1..n-1, read as u_q at the nodes (q is set back afterwards)."""
+    q = fmu.get("q")
+    dx = L / (n - 1)
+    values = []
+    for i in range(1, n):
+        fmu.set("q", i * dx)
+        values.append(fmu.get("u_q"))
+    fmu.set("q", q)
+    return np.array(values)
 
 
 def _text(value: bytes | None) -> str:

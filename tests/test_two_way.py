@@ -22,7 +22,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from scipy import integrate
 
-from .fmi_helpers import DISCARD, ERROR, Fmu
+from .fmi_helpers import DISCARD, ERROR, Fmu, fmu_nodes
 from fmus.build import FmuName
 from fmus.physics import advection
 from fmus.physics.errors import ModelError
@@ -58,18 +58,6 @@ def two_way_rhs(n: int, L: float, v: float, A: float, omega: float, mu: float, h
         sink[i], sink[i + 1] = 1 - theta, theta
         return du - (h * u_q / (mu * dx)) * sink[1:]   # sink[0]: on the prescribed node, dropped
     return rhs
-
-
-def fmu_nodes(fmu: Fmu, n: int, L: float) -> np.ndarray:
-    """The FMU's state nodes 1..n-1, read as u_q at the nodes (q is set back afterwards)."""
-    q = fmu.get("q")
-    dx = L / (n - 1)
-    values = []
-    for i in range(1, n):
-        fmu.set("q", i * dx)
-        values.append(fmu.get("u_q"))
-    fmu.set("q", q)
-    return np.array(values)
 
 
 # ---------------------------------------------------------------------------------------------

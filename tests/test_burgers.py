@@ -253,16 +253,20 @@ def test_fluid_fmu_runs_the_physics_core(open_fmu: OpenFmu, params: dict[str, fl
     fmu.initialise(params)
     p = AdvectionParams(**params)
     mol = fluid.mol(p)
-    states = p.initial_states()
+    states, impulse = p.initial_states(), 0.0
     for k in range(10):
-        fmu.set("q", 0.37)
+        q = 0.37 + 0.05 * k   # crosses nodes between steps
+        fmu.set("q", q)
         fmu.do_step(0.4 * k, 0.4)
-        states = mol.propagate(states, 0.4 * k, 0.4)
+        states, integral = mol.propagate_path(states, 0.4 * k, 0.4, q, 0.0, 0.0)
+        impulse += p.h * integral
         for q in (0.0, 0.21, p.L):
             fmu.set("q", q)
             assert fmu.get("u_q") == interpolate(nodes_with_inflow(states, 0.4 * k + 0.4, p), p.dx, q)
         assert fmu.get("u_in") == float(inflow(0.4 * k + 0.4, p.A, p.omega, p.U0))
+        assert fmu.get("impulse") == impulse
     assert_fmu_holds(fmu, states, 4.0, p)
+    assert impulse > 1.0   # u ~ U0 = 0.6 for 4 s: the impulse is not trivially 0
     assert fmu.messages(ERROR) == [] and fmu.messages(WARNING) == []
 
 
@@ -290,6 +294,34 @@ def test_fluid_fmu_state_round_trip_replays_bit_for_bit(open_fmu: OpenFmu) -> No
     fmu.do_step(1.0, 2.0)
     np.testing.assert_array_equal(fmu_nodes(fmu, 20, 1.0), first)
     fmu.slave.freeFMUstate(state)
+
+
+@pytest.mark.parametrize("q, q_der1, q_der2", [(0.37, 0.0, 0.0), (-0.2, 0.0, 0.0), (0.2, 0.9, -1.1)],
+                         ids=["held", "clamped", "moving"])
+def test_field_integral_along_the_path_matches_an_independent_solve(q: float, q_der1: float,
+                                                                    q_der2: float) -> None:
+    # The impulse over h: J = int u(q(s), t + s) ds, here through node crossings of the moving
+    # path (q from 0.2 up to 0.57 and back) and at the clamped end x = 0 (u = U(t) there). The
+    # reference integrates the independent equations with J appended, by Radau at rtol 1e-12
+    # through the kinks (where q(s) crosses a node) with a max_step of 1e-3 s so they cost
+    # nothing visible; measured agreement ~1e-11, budget 1e-9.
+    p = AdvectionParams(n=20, **SHOCKED)
+    mol = BurgersMOL(p)
+    start = mol.propagate(p.initial_states(), 0.0, 2.5)   # a steepened field, just before the shock
+    t, H = 2.5, 1.2
+    states, J = mol.propagate_path(start, t, H, q, q_der1, q_der2)
+    rhs = independent_rates(p.n, p.L, p.U0, p.A, p.omega, 0.0)
+
+    def augmented(time: float, y: np.ndarray) -> np.ndarray:
+        s = time - t
+        x = min(max(q + q_der1 * s + 0.5 * q_der2 * s * s, 0.0), p.L)
+        nodes = np.concatenate([[p.U0 + p.A * math.sin(-p.omega * time)], y[:-1]])
+        return np.append(rhs(time, y[:-1]), np.interp(x, p.grid, nodes))
+
+    ref = integrate.solve_ivp(augmented, (t, t + H), np.append(start, 0.0), method="Radau", rtol=1e-12,
+                              atol=1e-13, max_step=1e-3).y[:, -1]
+    assert abs(J - ref[-1]) <= 1e-9 and np.max(np.abs(states - ref[:-1])) <= 1e-9, (J, ref[-1])
+    assert J > (p.U0 - p.A) * H   # u > U0 - |A| everywhere (monotone scheme): J is not trivially small
 
 
 # ---------------------------------------------------------------------------------------------
@@ -356,7 +388,7 @@ def test_fluid_fmu_takes_one_long_step(open_fmu: OpenFmu) -> None:
     fmu.initialise({**SHOCKED, "n": 200})
     fmu.do_step(0.0, 5.0)
     p = AdvectionParams(n=200, **SHOCKED)
-    assert_fmu_holds(fmu, BurgersMOL(p).propagate(p.initial_states(), 0.0, 5.0), 5.0, p)
+    assert_fmu_holds(fmu, BurgersMOL(p).propagate_path(p.initial_states(), 0.0, 5.0, 0.5, 0.0, 0.0)[0], 5.0, p)
     assert fmu.messages(ERROR) == []
 
 
@@ -375,9 +407,10 @@ BAD = [
     ({"U0": float("inf")}, "U0 = inf"),
     ({"mu": 0.0}, "mu = 0.0 must be > 0"),
     ({"equation": 1, "U0": 1.0, "two_way": 1}, "two_way = 1 is not supported with Burgers"),
+    ({"U0": 0.2, "two_way": 1}, "two_way = 1 is not supported with U0 = 0.2"),
 ]
 BAD_IDS = ["U0-zero", "U0-equals-A", "U0-below-negative-A", "equation-3", "equation-1.5", "nu-negative",
-           "nu-nan", "U0-inf", "mu-zero", "two-way"]
+           "nu-nan", "U0-inf", "mu-zero", "two-way", "two-way-U0"]
 
 
 @pytest.mark.parametrize("params, message", BAD, ids=BAD_IDS)
@@ -526,6 +559,18 @@ def test_linear_advection_with_u0_is_the_field_shifted_by_u0() -> None:
     # ... and the MOL error against the shifted exact field is the unshifted one
     err = lambda p, s: np.max(np.abs(nodes_with_inflow(s, 7.0, p) - exact_field(p.grid, 7.0, p.v, p.A, p.omega, p.U0)))   # noqa: E731
     assert abs(err(shifted, b) - err(base, a)) < 1e-14 and err(base, a) > 1e-3
+
+
+@pytest.mark.parametrize("q, q_der1, q_der2", [(0.43, 0.0, 0.0), (0.0, 0.0, 0.0), (0.3, 0.8, -0.9)])
+def test_linear_field_integral_with_u0_adds_u0_h(q: float, q_der1: float, q_der2: float) -> None:
+    # The fluid's impulse over h, int u(q(s), t + s) ds, of the shifted field: + U0 H exactly
+    # (the exact node integrals and, on a moving path, Gauss-Legendre on exact node values).
+    base, shifted = AdvectionParams(n=30), AdvectionParams(n=30, U0=0.3)
+    a = Upwind1(base).propagate(base.initial_states(), 0.0, 3.0)
+    b = Upwind1(shifted).propagate(shifted.initial_states(), 0.0, 3.0)
+    Ja = Upwind1(base).propagate_path(a, 3.0, 0.7, q, q_der1, q_der2)[1]
+    Jb = Upwind1(shifted).propagate_path(b, 3.0, 0.7, q, q_der1, q_der2)[1]
+    assert abs(Jb - (Ja + 0.3 * 0.7)) < 1e-13, (Ja, Jb)
 
 
 def test_u0_in_the_references_is_a_shift_of_the_spring_rest_position() -> None:

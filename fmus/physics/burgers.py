@@ -52,7 +52,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import integrate, optimize
 
-from .advection import AdvectionParams, Equation, inflow, nodes_with_inflow
+from .advection import AdvectionParams, Equation, PathPiece, inflow, nodes_with_inflow, path_pieces
 from .errors import ModelError
 
 #: Safety factor C of the step bound (DOP853 is linearly stable up to C = 3; see the docstring).
@@ -135,6 +135,28 @@ class BurgersMOL:
             return self.rates(nodes_with_inflow(y, s, p))
 
         return advance(rhs, states, t, H, self.max_step, self.inflow_margin)
+
+    def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
+                       q_der2: float) -> tuple[np.ndarray, float]:
+        """(states at t + H, J = int_0^H u(q(s), t + s) ds) along q(s) = q + q_der1 s + q_der2 s^2/2
+        read by ``interpolate`` at clamp(q(s)) (the fluid's impulse is h J).
+
+        J rides along as one more state, J' = (1 - theta) u_i + theta u_{i+1}; the step is cut
+        where q(s) crosses a grid node (``path_pieces``), so each piece integrates a smooth
+        right-hand side.
+        """
+        p = self.params
+        N = p.n - 1
+        y = np.append(np.asarray(states, dtype=float), 0.0)
+        for piece in path_pieces(q, q_der1, q_der2, t, H, p):
+            def rhs(s: float, z: np.ndarray, piece: PathPiece = piece) -> np.ndarray:
+                nodes = nodes_with_inflow(z[:N], s, p)
+                i, w_lo, w_hi = piece.weights_at(s - t)
+                return np.append(self.rates(nodes), w_lo * nodes[i] + w_hi * nodes[i + 1])
+
+            y = advance(rhs, y, t + piece.start, piece.end - piece.start, lambda z: self.max_step(z[:N]),
+                        self.inflow_margin)
+        return y[:N], float(y[N])
 
 
 def reversal(t: float) -> ModelError:

@@ -2,8 +2,9 @@
 
 ``mol(params)`` is ``advection.SCHEMES[params.scheme]`` (linear advection, exact propagator) for
 ``Equation.LINEAR`` and ``burgers.BurgersMOL`` (CFL-bounded DOP853) for both Burgers equations.
-Each offers ``rates(nodes)`` (du/dt of the n - 1 states from all n nodes, node 0 = U(t)) and
-``propagate(states, t, H)`` (the states at t + H).
+Each offers ``rates(nodes)`` (du/dt of the n - 1 states from all n nodes, node 0 = U(t)),
+``propagate(states, t, H)`` (the states at t + H) and ``propagate_path`` (the same and the
+field's integral along the body's in-step path, the fluid's ``impulse`` over h).
 """
 
 from __future__ import annotations
@@ -27,6 +28,11 @@ class FluidMOL(Protocol):
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """The states at t + H from the states at t (the inflow is known; no other input)."""
+        ...
+
+    def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
+                       q_der2: float) -> tuple[np.ndarray, float]:
+        """(states at t + H, int_0^H u(q(s), t + s) ds along q(s) = q + q_der1 s + q_der2 s^2/2)."""
         ...
 
 

@@ -11,7 +11,8 @@ model               u_q(t)                                                      
 ==================  ===============================================================  ==========
 ``pde-ode``         interpolate(nodes_with_inflow(u(t), t), dx, clamp(q)), with the    n + 1
                     MOL fluid du_i/dt = -v (u_i - u_{i-1}) / dx integrated alongside
-                    (paper eq. 9)
+                    (paper eq. 9; with ``equation`` 1 or 2 the Burgers MOL of
+                    ``burgers.BurgersMOL.rates`` instead)
 ``characteristics`` exact_field(clamp(q), t, v, A, omega) = U(t - clamp(q)/v)            2
 ``travelling-wave`` travelling_wave(q, t) = A sin(kappa q - omega t) (paper eq. 10)      2
 ``underwater``      as ``travelling-wave``, with added mass m_a = 1 kg and quadratic     2
@@ -28,7 +29,13 @@ assembles them into one right-hand side and integrates it with scipy's solve_ivp
 output so any time grid can be sampled. Units: t in s, q in m, qdot in m/s, u in the unit of
 the field (see the physics).
 
-Initial state at ``start``: q = q0 (m), q' = qdot0 (m/s), the field u(x, start) = 0.
+Initial state at ``start``: q = q0 (m), q' = qdot0 (m/s), the field u(x, start) = U0 (default 0).
+
+Burgers (``pde-ode`` with ``equation`` 1 or 2): the same machinery; a shock is a front a few
+cells wide in the semi-discrete system, which stays smooth, so DOP853's step control resolves
+it (at more cost). A flow that reverses at the inflow (u_1 <= 0) stops the solve with
+``burgers.reversal``'s ModelError naming the time (located on the dense output); with
+U0 > |A| and no sink it cannot happen.
 
 Kinks. The field felt is only Lipschitz in q: linear interpolation bends at every grid node
 and the clamp at each end of [0, L]. Integrated straight through, these kinks cost DOP853 at
@@ -149,8 +156,10 @@ def as_model(model: ReferenceModel | str) -> ReferenceModel:
 def parameters(model: ReferenceModel | str) -> dict[str, Number]:
     """Default parameter values of ``model``, by name (a fresh dict; edit freely).
 
-    Fluid (``pde-ode``; ``characteristics`` has no ``n``, ``scheme``, ``two_way``, ``mu``):
-    v = 0.5 m/s, L = 1 m, n = 20 grid points, A = 0.5, omega = 1 rad/s, scheme = 1 (upwind),
+    Fluid (``pde-ode``; ``characteristics`` has no ``equation``, ``n``, ``nu``, ``scheme``,
+    ``two_way``, ``mu``): equation = 0 (linear advection; 1, 2 = inviscid, viscous Burgers),
+    v = 0.5 m/s, L = 1 m, n = 20 grid points, A = 0.5, omega = 1 rad/s, U0 = 0 (base flow),
+    nu = 0.01 m^2/s (viscous Burgers only), scheme = 1 (upwind),
     outside = 0 (clamp), two_way = 0 (off), mu = 1 (with two_way = 1 the fluid's F = h u_q
     uses the body's ``h``: one parameter for both).
     Wave (``travelling-wave``, ``underwater``): A = 0.5, omega = 1 rad/s, kappa = 1 rad/m.
@@ -576,11 +585,12 @@ def solve(model: ReferenceModel | str, stop: float, start: float = 0.0,
     The ODE system (see the module docstring for each model's u_q):
 
         pde-ode:  du_i/dt = -v (u_i - u_{i-1}) / dx  [- (h u_q / mu) sigma_i / dx with two_way = 1],
-                  i = 1..n-1,  u_0 = U(t) = A sin(-omega t), sigma the interpolation weights at q
+                  i = 1..n-1,  u_0 = U(t) = U0 + A sin(-omega t), sigma the interpolation weights at q
+                  (equation 1, 2: the Burgers MOL, burgers.BurgersMOL.rates, instead of upwind)
                   q' = qdot,  (m + m_a) qdot' = -k (q - q_rest) - b qdot + h u_q - gamma qdot |qdot|
         others:   the body line only.
 
-    Initial state at ``start``: q0, qdot0 and a zero field. ``overrides`` maps parameter names
+    Initial state at ``start``: q0, qdot0 and the field u = U0 (0 by default). ``overrides`` maps parameter names
     (see ``parameters(model)``) to values; an unknown name raises ``UnknownParameter``, a bad
     value ``ModelError``. With ``outside = 1`` the solve raises ``ModelError`` at the time q
     leaves [0, L].

@@ -22,7 +22,8 @@ Hence the balance of the fluid's "momentum" P = dx sum(u_i) (nodes 1..n-1), exac
 dP/dt = G(u_0, u_1) - f(u_{n-1}) - nu (u_1 - u_0) / dx (``BurgersMOL.boundary_fluxes``).
 
 Time integration (``advance``): scipy's DOP853 driven step by step at rtol 1e-10, atol 1e-12
-(error per doStep measured ~1e-12, far below the coupling errors of 1e-4..1e-8 we measure),
+(measured against 10x tighter tolerances: ~1e-11 after 10 s of doSteps, far below the
+coupling errors of 1e-4..1e-8 we measure),
 with the step bounded by the linear-stability limit of the current field, recomputed after
 every internal step (``BurgersMOL.max_step``):
 

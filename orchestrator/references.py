@@ -11,7 +11,8 @@ model               u_q(t)                                                      
 ==================  ===============================================================  ==========
 ``pde-ode``         interpolate(nodes_with_inflow(u(t), t), dx, clamp(q)), with the    n + 1
                     MOL fluid du_i/dt = -v (u_i - u_{i-1}) / dx integrated alongside
-                    (paper eq. 9)
+                    (paper eq. 9; with ``equation`` 1 or 2 the Burgers MOL of
+                    ``burgers.BurgersMOL.rates`` instead)
 ``characteristics`` exact_field(clamp(q), t, v, A, omega) = U(t - clamp(q)/v)            2
 ``travelling-wave`` travelling_wave(q, t) = A sin(kappa q - omega t) (paper eq. 10)      2
 ``underwater``      as ``travelling-wave``, with added mass m_a = 1 kg and quadratic     2
@@ -28,7 +29,13 @@ assembles them into one right-hand side and integrates it with scipy's solve_ivp
 output so any time grid can be sampled. Units: t in s, q in m, qdot in m/s, u in the unit of
 the field (see the physics).
 
-Initial state at ``start``: q = q0 (m), q' = qdot0 (m/s), the field u(x, start) = 0.
+Initial state at ``start``: q = q0 (m), q' = qdot0 (m/s), the field u(x, start) = U0 (default 0).
+
+Burgers (``pde-ode`` with ``equation`` 1 or 2): the same machinery; a shock is a front a few
+cells wide in the semi-discrete system, which stays smooth, so DOP853's step control resolves
+it (at more cost). A flow that reverses at the inflow (u_1 <= 0) stops the solve with
+``burgers.reversal``'s ModelError naming the time (located on the dense output); with
+U0 > |A| and no sink it cannot happen.
 
 Kinks. The field felt is only Lipschitz in q: linear interpolation bends at every grid node
 and the clamp at each end of [0, L]. Integrated straight through, these kinks cost DOP853 at
@@ -54,7 +61,8 @@ from types import MappingProxyType
 import numpy as np
 from scipy import integrate, optimize
 
-from fmus.physics import advection, body, wave
+from fmus.physics import advection, body, burgers, wave
+from fmus.physics import fluid as fluid_models
 from fmus.physics.errors import ModelError, require_finite
 from orchestrator.errors import ConfigurationError
 
@@ -96,8 +104,9 @@ class UnknownParameter(ConfigurationError, ValueError):
 
 # --- parameter tables (names as in the FMUs' parameter tables) -----------------------------------
 
-_FLUID_NAMES = ("v", "L", "n", "A", "omega", "scheme", "outside", "two_way", "mu")   # + the body's h
-_EXACT_FIELD_NAMES = ("v", "L", "A", "omega", "outside")   # the exact field has no grid
+_FLUID_NAMES = ("equation", "v", "L", "n", "A", "omega", "U0", "nu", "scheme", "outside", "two_way",
+                "mu")   # + the body's h
+_EXACT_FIELD_NAMES = ("v", "L", "A", "omega", "U0", "outside")   # linear advection's exact field: no grid
 _WAVE_NAMES = ("A", "omega", "kappa")
 _BODY_NAMES = ("m", "k", "b", "h", "q_rest", "m_a", "gamma")
 _INITIAL = {"q0": 0.5, "qdot0": 0.0}                     # m, m/s (as the body FMU)
@@ -147,8 +156,10 @@ def as_model(model: ReferenceModel | str) -> ReferenceModel:
 def parameters(model: ReferenceModel | str) -> dict[str, Number]:
     """Default parameter values of ``model``, by name (a fresh dict; edit freely).
 
-    Fluid (``pde-ode``; ``characteristics`` has no ``n``, ``scheme``, ``two_way``, ``mu``):
-    v = 0.5 m/s, L = 1 m, n = 20 grid points, A = 0.5, omega = 1 rad/s, scheme = 1 (upwind),
+    Fluid (``pde-ode``; ``characteristics`` has no ``equation``, ``n``, ``nu``, ``scheme``,
+    ``two_way``, ``mu``): equation = 0 (linear advection; 1, 2 = inviscid, viscous Burgers),
+    v = 0.5 m/s, L = 1 m, n = 20 grid points, A = 0.5, omega = 1 rad/s, U0 = 0 (base flow),
+    nu = 0.01 m^2/s (viscous Burgers only), scheme = 1 (upwind),
     outside = 0 (clamp), two_way = 0 (off), mu = 1 (with two_way = 1 the fluid's F = h u_q
     uses the body's ``h``: one parameter for both).
     Wave (``travelling-wave``, ``underwater``): A = 0.5, omega = 1 rad/s, kappa = 1 rad/m.
@@ -214,6 +225,9 @@ class _Problem:
     regions: tuple[_Region, ...]
     first_region: int
     felt: Callable[[float, np.ndarray], float]   #: u_q at (t, state), straight from the physics
+    #: must stay > 0 along the solution (checked after every step), else ``violation(t)`` is raised
+    margin: Callable[[float, np.ndarray], float] | None = None
+    violation: Callable[[float], Exception] | None = None
     domain: tuple[float, float] | None = None
     rule: advection.Outside | None = None
     jac_sparsity: np.ndarray | None = None
@@ -264,7 +278,7 @@ def _region_of(q: float, breaks: np.ndarray) -> int:
 def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     # two-way coupling: the fluid's F = h u_q uses the body's h (one parameter for both)
     fluid = advection.AdvectionParams(**_pick(values, _FLUID_NAMES), h=values["h"])
-    scheme = advection.SCHEMES[fluid.scheme](fluid)
+    scheme = fluid_models.mol(fluid)   # linear advection or Burgers: the FMU's own rates
     two_way = advection.TwoWay(fluid) if fluid.two_way else None
     params, body0 = _body_of(values)
     advection.clamp_position(body0[0], fluid.L, fluid.outside)  # outside = 1 refuses a q0 outside
@@ -327,9 +341,14 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     sparsity[-1, :] = True                # qdot' reads the field wherever q is
     if two_way is not None:
         sparsity[:n_fluid, :-1] = True    # the sink: any node, wherever q is, and q itself
+    burgers_mol = scheme if isinstance(scheme, burgers.BurgersMOL) else None
+    if burgers_mol is not None:
+        sparsity[idx[:-1], idx[1:]] = True   # Godunov (either direction) and viscosity: u_{i+1} too
     return _Problem(y0=np.concatenate([fluid.initial_states(), body0]),
                     regions=_piecewise_regions(grid, make_rhs), first_region=_region_of(body0[0], grid),
-                    felt=felt, domain=(0.0, fluid.L), rule=fluid.outside, jac_sparsity=sparsity)
+                    felt=felt, domain=(0.0, fluid.L), rule=fluid.outside, jac_sparsity=sparsity,
+                    margin=None if burgers_mol is None else burgers_mol.inflow_margin,
+                    violation=None if burgers_mol is None else burgers.reversal)
 
 
 def _characteristics(values: Mapping[str, Number], start: float) -> _Problem:
@@ -342,8 +361,8 @@ def _characteristics(values: Mapping[str, Number], start: float) -> _Problem:
 
     def field_at(x: float, t: float) -> float:
         if t - x / fluid.v < start:   # the front of the field released at `start` is not there yet
-            return 0.0
-        return float(advection.exact_field(x, t, fluid.v, fluid.A, fluid.omega))
+            return fluid.U0
+        return float(advection.exact_field(x, t, fluid.v, fluid.A, fluid.omega, fluid.U0))
 
     breaks = np.array([0.0, fluid.L])
 
@@ -473,6 +492,9 @@ def _integrate(problem: _Problem, start: float, stop: float, solver_cls: type[in
                 raise ModelError(f"integration failed at t = {solver.t!r}: {message}")
             t_old, t_new = solver.t_old, solver.t
             sol = solver.dense_output()
+            if problem.margin is not None and not problem.margin(t_new, solver.y) > 0:
+                margin = problem.margin
+                raise problem.violation(_root(lambda s: margin(s, sol(s)), t_old, t_new))  # type: ignore[misc]
             hit = _first_exit(region.exits, sol, t_old, t_new)
             t_end = t_new if hit is None else hit[0]
             if t_end > t_old:
@@ -563,11 +585,12 @@ def solve(model: ReferenceModel | str, stop: float, start: float = 0.0,
     The ODE system (see the module docstring for each model's u_q):
 
         pde-ode:  du_i/dt = -v (u_i - u_{i-1}) / dx  [- (h u_q / mu) sigma_i / dx with two_way = 1],
-                  i = 1..n-1,  u_0 = U(t) = A sin(-omega t), sigma the interpolation weights at q
+                  i = 1..n-1,  u_0 = U(t) = U0 + A sin(-omega t), sigma the interpolation weights at q
+                  (equation 1, 2: the Burgers MOL, burgers.BurgersMOL.rates, instead of upwind)
                   q' = qdot,  (m + m_a) qdot' = -k (q - q_rest) - b qdot + h u_q - gamma qdot |qdot|
         others:   the body line only.
 
-    Initial state at ``start``: q0, qdot0 and a zero field. ``overrides`` maps parameter names
+    Initial state at ``start``: q0, qdot0 and the field u = U0 (0 by default). ``overrides`` maps parameter names
     (see ``parameters(model)``) to values; an unknown name raises ``UnknownParameter``, a bad
     value ``ModelError``. With ``outside = 1`` the solve raises ``ModelError`` at the time q
     leaves [0, L].

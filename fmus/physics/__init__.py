@@ -13,6 +13,6 @@ import os
 # loads OpenBLAS, so it is done on import; a value set in the environment wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from . import advection, body, errors, wave
+from . import advection, body, burgers, errors, fluid, wave
 
-__all__ = ["advection", "body", "errors", "wave"]
+__all__ = ["advection", "body", "burgers", "errors", "fluid", "wave"]

@@ -1,7 +1,11 @@
 """Linear advection u_t = -v u_x on x in [0, L] by the method of lines (design.md section 1).
 
 Grid: n points x_i = i dx, dx = L / (n - 1). Node 0 is the inflow boundary,
-u_0(t) = U(t) = A sin(-omega t); nodes 1..n-1 are the n - 1 states. Initial field u(x, 0) = 0.
+u_0(t) = U(t) = U0 + A sin(-omega t); nodes 1..n-1 are the n - 1 states. Initial field
+u(x, 0) = U0 (the fluid at rest relative to the base flow U0; the paper has U0 = 0).
+
+The parameters also select the equation (``Equation``): linear advection (here) or inviscid or
+viscous Burgers (``burgers.py``, which shares the grid, the inflow and the reading of the field).
 
 Units: x, L, q in m; t in s; v in m/s; omega in rad/s; u (and A) in the unit of the field.
 
@@ -39,6 +43,19 @@ class Scheme(IntEnum):
     UPWIND1 = 1  #: first-order upwind (u_i - u_{i-1}) / dx, the paper's eq. (7)
 
 
+class Equation(IntEnum):
+    """The fluid's equation (the FMU parameter ``equation``)."""
+
+    LINEAR = 0            #: u_t + v u_x = 0 (the paper's)
+    INVISCID_BURGERS = 1  #: u_t + (u^2/2)_x = 0 (``burgers.py``)
+    VISCOUS_BURGERS = 2   #: u_t + (u^2/2)_x = nu u_xx (``burgers.py``)
+
+    @property
+    def is_burgers(self) -> bool:
+        """True for both Burgers equations (the field itself is the speed: it must enter at x = 0)."""
+        return self is not Equation.LINEAR
+
+
 class Outside(IntEnum):
     """What reading the field outside [0, L] does (the FMU parameter ``outside``)."""
 
@@ -60,16 +77,19 @@ def _member(kind: type[IntEnum], name: str, value: float, known: str) -> IntEnum
     return kind(number)
 
 
-def inflow(t: float | np.ndarray, A: float, omega: float) -> float | np.ndarray:
-    """Inflow boundary value U(t) = A sin(-omega t) (the travelling wave at x = 0)."""
-    return A * np.sin(-omega * t)
+def inflow(t: float | np.ndarray, A: float, omega: float, U0: float = 0.0) -> float | np.ndarray:
+    """Inflow boundary value U(t) = U0 + A sin(-omega t) (the travelling wave at x = 0 on the
+    base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit)."""
+    return U0 + A * np.sin(-omega * t)
 
 
-def exact_field(x: float | np.ndarray, t: float, v: float, A: float, omega: float) -> float | np.ndarray:
-    """Exact solution by characteristics: u(x, t) = U(t - x/v) for t >= x/v, else 0."""
+def exact_field(x: float | np.ndarray, t: float, v: float, A: float, omega: float,
+                U0: float = 0.0) -> float | np.ndarray:
+    """Exact linear-advection solution by characteristics: u(x, t) = U(t - x/v) for t >= x/v,
+    else the initial field U0."""
     x = np.asarray(x, dtype=float)
     arrival = t - x / v
-    return np.where(arrival >= 0.0, inflow(arrival, A, omega), 0.0)
+    return np.where(arrival >= 0.0, inflow(arrival, A, omega, U0), U0)
 
 
 @dataclass(frozen=True)
@@ -86,9 +106,12 @@ class AdvectionParams:
     two_way: int = 0     #: 0 = the fluid does not feel the body (the paper); 1 = momentum exchange
     mu: float = 1.0      #: fluid momentum per unit length and per unit u (two-way only), > 0
     h: float = 1.0       #: force per unit u, F = h u(q) (two-way only; the body's h)
+    equation: Equation = Equation.LINEAR
+    nu: float = 0.01     #: viscosity, m^2/s, >= 0 (viscous Burgers only; see burgers.py)
+    U0: float = 0.0      #: base flow: U(t) = U0 + A sin(-omega t), u(x, 0) = U0
 
     def __post_init__(self) -> None:
-        for name in ("v", "L", "A", "omega", "mu", "h"):
+        for name in ("v", "L", "A", "omega", "mu", "h", "nu", "U0"):
             require_finite(name, getattr(self, name))
         if self.v <= 0:
             raise ModelError(f"v = {self.v!r} must be > 0 (inflow at x = 0 needs flow towards +x)")
@@ -106,6 +129,17 @@ class AdvectionParams:
         object.__setattr__(self, "two_way", two_way)
         if self.mu <= 0:
             raise ModelError(f"mu = {self.mu!r} must be > 0 (the fluid's momentum per unit length and u)")
+        known = ", ".join(f"{e.value} = {e.name.lower().replace('_', ' ')}" for e in Equation)
+        object.__setattr__(self, "equation", _member(Equation, "equation", self.equation, known))
+        if self.nu < 0:
+            raise ModelError(f"nu = {self.nu!r} must be >= 0 (the viscosity, m^2/s)")
+        if self.equation.is_burgers and self.two_way:
+            raise ModelError(f"two_way = 1 is not supported with Burgers (equation = {int(self.equation)})")
+        if self.two_way and self.U0 != 0.0:
+            raise ModelError(f"two_way = 1 is not supported with U0 = {self.U0!r} (only U0 = 0)")
+        if self.equation.is_burgers and not self.U0 > abs(self.A):
+            raise ModelError(f"U0 = {self.U0!r} must be > |A| = {abs(self.A)!r} for Burgers (equation = "
+                             f"{int(self.equation)}): the flow U0 + A sin(-omega t) must enter at x = 0")
 
     @property
     def dx(self) -> float:
@@ -118,8 +152,8 @@ class AdvectionParams:
         return np.linspace(0.0, self.L, self.n)
 
     def initial_states(self) -> np.ndarray:
-        """The n - 1 state nodes at rest: u(x, 0) = 0."""
-        return np.zeros(self.n - 1)
+        """The n - 1 state nodes at rest relative to the base flow: u(x, 0) = U0."""
+        return np.full(self.n - 1, self.U0)
 
 
 class Upwind1:
@@ -128,8 +162,10 @@ class Upwind1:
     In matrix form du/dt = M u + b U with M = c (S - I), S the shift u_i <- u_{i-1}, b = c e_1.
     Exact propagator: S is nilpotent, so exp(M H) = exp(-a) sum_k a^k S^k / k!, a = c H: a
     lower-triangular Toeplitz matrix whose k-th diagonal is the Poisson weight a^k e^-a / k!.
-    The forced part uses the particular solution u_p(t) = Re(z e^{i omega t}), with
-    U(t) = Re(U_hat e^{i omega t}), U_hat = i A and z_i = U_hat r^i, r = c / (c + i omega).
+    The forced part uses the particular solution u_p(t) = U0 + Re(z e^{i omega t}), with
+    U(t) = U0 + Re(U_hat e^{i omega t}), U_hat = i A and z_i = U_hat r^i, r = c / (c + i omega)
+    (the constant U0 is the steady state of the upwind system under constant inflow U0: M 1 +
+    b = 0).
     """
 
     #: Poisson weights below this are dropped (relative to 1): far below the 1e-8 budget.
@@ -159,7 +195,8 @@ class Upwind1:
 
     def particular(self, t: float) -> np.ndarray:
         """The periodic particular solution u_p(t) of the forced MOL system."""
-        return (self._z * complex(math.cos(self.params.omega * t), math.sin(self.params.omega * t))).real
+        return self.params.U0 + (self._z * complex(math.cos(self.params.omega * t),
+                                                   math.sin(self.params.omega * t))).real
 
     @staticmethod
     def poisson_band(a: float, k_max: int) -> tuple[int, np.ndarray]:
@@ -219,26 +256,27 @@ class Upwind1:
         return self.particular(t + H) + self.homogeneous(states - self.particular(t), H)
 
     def particular_integral(self, t: float, H: float) -> np.ndarray:
-        """int_0^H u_p(t + s) ds = Re(z (e^{i omega (t+H)} - e^{i omega t}) / (i omega))."""
+        """int_0^H u_p(t + s) ds = U0 H + Re(z (e^{i omega (t+H)} - e^{i omega t}) / (i omega))."""
         omega = self.params.omega
         if omega == 0.0:
             return self.particular(t) * H
         start, end = complex(math.cos(omega * t), math.sin(omega * t)), \
             complex(math.cos(omega * (t + H)), math.sin(omega * (t + H)))
-        return (self._z * ((end - start) / (1j * omega))).real
+        return self.params.U0 * H + (self._z * ((end - start) / (1j * omega))).real
 
     def node_integrals(self, states: np.ndarray, t: float, H: float, nodes: tuple[int, int]) -> np.ndarray:
         """int_0^H u_j(t + s) ds for the two grid nodes j in ``nodes`` (0 = the inflow), exact.
 
         States: u_p + exp(M s)(u(t) - u_p(t)), integrated with ``_integrated_weights``; the
-        inflow: int U = A (cos(omega (t+H)) - cos(omega t)) / omega.
+        inflow: int U = U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega.
         """
         p = self.params
         out = np.empty(2)
         deviation = None
         for m, j in enumerate(nodes):
             if j == 0:
-                out[m] = 0.0 if p.omega == 0.0 else p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega
+                out[m] = p.U0 * H + (0.0 if p.omega == 0.0 else
+                                     p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega)
                 continue
             if deviation is None:
                 deviation = states - self.particular(t)
@@ -261,10 +299,10 @@ class Upwind1:
         phase = np.exp(1j * p.omega * (t + s))
         for m, j in enumerate(nodes):
             if j == 0:
-                out[:, m] = inflow(t + s, p.A, p.omega)
+                out[:, m] = inflow(t + s, p.A, p.omega, p.U0)
             else:
                 reach = min(j, top + 1)   # diagonals k < j reach node j
-                out[:, m] = (self._z[j - 1] * phase).real + poisson[:, :reach] @ deviation[j - 1 :: -1][:reach]
+                out[:, m] = p.U0 + (self._z[j - 1] * phase).real + poisson[:, :reach] @ deviation[j - 1 :: -1][:reach]
         return out
 
     def field_integral(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
@@ -291,6 +329,12 @@ class Upwind1:
             total += half * float(weights @ (values[:, 0] * [c[1] for c in cells] + values[:, 1] * [c[2] for c in cells]))
         return total
 
+    def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
+                       q_der2: float) -> tuple[np.ndarray, float]:
+        """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
+        (the one-way fluid's step does not depend on q; the integral does)."""
+        return self.propagate(states, t, H), self.field_integral(states, t, H, q, q_der1, q_der2)
+
 
 @functools.lru_cache(maxsize=64)
 def _gauss_legendre(points: int) -> tuple[np.ndarray, np.ndarray]:
@@ -305,7 +349,7 @@ SCHEMES: dict[Scheme, type[Upwind1]] = {Scheme.UPWIND1: Upwind1}
 def nodes_with_inflow(states: np.ndarray, t: float, params: AdvectionParams) -> np.ndarray:
     """Prepend the inflow value U(t) to the n - 1 state nodes."""
     nodes = np.empty(params.n)
-    nodes[0] = inflow(t, params.A, params.omega)
+    nodes[0] = inflow(t, params.A, params.omega, params.U0)
     nodes[1:] = states
     return nodes
 

@@ -28,7 +28,7 @@ $(SSPS) &: $(FMUS) $(wildcard ssp/*/SystemStructure.ssd ssp/*/resources/*.ssv) o
 demo: build
 	$(PY) -m orchestrator paper --output-dir build/paper
 	$(PY) -m orchestrator study advection-msd --steps 0.2,0.1,0.05 --stop 50 --output-dir build/study
-	@echo "Results: build/paper/report.md (figures 5-11), build/study/report.md (errors, orders, budget)"
+	@echo "Results: build/paper/report.md (figures 5-11, two-way coupling, Burgers), build/study/report.md (errors, orders, balance, budget)"
 
 test: build
 	$(PY) -m pytest -q

@@ -218,6 +218,7 @@ def command_study(args: argparse.Namespace) -> int:
     from .study_report import write_study
 
     system = resolve_system(args.system, Path(args.build_dir))
+    system = system.with_parameters({Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()})
     reference = references.as_model(args.reference) if args.reference else DEFAULT_REFERENCE.get(system.name)
     if reference is None:
         raise ConfigurationError(f"system {system.name!r} has no default reference: give --reference")
@@ -230,8 +231,7 @@ def command_study(args: argparse.Namespace) -> int:
                         parse_list(args.input_polynomial, "--input-polynomial", InputPolynomial)),
         reference=reference, start=args.start, stop=args.stop,
         order=tuple(n.strip() for n in args.order.split(",")) if args.order else None,
-        budget_ns=tuple(parse_list(args.budget_n, "--budget-n", int))
-        if args.budget_n and reference is references.ReferenceModel.PDE_ODE else (),
+        budget_ns=_budget_ns(args.budget_n, system, reference),
         adaptive_tolerances=tuple(parse_list(args.adaptive_tolerances, "--adaptive-tolerances",
                                              lambda x: float(parse_number(x, "--adaptive-tolerances"))))
         if args.adaptive_tolerances else (),
@@ -244,6 +244,22 @@ def command_study(args: argparse.Namespace) -> int:
     print(f"{len(result.rows)} runs ({failed} failed) in {result.wall_s:.1f} s; wrote "
           + ", ".join(str(p) for p in paths))
     return 0 if result.reference_failure is None else 1
+
+
+def _budget_ns(text: str | None, system: System, reference: references.ReferenceModel) -> tuple[int, ...]:
+    """The budget's grid sizes: as given, or by default 20, 40, 80, 160 where the budget applies
+    (the pde-ode reference of linear advection; skipped with a log line for Burgers)."""
+    from .study import reference_overrides
+
+    if text is not None:
+        return tuple(parse_list(text, "--budget-n", int)) if text else ()
+    if reference is not references.ReferenceModel.PDE_ODE:
+        return ()
+    equation = dict(reference_overrides(system, reference)).get("equation", 0)
+    if equation != 0:
+        log.info("error budget skipped: it needs linear advection's exact field, not equation = %s", equation)
+        return ()
+    return (20, 40, 80, 160)
 
 
 def _extrapolation_order(text: str) -> int:
@@ -328,10 +344,14 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--order", help="Gauss-Seidel component order (default: system order)")
     st.add_argument("--reference", help="reference model (default: pde-ode for advection-msd, "
                                         "travelling-wave / underwater for the wave systems)")
+    st.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
+                    help="set a parameter of the system (repeatable); the reference gets the same value "
+                         "under the same name, e.g. --set fluid.equation=1 --set fluid.U0=1")
     st.add_argument("--start", type=float, default=0.0, help="start time in s (default 0)")
     st.add_argument("--stop", type=float, default=50.0, help="stop time in s (default 50)")
-    st.add_argument("--budget-n", default="20,40,80,160",
-                    help="grid sizes of the error budget (pde-ode reference only; '' for none)")
+    st.add_argument("--budget-n", default=None,
+                    help="grid sizes of the error budget (default 20,40,80,160 with the pde-ode reference and "
+                         "linear advection; '' for none)")
     st.add_argument("--adaptive-tolerances", default="",
                     help="add adaptive-step runs at these tolerances, e.g. 1e-2,1e-3,1e-4 (first algorithm, "
                          "ordered exchange, each extrapolation order; default none)")

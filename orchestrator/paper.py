@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import references
+from . import future_work, references
 from .compare import error_of
 from .execution import MasterOptions, simulate
 from .fmu_store import fmu_dir
@@ -211,10 +211,17 @@ def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
     MasterOptions(step=step)  # validates the step before any work
     logging.getLogger("orchestrator").info("solving the paper's models")
     times, solved = solve_all(step, build_dir)
-    names = [*FIGURES, "report.md"]
+    logging.getLogger("orchestrator").info("solving the future-work models (two-way coupling, Burgers)")
+    base = BuiltinSystem.ADVECTION_MSD.build(fmu_dir(build_dir))
+    extensions = [future_work.solve_extension(e, base, step) for e in future_work.EXTENSIONS]
+    extra = [name for r in extensions for name in future_work.figure_names(r.extension)]
+    names = [*FIGURES, *extra, "report.md"]
     with atomic_paths(*(out_dir / n for n in names)) as temps:
         paths = dict(zip(names, temps))
         draw_figures(times, solved, paths, step)
-        paths["report.md"].write_text(report_markdown(times, solved, step))
-    print(f"wrote {len(FIGURES)} figures and report.md to {out_dir}")
+        for r in extensions:
+            future_work.draw(r, [paths[n] for n in future_work.figure_names(r.extension)], step)
+        report = report_markdown(times, solved, step) + "\n" + "\n".join(future_work.report_section(extensions, step))
+        paths["report.md"].write_text(report + "\n")
+    print(f"wrote {len(FIGURES) + len(extra)} figures and report.md to {out_dir}")
     return 0

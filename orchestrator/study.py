@@ -235,6 +235,24 @@ def with_local_fmus(system: System, local: Mapping[str, Path]) -> System:
     return replace(system, components=components)
 
 
+def reference_overrides(system: System, model: ReferenceModel) -> tuple[tuple[str, float | int], ...]:
+    """The system's parameter values that the reference model also has (the FMU tables' names),
+    so that the reference solves the same problem: e.g. ``fluid.n``, ``fluid.equation``,
+    ``body.m``. A name set to different values in two components (``fluid.h`` and ``body.h``:
+    the reference has one h) is a ConfigurationError."""
+    known = references.parameters(model)
+    found: dict[str, tuple[str, float | int]] = {}
+    for c in system.components:
+        for name, value in c.parameters.items():
+            if name not in known:
+                continue
+            if name in found and found[name][1] != value:
+                raise ConfigurationError(f"{found[name][0]}.{name} = {found[name][1]!r} and {c.name}.{name} = "
+                                         f"{value!r} differ: the reference {model.value} has one {name}")
+            found[name] = (c.name, value)
+    return tuple(sorted((name, value) for name, (_, value) in found.items()))
+
+
 def grid(start: float, stop: float, h: float) -> np.ndarray:
     """Communication points start + i h, i = 0..N (the master's own time rule)."""
     return start + np.arange(step_count(start, stop, h) + 1) * h
@@ -268,6 +286,11 @@ class StudyConfig:
         for n in self.budget_ns:
             if n < 2:
                 raise ConfigurationError(f"--budget-n {n!r}: n must be >= 2")
+        equation = dict(reference_overrides(self.system, ReferenceModel.PDE_ODE)).get("equation", 0) \
+            if self.budget_ns else 0
+        if equation != 0:
+            raise ConfigurationError(f"--budget-n: the error budget compares with the exact field of linear "
+                                     f"advection (characteristics), not equation = {equation} (give --budget-n '')")
 
 
 @dataclass(frozen=True)
@@ -357,15 +380,19 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     """Run every task of the study on ``runner`` and compute errors, orders and budget."""
     began = time.perf_counter()
     c = config
-    tasks: list[object] = [ReferenceTask(c.reference, c.start, c.stop, c.steps)]
+    tasks: list[object] = [ReferenceTask(c.reference, c.start, c.stop, c.steps,
+                                         reference_overrides(c.system, c.reference))]
     cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order) for s in c.schemes for h in c.steps]
     tasks += cosims
     budget_schemes = [s for s in c.schemes if s.exchange is ExchangeMode.ORDERED
                       and s.algorithm is c.schemes[0].algorithm]
     budget_grids = tuple(sorted(set(c.steps) | {BUDGET_GRID}))
-    budget_refs = {n: ReferenceTask(ReferenceModel.PDE_ODE, c.start, c.stop, budget_grids, (("n", n),))
+    own = dict(reference_overrides(c.system, ReferenceModel.PDE_ODE)) if c.budget_ns else {}
+    budget_refs = {n: ReferenceTask(ReferenceModel.PDE_ODE, c.start, c.stop, budget_grids,
+                                    tuple(sorted({**own, "n": n}.items())))
                    for n in c.budget_ns}
-    exact_field = ReferenceTask(ReferenceModel.CHARACTERISTICS, c.start, c.stop, budget_grids)
+    exact_field = ReferenceTask(ReferenceModel.CHARACTERISTICS, c.start, c.stop, budget_grids,
+                                reference_overrides(c.system, ReferenceModel.CHARACTERISTICS) if c.budget_ns else ())
     budget_runs = [CosimTask(c.system, s, h, c.start, c.stop, c.order, n)
                    for n in c.budget_ns for s in budget_schemes for h in c.steps]
     if c.budget_ns:
@@ -415,7 +442,8 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
 def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:
     """Errors of the adaptive runs at their own (variable) communication points."""
     try:
-        reference = references.solve(c.reference, stop=c.stop, start=c.start)
+        reference = references.solve(c.reference, stop=c.stop, start=c.start,
+                                     overrides=dict(reference_overrides(c.system, c.reference)))
     except Exception as error:  # reported per row like any failed run
         return [AdaptiveRow(t.scheme, t.tolerance, failure=f"reference failed: {error}", estimator=t.estimator)
                 for t in tasks]

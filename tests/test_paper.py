@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
+from orchestrator.future_work import EXTENSIONS, ORDERS, draw, figure_names, report_section, solve_extension
 from orchestrator.paper import FIGURES, steady_state
 from orchestrator import references
+from orchestrator.system import BuiltinSystem
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -24,8 +26,9 @@ def test_steady_state_fit_recovers_a_sinusoid():
 def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys):
     out_dir = tmp_path / "paper"
     assert main(["--build-dir", str(fmu_dir.parent), "paper", "--output-dir", str(out_dir), "--step", "0.1"]) == 0
-    assert sorted(p.name for p in out_dir.iterdir()) == sorted([*FIGURES, "report.md"])
-    for name in FIGURES:
+    future = [n for e in EXTENSIONS for n in figure_names(e)]
+    assert sorted(p.name for p in out_dir.iterdir()) == sorted([*FIGURES, *future, "report.md"])
+    for name in [*FIGURES, *future]:
         data = (out_dir / name).read_bytes()
         assert data.startswith(PNG_MAGIC)
         width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
@@ -39,3 +42,27 @@ def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys):
     amplitudes = re.findall(r"\| sine-forced MSD \(eq. 10\) \| [0-9.]+ \| ([0-9.]+) \|", report)
     assert amplitudes and 0.3 < float(amplitudes[0]) < 0.7
     assert "H = 0.1 s" in report
+    assert "## The paper's future work: two-way coupling and the Burgers fluid" in report
+    assert all(f"### {e.label}" in report for e in EXTENSIONS)
+
+
+@pytest.mark.parametrize("extension", EXTENSIONS, ids=[e.key for e in EXTENSIONS])
+def test_future_work_models_converge_at_their_orders(fmu_dir, tmp_path, extension):
+    """Each extension's co-simulation against its own monolithic pde-ode, on [0, 20] s."""
+    result = solve_extension(extension, BuiltinSystem.ADVECTION_MSD.build(fmu_dir), 0.1,
+                             steps=(0.1, 0.05, 0.025), stop=20.0)
+    # the reference really is the extension's model: its parameters carry the settings
+    for name, value in extension.settings:
+        assert result.reference.parameters[name.split(".")[1]] == value
+    # Theory: hold 1, linear extrapolation 2 (step averages or polynomials, with the fluid's
+    # kinks). Measured on [0, 50]: 1.01..1.12 and 1.94..2.17; +-0.3 as the study's agreement.
+    for k in ORDERS:
+        assert result.orders[k] is not None and abs(result.orders[k] - (k + 1)) <= 0.3, result.orders
+    # the hold's momentum residual per step falls at order 2 (ratio 4 per halving; 3..5.5)
+    largest = [result.residual[H][0] for H in (0.1, 0.05, 0.025)]
+    assert all(3.0 <= a / b <= 5.5 for a, b in zip(largest, largest[1:])), largest
+    paths = [tmp_path / n for n in figure_names(extension)]
+    draw(result, paths, 0.1)
+    assert all(p.read_bytes().startswith(PNG_MAGIC) and p.stat().st_size > 20_000 for p in paths)
+    section = "\n".join(report_section([result], 0.1))
+    assert f"{result.errors[(1, 0.025)]:.3g}" in section

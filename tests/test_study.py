@@ -17,7 +17,8 @@ from orchestrator.errors import ConfigurationError
 from orchestrator.exchange import ExchangeMode
 from orchestrator.references import ReferenceModel
 from orchestrator.runners import LocalRunner, TaskFailure, run_task
-from orchestrator.study import CosimTask, Scheme, StudyConfig, asymptotic_fit, run_study, schemes
+from orchestrator.study import (CosimTask, Scheme, StudyConfig, asymptotic_fit, reference_overrides, run_study,
+                                 schemes)
 from orchestrator.study_report import write_study
 from orchestrator.system import BuiltinSystem, Endpoint
 
@@ -190,3 +191,30 @@ def test_balance_estimator_needs_a_system_with_a_balance(fmu_dir):
                     schemes=schemes([Algorithm.JACOBI], [0], [ExchangeMode.ORDERED]),
                     reference=ReferenceModel.TRAVELLING_WAVE, adaptive_tolerances=(1e-3,),
                     adaptive_estimators=(Estimator.BALANCE,))
+
+
+def test_reference_gets_the_systems_parameters(fmu_dir):
+    system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir).with_parameters(
+        {Endpoint("fluid", "n"): 40, Endpoint("body", "m"): 2.0})
+    overrides = dict(reference_overrides(system, ReferenceModel.PDE_ODE))
+    assert overrides["n"] == 40 and overrides["m"] == 2.0
+    assert "n" not in dict(reference_overrides(system, ReferenceModel.CHARACTERISTICS))  # no grid there
+    clash = system.with_parameters({Endpoint("fluid", "h"): 2.0, Endpoint("body", "h"): 1.5})
+    with pytest.raises(ConfigurationError, match=r"fluid.h = 2.0 and body.h = 1.5 differ"):
+        reference_overrides(clash, ReferenceModel.PDE_ODE)
+
+
+def test_cli_study_of_the_burgers_fluid(fmu_dir, tmp_path, capsys):
+    from orchestrator.cli import main
+
+    out = tmp_path / "burgers"
+    assert main(["--build-dir", str(fmu_dir.parent), "study", "advection-msd", "--set", "fluid.equation=1",
+                 "--set", "fluid.U0=1", "--set", "body.q_rest=-0.5", "--steps", "0.2,0.1,0.05",
+                 "--algorithms", "jacobi", "--extrapolation", "0", "--exchange", "ordered", "--stop", "20",
+                 "--output-dir", str(out)]) == 0
+    assert not (out / "budget.csv").exists()   # the budget needs linear advection: skipped
+    with (out / "errors.csv").open() as f:
+        errors = [float(r["error_max"]) for r in csv.DictReader(f)]
+    # against pde-ode with the same Burgers fluid: the hold's first order (measured ~2.0 per
+    # halving on [0, 50]); a reference of the linear fluid would leave an O(1) gap instead
+    assert errors[0] < 0.1 and all(1.7 <= a / b <= 2.3 for a, b in zip(errors, errors[1:])), errors

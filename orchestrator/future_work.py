@@ -1,0 +1,169 @@
+"""The paper's future work, done: two-way coupling and the Burgers fluid (``orchestrator paper``).
+
+Each extension is advection-msd with some fluid (and body) parameters set, co-simulated from
+our FMUs and solved monolithically by ``pde-ode`` with the same values
+(``study.reference_overrides``). For each: positions and velocities (monolithic and
+co-simulated), the monolithic field as a space-time picture with the body's path on it, and
+the coupling error's order in H for the hold and linear extrapolation; for two-way coupling
+also the momentum the coupling creates or destroys (``orchestrator.balance``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from fmus.physics import advection
+
+from . import references
+from .compare import error_against
+from .exchange import InputPolynomial
+from .execution import MasterOptions, RunResult, simulate
+from .references import ReferenceModel, ReferenceSolution
+from .results import pyplot, save_figure
+from .study import asymptotic_fit, captured_warnings, reference_overrides
+from .system import Endpoint, System
+
+#: Interval (s) of the extensions' runs, and the macro steps of their order fits.
+STOP = 50.0
+STEPS = (0.2, 0.1, 0.05, 0.025)
+#: Extrapolation orders whose coupling error is measured (hold and linear).
+ORDERS = (0, 1)
+#: Time step (s) of the space-time picture.
+PICTURE_STEP = 0.05
+
+
+@dataclass(frozen=True)
+class Extension:
+    """One of the paper's future-work models: advection-msd with these parameters set."""
+
+    key: str
+    label: str
+    settings: tuple[tuple[str, float | int], ...]  #: ``component.variable`` = value
+    note: str
+    polynomial: InputPolynomial = InputPolynomial.AUTO  #: in-step input polynomials where the FMUs have them
+
+
+EXTENSIONS = (
+    Extension("two-way", "two-way coupling (mu = 1)", (("fluid.two_way", 1), ("fluid.mu", 1.0)),
+              "The body's momentum F = h u(q) is taken out of the fluid at q (issue 8): the fluid's "
+              "state now depends on q, so the exchange changes the field itself. Inputs as step averages: "
+              "a moving q (in-step polynomial) makes the two-way fluid integrate each step by Radau, about "
+              "100x the cost of the held q's matrix exponential (19 ms against 0.2 ms a step at n = 20).", InputPolynomial.OFF),
+    Extension("inviscid-burgers", "inviscid Burgers, U0 = 0.6", (("fluid.equation", 1), ("fluid.U0", 0.6),
+                                                                  ("body.q_rest", -0.1)),
+              "u_t + (u^2/2)_x = 0 on the base flow U0 = 0.6 (A = 0.5): a shock forms inside [0, L] once "
+              "per period (first at x = 0.099 m, t = 2.68 s). q_rest = 0.5 - U0 keeps the body about 0.5 m "
+              "against the base flow's mean force h U0."),
+    Extension("viscous-burgers", "viscous Burgers, nu = 0.01, U0 = 0.6",
+              (("fluid.equation", 2), ("fluid.nu", 0.01), ("fluid.U0", 0.6), ("body.q_rest", -0.1)),
+              "u_t + (u^2/2)_x = nu u_xx: viscosity turns the shocks into fronts about nu / A wide."),
+)
+
+
+@dataclass
+class ExtensionResult:
+    """What one extension measured."""
+
+    extension: Extension
+    system: System
+    reference: ReferenceSolution
+    errors: dict[tuple[int, float], float]  #: (k, H) -> max |q - q_ref| on [0, STOP]
+    orders: dict[int, float | None]  #: k -> fitted order over the asymptotic range
+    residual: dict[float, tuple[float, float]]  #: H -> (largest per step, sum) of the hold's momentum residual
+    shown: RunResult  #: the co-simulation drawn in the figures (linear extrapolation, ``step``)
+
+
+def solve_extension(extension: Extension, base: System, step: float, steps: Sequence[float] = STEPS,
+                    stop: float = STOP) -> ExtensionResult:
+    """Co-simulate ``base`` with the extension's settings at each step and order, against pde-ode."""
+    system = base.with_parameters({Endpoint.parse(k): v for k, v in extension.settings})
+    reference = references.solve(ReferenceModel.PDE_ODE, stop=stop,
+                                 overrides=dict(reference_overrides(system, ReferenceModel.PDE_ODE)))
+    errors, residual = {}, {}
+    with captured_warnings():  # the body leaves [0, L] in every run: one clamp message each
+        for k in ORDERS:
+            for H in steps:
+                run = simulate(system, MasterOptions(step=H, extrapolation=k, input_polynomial=extension.polynomial),
+                               stop=stop)
+                errors[(k, H)] = error_against(run, reference).max
+                if k == 0:
+                    r = run.balance_residuals()["momentum_residual"]
+                    residual[H] = (float(np.max(np.abs(r))), float(np.sum(r)))
+        shown = simulate(system, MasterOptions(step=step, extrapolation=1, input_polynomial=extension.polynomial),
+                         stop=stop)
+    orders = {k: asymptotic_fit(list(steps), [errors[(k, H)] for H in steps])[0] for k in ORDERS}
+    return ExtensionResult(extension, system, reference, errors, orders, residual, shown)
+
+
+def figure_names(extension: Extension) -> list[str]:
+    """The files an extension writes."""
+    return [f"future_{extension.key}_motion.png", f"future_{extension.key}_field.png"]
+
+
+def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
+    """The motion (q, qdot: monolithic and co-simulated) and the space-time field."""
+    ref, run = result.reference, result.shown
+    times = run.recorder.times
+    mono = ref.sample(times)
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for ax, var, column, unit in ((axes[0], "q", "body.q", "position q (m)"),
+                                  (axes[1], "qdot", "body.qdot", "velocity qdot (m/s)")):
+        ax.plot(times, mono[var], lw=1.6, label="monolithic pde-ode")
+        ax.plot(times, run.recorder.column(column), lw=0.9, ls="--",
+                label=f"co-simulation, H = {step:g} s, Jacobi, linear extrapolation")
+        ax.set_ylabel(unit)
+    axes[1].set_xlabel("time (s)")
+    fig.suptitle(f"{result.extension.label}: the body")
+    save_figure(fig, paths[0])
+
+    params = _fluid_params(ref)
+    t = np.arange(0.0, ref.t1 + 1e-9, PICTURE_STEP)
+    states = np.asarray(ref.dense(t))[: params.n - 1]
+    field = np.array([advection.nodes_with_inflow(states[:, j], tj, params) for j, tj in enumerate(t)])
+    fig, ax = plt.subplots(figsize=(9, 5))
+    image = ax.pcolormesh(params.grid, t, field, shading="nearest", cmap="viridis")
+    fig.colorbar(image, ax=ax, label="u (field value)")
+    ax.plot(np.clip(ref.sample(t)["q"], 0.0, params.L), t, color="white", lw=1.0, label="body q(t), clamped to [0, L]")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("time (s)")
+    ax.set_title(f"{result.extension.label}: the field u(x, t), monolithic (n = {params.n})")
+    save_figure(fig, paths[1])
+
+
+def _fluid_params(reference: ReferenceSolution) -> advection.AdvectionParams:
+    """The reference's fluid parameters as the physics core's dataclass."""
+    names = advection.AdvectionParams.__dataclass_fields__
+    return advection.AdvectionParams(**{k: v for k, v in reference.parameters.items() if k in names})
+
+
+def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]:
+    """The report's section on the extensions; every number from the runs."""
+    out = ["## The paper's future work: two-way coupling and the Burgers fluid", "",
+           f"advection-msd with the parameters below, co-simulated from our FMUs (Jacobi, ordered "
+           f"exchange) against the monolithic `pde-ode` with the same values, on [0, {results[0].reference.t1:g}] s. "
+           f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation) and the "
+           f"monolithic field u(x, t) with the body's path.", ""]
+    for r in results:
+        e = r.extension
+        steps = sorted({H for _, H in r.errors}, reverse=True)
+        settings = ", ".join(f"{k} = {v:g}" for k, v in e.settings) + f"; --input-polynomial {e.polynomial.value}"
+        out += [f"### {e.label}", "", f"Settings: {settings}. {e.note}", "",
+                f"![{e.label}: the body]({figure_names(e)[0]})", "",
+                f"![{e.label}: the field]({figure_names(e)[1]})", "",
+                "| extrapolation | " + " | ".join(f"H = {H:g}" for H in steps) + " | fitted order |",
+                "|---|" + "---|" * (len(steps) + 1)]
+        for k in ORDERS:
+            order = r.orders[k]
+            out.append(f"| k = {k} | " + " | ".join(f"{r.errors[(k, H)]:.3g}" for H in steps)
+                       + f" | {'-' if order is None else f'{order:.2f}'} |")
+        out += ["", "Max |q - q_ref| (m). Momentum residual of the hold (what the body received minus what "
+                "the fluid handed over, N s), largest per step / sum: "
+                + "; ".join(f"H = {H:g}: {r.residual[H][0]:.3g} / {r.residual[H][1]:.3g}" for H in steps) + ".",
+                f"The monolithic body reaches q = {r.reference.q_max:.4f} m; the reference took "
+                f"{r.reference.wall_s:.2f} s.", ""]
+    return out

@@ -233,6 +233,9 @@ def report_markdown(result: StudyResult) -> str:
             f"- Error: max and RMS over the communication points of |body.q - q| against the monolithic "
             f"`{c.reference.value}` reference (scipy solve_ivp, rtol 1e-10; solved in {_fmt(result.reference_wall_s)} s). "
             f"The body reaches q = {_fmt(result.reference_q_max, 4)} m.",
+            f"- Parameters (the .ssp's values and `--set`; the reference gets those it has): "
+            + "; ".join(f"`{x.name}`: " + (", ".join(f"{k} = {v:g}" for k, v in sorted(x.parameters.items())) or "defaults")
+                        for x in c.system.components) + ".",
             f"- {len(result.rows)} runs, {len(failed)} failed.", *_warnings_lines(result.rows), ""]
     if result.reference_failure:
         out += [f"**The reference failed**: {result.reference_failure}. No errors could be computed.", ""]

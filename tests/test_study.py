@@ -218,3 +218,5 @@ def test_cli_study_of_the_burgers_fluid(fmu_dir, tmp_path, capsys):
     # against pde-ode with the same Burgers fluid: the hold's first order (measured ~2.0 per
     # halving on [0, 50]); a reference of the linear fluid would leave an O(1) gap instead
     assert errors[0] < 0.1 and all(1.7 <= a / b <= 2.3 for a, b in zip(errors, errors[1:])), errors
+    report = (out / "report.md").read_text()
+    assert "`fluid`: " in report and "equation = 1" in report and "U0 = 1" in report

@@ -101,17 +101,29 @@ class Coupling:
         """Remember the signal values of the outputs exchanged at communication point t."""
         self.history.push(t, outputs[self.interface.signal_columns])
 
-    def step_slave(self, i: int, t0: float, H: float) -> None:
-        """doStep one slave, counting it.
+    def step_size(self, t0: float, t1: float) -> float:
+        """The H the FMUs get for the step from t0 to t1.
 
-        With a fixed step the FMUs get the nominal H, not t1 - t0 (which differs from it in
-        the last bits from step to step): FMUs that cache per step size (ours) then build
-        their propagators once.
+        With a fixed step it is the nominal H, not t1 - t0 (which differs from it in the last
+        bits from step to step): FMUs that cache per step size (ours) then build their
+        propagators once.
         """
+        H = t1 - t0
         if self.nominal_step is not None and abs(H - self.nominal_step) <= 1e-9 * self.nominal_step:
-            H = self.nominal_step
-        self.interface.slaves[i].do_step(t0, H)
+            return self.nominal_step
+        return H
+
+    def step_slave(self, i: int, t0: float, t1: float) -> None:
+        """doStep one slave from t0 to t1, counting it."""
+        self.interface.slaves[i].do_step(t0, self.step_size(t0, t1))
         self.stats.do_steps += 1
+
+    def step_all(self, t0: float, t1: float) -> None:
+        """doStep every slave from t0 to t1 (in system order), counting them."""
+        H = self.step_size(t0, t1)
+        for slave in self.interface.slaves:
+            slave.do_step(t0, H)
+        self.stats.do_steps += len(self.interface.slaves)
 
 
 class MacroStep:
@@ -141,8 +153,7 @@ class Jacobi(MacroStep):
             pass
         else:
             c.set_step_inputs(c.history.extrapolation(c.order, t0, t1), c.all_links)
-        for i in range(len(c.interface.slaves)):
-            c.step_slave(i, t0, t1 - t0)
+        c.step_all(t0, t1)
 
 
 class GaussSeidel(MacroStep):
@@ -169,7 +180,7 @@ class GaussSeidel(MacroStep):
         for i in self.order:
             c.set_step_inputs(extrapolated, self.groups[i],
                               (known, through_end(c.history, c.order, t0, t1, end)))
-            c.step_slave(i, t0, t1 - t0)
+            c.step_slave(i, t0, t1)
             if self.own_signals[i].size:
                 if self.needs_inputs[i]:
                     c.interface.set_inputs(end, self.groups[i])
@@ -199,8 +210,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
                 s.set_state(state)
             c.interface.forget_inputs()  # the restored states hold their own input values
             c.set_step_inputs(through_end(c.history, degree, t0, t1, end), c.all_links)
-            for i in range(len(slaves)):
-                c.step_slave(i, t0, t1 - t0)
+            c.step_all(t0, t1)
             assumed = end
             outputs = c.exchange.run()
         c.stats.iterations.append(count)

@@ -8,6 +8,7 @@ The master (exchange, algorithms, execution) only ever talks to this interface.
 from __future__ import annotations
 
 import atexit
+import functools
 import logging
 import math
 import shutil
@@ -77,6 +78,15 @@ class Slave(ABC):
     @abstractmethod
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         """Set Real inputs."""
+
+    def reader(self, vrs: Sequence[int]) -> Callable[[], list[float]]:
+        """``get_real(vrs)`` as a function of no arguments, for a master that reads the same
+        variables at every step (a slave may bind its buffers once)."""
+        return functools.partial(self.get_real, list(vrs))
+
+    def writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
+        """``set_real(vrs, values)`` as a function of the values (buffers bound once, as ``reader``)."""
+        return functools.partial(self.set_real, list(vrs))
 
     @abstractmethod
     def do_step(self, t: float, H: float) -> None:
@@ -243,14 +253,24 @@ class FmuSlave(Slave):
         raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
 
     def get_real(self, vrs: Sequence[int]) -> list[float]:
-        vr, value = self._buffer(vrs)
+        return self._read(*self._buffer(vrs))
+
+    def reader(self, vrs: Sequence[int]) -> Callable[[], list[float]]:
+        return functools.partial(self._read, *self._buffer(list(vrs)))
+
+    def _read(self, vr: Any, value: Any) -> list[float]:
         status = self._get_real(self._fmu.component, vr, len(vr), value)
         if status > 1 or self.errors:
             self._raise(status, "getReal")
         return value[:]
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        vr, value = self._buffer(vrs)
+        self._write(*self._buffer(vrs), values)
+
+    def writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
+        return functools.partial(self._write, *self._buffer(list(vrs)))
+
+    def _write(self, vr: Any, value: Any, values: Sequence[float]) -> None:
         value[:] = values
         status = self._set_real(self._fmu.component, vr, len(vr), value)
         if status > 1 or self.errors:

@@ -16,10 +16,11 @@ Values are read and written with one FMI call per component and stage.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -66,6 +67,8 @@ class LinkGroup:
     terms: list[tuple[int, float, float]]  #: (signal, factor, offset) of each link, in vrs order
     #: per link: the value references of its input's ``_der1``, ``_der2`` inputs, or None
     derivatives: list[tuple[int, int] | None]
+    #: sets the values of ``vrs`` (the slave's ``writer``)
+    write: Callable[[Sequence[float]], None]
 
 
 @dataclass(frozen=True)
@@ -138,8 +141,9 @@ class Interface:
         for i in range(len(self.slaves)) if slaves is None else slaves:
             mine = [l for l in links if l.slave == i]
             if mine:
-                groups.append(LinkGroup(i, [l.vr for l in mine], [(l.signal, l.factor, l.offset) for l in mine],
-                                        [self._derivative_vrs(l) for l in mine]))
+                vrs = [l.vr for l in mine]
+                groups.append(LinkGroup(i, vrs, [(l.signal, l.factor, l.offset) for l in mine],
+                                        [self._derivative_vrs(l) for l in mine], self.slaves[i].writer(vrs)))
         return groups
 
     def _derivative_vrs(self, link: Link) -> tuple[int, int] | None:
@@ -170,17 +174,20 @@ class Interface:
             signal_values = signal_values.tolist()
         rows = taylor.tolist() if taylor is not None else None
         for g in groups:
-            vrs, values = list(g.vrs), [f * signal_values[s] + o for s, f, o in g.terms]
-            if rows is not None:
+            vrs, values = g.vrs, [f * signal_values[s] + o for s, f, o in g.terms]
+            write = g.write
+            if rows is not None and any(g.derivatives):
+                vrs = list(vrs)
                 for j, ((s, f, o), ders) in enumerate(zip(g.terms, g.derivatives)):
                     if ders is not None:
                         values[j] = f * rows[0][s] + o
                         vrs += ders
                         values += [f * rows[1][s], f * rows[2][s]]
+                write = functools.partial(self.slaves[g.slave].set_real, vrs)
             last = self._last_set[g.slave]
-            if all(last.get(vr) == v for vr, v in zip(vrs, values)):
+            if [last.get(vr) for vr in vrs] == values:
                 continue
-            self.slaves[g.slave].set_real(vrs, values)
+            write(values)
             last.update(zip(vrs, values))
 
     def forget_inputs(self) -> None:
@@ -210,6 +217,7 @@ class Stage:
 
     reads: tuple[tuple[int, list[int], list[int]], ...]  # (slave, vrs, columns)
     writes: list[LinkGroup]  # inputs fed by the signals read in this stage (ordered mode)
+    readers: tuple[tuple[Callable[[], list[float]], list[int]], ...] = ()  # (read the vrs, columns), per read
 
 
 class Exchange:
@@ -238,7 +246,8 @@ class Exchange:
                     reads.append((i, [interface.outputs[k].vr for k in cols], cols))
             read_cols = {k for k, lv in enumerate(levels) if lv == level}
             links = [l for l in interface.links if interface.signal_columns[l.signal] in read_cols]
-            self.stages.append(Stage(tuple(reads), interface.link_groups(links)))
+            readers = tuple((interface.slaves[i].reader(vrs), cols) for i, vrs, cols in reads)
+            self.stages.append(Stage(tuple(reads), interface.link_groups(links), readers))
         self._all_links = interface.link_groups()
         self._signal_columns = interface.signal_columns.tolist()
 
@@ -251,8 +260,8 @@ class Exchange:
         values = [math.nan] * len(itf.outputs)
         ordered = self.mode is ExchangeMode.ORDERED
         for stage in self.stages:
-            for slave, vrs, cols in stage.reads:
-                for col, value in zip(cols, slaves[slave].get_real(vrs)):
+            for read, cols in stage.readers:
+                for col, value in zip(cols, read()):
                     values[col] = value
             if ordered and stage.writes:
                 itf.set_inputs([values[c] for c in signal_columns], stage.writes)

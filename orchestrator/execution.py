@@ -8,6 +8,7 @@ start) to each observer. ``simulate`` does all of it for a ``System`` of FMUs.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -161,13 +162,15 @@ class Execution:
             o.start(self.interface.columns, n + 1)
         outputs = self._initial_exchange()
         self._observe(observers, 0, start, outputs)
+        iteration = self.options.iteration
+        step = self.macro_step.step if iteration is None else functools.partial(iterate_step, self.macro_step, iteration)
+        record, observing = self.coupling.record, [o.observe for o in observers]   # the loop's hot path
         for i in range(n):
-            t0, t1 = start + i * H, start + (i + 1) * H
-            if self.options.iteration is None:
-                outputs = self.macro_step.step(t0, t1)
-            else:
-                outputs = iterate_step(self.macro_step, self.options.iteration, t0, t1)
-            self._observe(observers, i + 1, t1, outputs)
+            t1 = start + (i + 1) * H
+            outputs = step(start + i * H, t1)
+            record(t1, outputs)
+            for observe in observing:
+                observe(i + 1, t1, outputs)
         return self.coupling.stats
 
     def run_adaptive(self, start: float, stop: float, control: StepControl,

@@ -121,6 +121,7 @@ def fixed_error_at(system, reference, do_steps: int, extrapolation: int) -> floa
     return math.exp(y0 + (y1 - y0) * (math.log(do_steps) - x0) / (x1 - x0))
 
 
+@pytest.mark.slow
 def test_advection_msd_adaptive_beats_the_fixed_step_at_equal_doSteps(fmu_dir):
     # Paper's case, t in [0, 50], linear extrapolation, the default error per step. Measured:
     # 0.92x, 0.77x, 0.72x, 0.73x the fixed step's error at the same doSteps for TOL = 1e-3 ..

@@ -46,6 +46,7 @@ def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys):
     assert all(f"### {e.label}" in report for e in EXTENSIONS)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extension", EXTENSIONS, ids=[e.key for e in EXTENSIONS])
 def test_future_work_models_converge_at_their_orders(fmu_dir, tmp_path, extension):
     """Each extension's co-simulation against its own monolithic pde-ode, on [0, 20] s."""

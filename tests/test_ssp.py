@@ -492,6 +492,7 @@ def fuzz_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("fuzz")
 
 
+@pytest.mark.slow
 @settings(max_examples=int(os.environ.get("SSP_FUZZ_EXAMPLES", "150")), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                   HealthCheck.too_slow])
 @given(data=st.data())
@@ -571,6 +572,7 @@ needs_libcosim = pytest.mark.skipif(importlib.util.find_spec("libcosimpy") is No
                                     reason="libcosimpy is not installed (pip install libcosimpy; Linux/Windows x86-64 wheels only)")
 
 
+@pytest.mark.slow
 @needs_libcosim
 @pytest.mark.parametrize("name", ["advection-msd", "wave-underwater-msd"])
 def test_libcosim_matches_the_naive_exchange(ssps, tmp_path, name):

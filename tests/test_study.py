@@ -154,6 +154,7 @@ print("SAME" if same else f"DIFFERENT: {remote.rows} vs {local.rows}", flush=Tru
 """
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_same_table(fmu_dir):
     # Its own process: Dask's cluster threads and exit-time clean-up (a tornado timeout seen
     # once under load, printed after pytest's summary) stay out of the test session.
@@ -204,6 +205,7 @@ def test_reference_gets_the_systems_parameters(fmu_dir):
         reference_overrides(clash, ReferenceModel.PDE_ODE)
 
 
+@pytest.mark.slow
 def test_cli_study_of_the_burgers_fluid(fmu_dir, tmp_path, capsys):
     from orchestrator.cli import main
 

@@ -264,34 +264,33 @@ class Upwind1:
             complex(math.cos(omega * (t + H)), math.sin(omega * (t + H)))
         return self.params.U0 * H + (self._z * ((end - start) / (1j * omega))).real
 
-    def node_integrals(self, states: np.ndarray, t: float, H: float, nodes: tuple[int, int]) -> np.ndarray:
-        """int_0^H u_j(t + s) ds for the two grid nodes j in ``nodes`` (0 = the inflow), exact.
+    def node_integrals(self, deviation: np.ndarray, t: float, H: float, nodes: tuple[int, int]) -> np.ndarray:
+        """int_0^H u_j(t + s) ds for the two grid nodes j in ``nodes`` (0 = the inflow), exact,
+        from the deviation u(t) - u_p(t) of the states from the particular solution.
 
-        States: u_p + exp(M s)(u(t) - u_p(t)), integrated with ``_integrated_weights``; the
-        inflow: int U = U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega.
+        States: u_p + exp(M s) deviation, integrated with ``_integrated_weights``; the inflow:
+        int U = U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega.
         """
         p = self.params
         out = np.empty(2)
-        deviation = None
+        particular = weights = None
         for m, j in enumerate(nodes):
             if j == 0:
                 out[m] = p.U0 * H + (0.0 if p.omega == 0.0 else
                                      p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega)
                 continue
-            if deviation is None:
-                deviation = states - self.particular(t)
+            if particular is None:
                 particular = self.particular_integral(t, H)
                 weights = self._integrated_weights(H)
             out[m] = particular[j - 1] + float(weights[:j] @ deviation[j - 1 :: -1])
         return out
 
-    def node_values(self, states: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
+    def node_values(self, deviation: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
         """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
-        exact: shape (len(s), 2)."""
+        exact, from the deviation u(t) - u_p(t): shape (len(s), 2)."""
         p = self.params
         s = np.asarray(s, dtype=float)
         out = np.empty((s.size, 2))
-        deviation = states - self.particular(t)
         a = self.c * s
         top = min(max(nodes) - 1, int(a.max() + 40.0 * math.sqrt(a.max()) + 40.0))  # beyond: < 1e-20
         k = np.arange(top + 1)
@@ -314,10 +313,15 @@ class Upwind1:
         Gauss-Legendre quadrature with 12 + 2 c H points per piece on exact node values: the
         integrand is a sum of exponentials in c s and sinusoids, integrated to about 1e-13.
         """
+        return self._integral(states - self.particular(t), t, H, q, q_der1, q_der2)
+
+    def _integral(self, deviation: np.ndarray, t: float, H: float, q: float, q_der1: float,
+                  q_der2: float) -> float:
         p = self.params
         if q_der1 == 0.0 and q_der2 == 0.0:
             i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
-            return float(np.array([w_lo, w_hi]) @ self.node_integrals(states, t, H, (i, i + 1)))
+            low, high = self.node_integrals(deviation, t, H, (i, i + 1))
+            return float(w_lo * low + w_hi * high)
         total = 0.0
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
             points, weights = _gauss_legendre(12 + 2 * math.ceil(self.c * (piece.end - piece.start)))
@@ -325,15 +329,18 @@ class Upwind1:
             s = piece.start + half * (points + 1.0)
             cells = [piece.weights_at(x) for x in s]   # one cell per piece: the same i throughout
             i = cells[0][0]
-            values = self.node_values(states, t, s, (i, i + 1))
+            values = self.node_values(deviation, t, s, (i, i + 1))
             total += half * float(weights @ (values[:, 0] * [c[1] for c in cells] + values[:, 1] * [c[2] for c in cells]))
         return total
 
     def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
                        q_der2: float) -> tuple[np.ndarray, float]:
         """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
-        (the one-way fluid's step does not depend on q; the integral does)."""
-        return self.propagate(states, t, H), self.field_integral(states, t, H, q, q_der1, q_der2)
+        from one deviation u(t) - u_p(t) (the one-way fluid's step does not depend on q; the
+        integral does)."""
+        deviation = states - self.particular(t)
+        return (self.particular(t + H) + self.homogeneous(deviation, H),
+                self._integral(deviation, t, H, q, q_der1, q_der2))
 
 
 @functools.lru_cache(maxsize=64)

@@ -16,7 +16,7 @@ from orchestrator.compare import fitted_order
 from orchestrator.errors import AlgebraicLoopError, ConfigurationError
 from orchestrator.exchange import Exchange, ExchangeMode, InputPolynomial, Interface
 from orchestrator.execution import Execution, MasterOptions, Recorder, step_count
-from orchestrator.extrapolation import History, average_weights, point_weights
+from orchestrator.extrapolation import History, average_weights, point_weights, taylor_weights
 from orchestrator.system import Connection, Endpoint
 
 from . import mocks
@@ -64,6 +64,13 @@ def test_step_average_and_point_are_exact_for_quadratics(coeffs, t0, H, gaps):
     scale = 1 + abs(c0) + abs(c1) * H + abs(c2) * H**2
     assert abs(average_weights(times, t0, t1) @ p(times) - exact_avg) <= 1e-8 * scale * (1 + sum(gaps)) ** 2
     assert abs(point_weights(times, t1, t0, t1) @ p(times) - p(t1)) <= 1e-8 * scale * (1 + sum(gaps)) ** 2
+    # the in-step polynomial's coefficients (value, first and second derivative at t0), also
+    # for unequal gaps (the adaptive step's history)
+    value, first, second = taylor_weights(times, t0, t1) @ p(times)
+    bound = 1e-8 * (1 + sum(gaps)) ** 2
+    assert abs(value - c0) <= bound * scale
+    assert abs(first - c1) <= bound * scale / H
+    assert abs(second - 2 * c2) <= bound * scale / H**2
 
 
 def test_history_falls_back_to_lower_order_at_the_start():

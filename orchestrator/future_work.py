@@ -16,14 +16,12 @@ from typing import Sequence
 
 import numpy as np
 
-from fmus.physics import advection
-
 from . import references
 from .compare import error_against
 from .exchange import InputPolynomial
 from .execution import MasterOptions, RunResult, simulate
 from .references import ReferenceModel, ReferenceSolution
-from .results import pyplot, save_figure
+from .results import plot_space_time, pyplot, save_figure
 from .study import asymptotic_fit, captured_warnings, reference_overrides
 from .system import Endpoint, System
 
@@ -121,24 +119,10 @@ def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
     fig.suptitle(f"{result.extension.label}: the body")
     save_figure(fig, paths[0])
 
-    params = _fluid_params(ref)
     t = np.arange(0.0, ref.t1 + 1e-9, PICTURE_STEP)
-    states = np.asarray(ref.dense(t))[: params.n - 1]
-    field = np.array([advection.nodes_with_inflow(states[:, j], tj, params) for j, tj in enumerate(t)])
-    fig, ax = plt.subplots(figsize=(9, 5))
-    image = ax.pcolormesh(params.grid, t, field, shading="nearest", cmap="viridis")
-    fig.colorbar(image, ax=ax, label="u (field value)")
-    ax.plot(np.clip(ref.sample(t)["q"], 0.0, params.L), t, color="white", lw=1.0, label="body q(t), clamped to [0, L]")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("time (s)")
-    ax.set_title(f"{result.extension.label}: the field u(x, t), monolithic (n = {params.n})")
-    save_figure(fig, paths[1])
-
-
-def _fluid_params(reference: ReferenceSolution) -> advection.AdvectionParams:
-    """The reference's fluid parameters as the physics core's dataclass."""
-    names = advection.AdvectionParams.__dataclass_fields__
-    return advection.AdvectionParams(**{k: v for k, v in reference.parameters.items() if k in names})
+    x, field = ref.field(t)
+    plot_space_time(paths[1], x, t, field, ref.sample(t)["q"],
+                    f"{result.extension.label}: the field u(x, t), monolithic (n = {len(x)})")
 
 
 def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]:

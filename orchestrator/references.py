@@ -559,6 +559,21 @@ class ReferenceSolution:
         low, high = self.domain
         return max(0.0, low - self.q_min, self.q_max - high)
 
+    def fluid_params(self) -> advection.AdvectionParams:
+        """The fluid's parameters (``pde-ode`` only; ConfigurationError for the other models)."""
+        if self.model is not ReferenceModel.PDE_ODE:
+            raise ConfigurationError(f"model {self.model.value!r} has no MOL field (only pde-ode has)")
+        return advection.AdvectionParams(**_pick(self.parameters, _FLUID_NAMES), h=self.parameters["h"])
+
+    def field(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x, u): the grid (m) and the field at every node, inflow node 0 included, one row per
+        time (``pde-ode`` only)."""
+        params = self.fluid_params()
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        states = np.asarray(self.dense(t)).reshape(-1, t.size)[: params.n - 1]
+        return params.grid, np.array([advection.nodes_with_inflow(states[:, j], tj, params)
+                                      for j, tj in enumerate(t)])
+
     def sample(self, times: np.ndarray | float) -> dict[str, np.ndarray]:
         """Arrays 'q' (m), 'qdot' (m/s) and 'u_q' (the field value the body feels) at ``times``.
 

@@ -89,3 +89,16 @@ def plot_motion(path: Path, times: np.ndarray, q: np.ndarray, qdot: np.ndarray, 
     ax_v.set_ylabel("velocity qdot (m/s)")
     ax_v.set_xlabel("time (s)")
     save_figure(fig, path)
+
+
+def plot_space_time(path: Path, x: np.ndarray, times: np.ndarray, field: np.ndarray, q: np.ndarray,
+                    title: str) -> None:
+    """The field u(x, t) as a picture (x across, time up) with the body's path q(t) on it."""
+    fig, ax = pyplot().subplots(figsize=(9, 5))
+    image = ax.pcolormesh(x, times, field, shading="nearest", cmap="viridis")
+    fig.colorbar(image, ax=ax, label="u (field value)")
+    ax.plot(np.clip(q, x[0], x[-1]), times, color="white", lw=1.0, label="body q(t), clamped to [0, L]")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("time (s)")
+    ax.set_title(title)
+    save_figure(fig, path)

@@ -130,23 +130,47 @@ class ReferenceOutcome:
     q: dict[float, np.ndarray]
     wall_s: float
     q_max: float
+    picture: ModelPicture | None = None
+
+
+@dataclass(frozen=True)
+class ModelPicture:
+    """The monolithic model on a grid of ``PICTURE_STEP``: the body, and the field (pde-ode)."""
+
+    times: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    x: np.ndarray | None = None  #: grid, m (None: the model has no field)
+    field: np.ndarray | None = None  #: one row per time, one column per node
+
+
+#: Time step (s) of the study's pictures of the monolithic model.
+PICTURE_STEP = 0.05
 
 
 @dataclass(frozen=True)
 class ReferenceTask:
-    """Solve a reference model once and sample q on the grids start + i * h for each h."""
+    """Solve a reference model once and sample q on the grids start + i * h for each h
+    (``picture``: also the body and the field every ``PICTURE_STEP`` for the report)."""
 
     model: ReferenceModel
     start: float
     stop: float
     grids: tuple[float, ...]
     overrides: tuple[tuple[str, float | int], ...] = ()
+    picture: bool = False
 
     def run(self) -> ReferenceOutcome:
         began = time.perf_counter()
         solution = references.solve(self.model, stop=self.stop, start=self.start, overrides=dict(self.overrides))
         q = {h: solution.sample(grid(self.start, self.stop, h))["q"] for h in self.grids}
-        return ReferenceOutcome(q, time.perf_counter() - began, solution.q_max)
+        picture = None
+        if self.picture:
+            times = np.arange(self.start, self.stop + 1e-9, PICTURE_STEP)
+            body = solution.sample(times)
+            x, field = solution.field(times) if self.model is ReferenceModel.PDE_ODE else (None, None)
+            picture = ModelPicture(times, body["q"], body["qdot"], x, field)
+        return ReferenceOutcome(q, time.perf_counter() - began, solution.q_max, picture)
 
     def fmu_paths(self) -> list[Path]:
         return []
@@ -353,6 +377,7 @@ class StudyResult:
     wall_s: float = 0.0
     reference_failure: str | None = None
     adaptive: list[AdaptiveRow] = field(default_factory=list)
+    picture: ModelPicture | None = None  #: the monolithic model, for the report's figures
 
 
 def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[float | None, tuple[float, ...], tuple[float, ...]]:
@@ -381,7 +406,7 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     began = time.perf_counter()
     c = config
     tasks: list[object] = [ReferenceTask(c.reference, c.start, c.stop, c.steps,
-                                         reference_overrides(c.system, c.reference))]
+                                         reference_overrides(c.system, c.reference), picture=True)]
     cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order) for s in c.schemes for h in c.steps]
     tasks += cosims
     budget_schemes = [s for s in c.schemes if s.exchange is ExchangeMode.ORDERED
@@ -436,7 +461,7 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     ok = not isinstance(reference, TaskFailure)
     return StudyResult(c, rows, orders, budget, reference.wall_s if ok else math.nan,
                        reference.q_max if ok else math.nan, discretisation, time.perf_counter() - began,
-                       reference_failure, adaptive)
+                       reference_failure, adaptive, reference.picture if ok else None)
 
 
 def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:

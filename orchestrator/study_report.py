@@ -17,8 +17,8 @@ from typing import Sequence
 
 from .algorithms import Algorithm
 from .exchange import ExchangeMode
-from .results import atomic_paths, pyplot, save_figure
-from .study import BUDGET_GRID, BudgetRow, RunRow, Scheme, StudyResult, asymptotic_fit
+from .results import atomic_paths, plot_motion, plot_space_time, pyplot, save_figure
+from .study import BUDGET_GRID, PICTURE_STEP, BudgetRow, RunRow, Scheme, StudyResult, asymptotic_fit
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
                  "do_steps", "status", "message", "input_polynomial", "balance", "balance_residual_max",
@@ -79,6 +79,8 @@ def _polynomial_label(scheme: Scheme, used: bool) -> str:
 def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
     """Write every file of the study into ``out_dir``; return their paths."""
     names = ["errors.csv", "orders.csv", "error_vs_step.png", "error_vs_cost.png", "report.md"]
+    if result.picture is not None:
+        names[2:2] = ["model_motion.png"] + (["model_field.png"] if result.picture.field is not None else [])
     if result.budget:
         names[2:2] = ["budget.csv", "error_budget.png"]
     if result.adaptive:
@@ -102,6 +104,14 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
                 [a.scheme.algorithm.value, a.scheme.extrapolation, a.scheme.exchange.value, repr(a.tolerance),
                  repr(a.error_max), repr(a.error_rms), f"{a.wall_s:.4f}", a.do_steps, a.accepted, a.rejected,
                  "failed" if a.failure else "ok", a.failure or "", a.estimator.value] for a in result.adaptive]))
+        if result.picture is not None:
+            picture, name = result.picture, result.config.system.name
+            plot_motion(tmp["model_motion.png"], picture.times, picture.q, picture.qdot,
+                        f"{name}: the body, monolithic {result.config.reference.value}")
+            if picture.field is not None:
+                plot_space_time(tmp["model_field.png"], picture.x, picture.times, picture.field, picture.q,
+                                f"{name}: the field u(x, t), monolithic {result.config.reference.value} "
+                                f"(n = {len(picture.x)})")
         plot_error_vs_step(result, tmp["error_vs_step.png"])
         plot_error_vs_cost(result, tmp["error_vs_cost.png"])
         tmp["report.md"].write_text(report_markdown(result))
@@ -239,6 +249,14 @@ def report_markdown(result: StudyResult) -> str:
             f"- {len(result.rows)} runs, {len(failed)} failed.", *_warnings_lines(result.rows), ""]
     if result.reference_failure:
         out += [f"**The reference failed**: {result.reference_failure}. No errors could be computed.", ""]
+    if result.picture is not None:
+        out += ["## The model", "",
+                f"The monolithic `{c.reference.value}` solution the runs are compared with: the body's position "
+                f"and velocity" + (", and the field u(x, t) with the body's path" if result.picture.field is not None
+                                   else "") + f" (every {PICTURE_STEP:g} s).", "",
+                "![the body](model_motion.png)", ""]
+        if result.picture.field is not None:
+            out += ["![the field](model_field.png)", ""]
     out += ["## Errors", "", "![error against step](error_vs_step.png)", "",
             "![error against cost](error_vs_cost.png)", ""]
     steps = sorted(c.steps, reverse=True)

@@ -62,7 +62,7 @@ def test_files_of_a_study(study, tmp_path):
     paths = write_study(study, tmp_path)
     names = {p.name for p in paths}
     assert names == {"errors.csv", "orders.csv", "budget.csv", "error_vs_step.png", "error_vs_cost.png",
-                     "error_budget.png", "report.md"}
+                     "error_budget.png", "model_motion.png", "model_field.png", "report.md"}
     for p in paths:
         if p.suffix == ".png":
             data = p.read_bytes()
@@ -78,6 +78,11 @@ def test_files_of_a_study(study, tmp_path):
     # the momentum balance of every run: largest per-step residual, in errors.csv and the report
     assert all(r["balance"] == "momentum_residual" and float(r["balance_residual_max"]) > 0 for r in rows)
     assert "## Balance: `momentum_residual`" in report
+    assert "![the field](model_field.png)" in report
+    # the picture is the reference itself: its q at the picture's times
+    picture = study.picture
+    assert picture.field.shape == (picture.times.size, 20)
+    np.testing.assert_allclose(picture.field[:, 0], 0.5 * np.sin(-picture.times), atol=1e-15)  # node 0: U(t)
     hold = [r for r in study.rows if r.scheme.extrapolation == 0]
     # per step O(H^2) with the hold (measured ratio 4.0 per halving of H)
     assert 3.0 <= hold[0].balance.largest / hold[1].balance.largest <= 5.0

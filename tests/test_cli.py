@@ -611,7 +611,7 @@ def test_study_writes_its_files(capsys, build_dir, tmp_path):
                   "--output-dir", str(out_dir))
     assert outcome.status == 0, outcome
     assert sorted(p.name for p in out_dir.iterdir()) == [
-        "error_vs_cost.png", "error_vs_step.png", "errors.csv", "orders.csv", "report.md"]
+        "error_vs_cost.png", "error_vs_step.png", "errors.csv", "model_motion.png", "orders.csv", "report.md"]
     with (out_dir / "errors.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 and {r["status"] for r in rows} == {"ok"}

@@ -156,12 +156,13 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
     """
     c = macro_step.c
     H = t1 - t0
-    predicted = c.history.point(c.order, t1, t0, t1)
-    outputs = macro_step.step(t0, t1)
     per_step = control.error_per is ErrorPer.STEP
     if control.estimator is Estimator.BALANCE:
+        outputs = macro_step.step(t0, t1)
         worst = max(abs(step_residual(columns, before, outputs)) for columns in balances)
         return outputs, worst / ((1.0 if per_step else H) * control.tolerance)
+    predicted = c.history.point(c.order, t1, t0, t1)
+    outputs = macro_step.step(t0, t1)
     end = outputs[c.interface.signal_columns]
     mismatch = float(np.max(np.abs(end - predicted))) if end.size else 0.0
     return outputs, mismatch * (H / (c.order + 2) if per_step else 1.0) / control.tolerance

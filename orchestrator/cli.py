@@ -12,7 +12,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Sequence, TypeVar
+from typing import Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
@@ -150,7 +150,8 @@ def command_run(args: argparse.Namespace) -> int:
     if result.adaptive is not None:  # variable spacing: the step that ended at each point
         header.append("step")
         columns.append(np.concatenate([[0.0], result.adaptive.steps]))
-    for name, residual in result.balance_residuals().items():  # per step, 0 at the start
+    residuals = result.balance_residuals()
+    for name, residual in residuals.items():  # per step, 0 at the start
         header.append(name)
         columns.append(residual)
     if result.adaptive is not None:
@@ -161,19 +162,19 @@ def command_run(args: argparse.Namespace) -> int:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
                         f"{system.name}: {options.algorithm.value}, {step_text}, "
                         f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
-    print(summary(result, Path(args.output)))
+    print(summary(result, Path(args.output), residuals))
     return 0
 
 
-def summary(result: RunResult, output: Path) -> str:
-    """One line about a finished run."""
+def summary(result: RunResult, output: Path, residuals: Mapping[str, np.ndarray]) -> str:
+    """One line about a finished run (``residuals``: its ``balance_residuals()``)."""
     text = f"{result.steps} steps, {result.stats.do_steps} doSteps, {result.wall_s:.2f} s wall"
     if result.adaptive is not None:
         steps = result.adaptive.steps
         text = (f"{result.adaptive.accepted} accepted and {result.adaptive.rejected} rejected steps "
                 f"(H from {min(steps):.3g} to {max(steps):.3g} s), {result.stats.do_steps} doSteps, "
                 f"{result.wall_s:.2f} s wall")
-    for name, residual in result.balance_residuals().items():
+    for name, residual in residuals.items():
         text += f", {name}: largest per step {np.max(np.abs(residual)):.3g}, sum {np.sum(residual):.3g}"
     its = result.stats.iterations
     if its:
@@ -249,13 +250,13 @@ def command_study(args: argparse.Namespace) -> int:
 def _budget_ns(text: str | None, system: System, reference: references.ReferenceModel) -> tuple[int, ...]:
     """The budget's grid sizes: as given, or by default 20, 40, 80, 160 where the budget applies
     (the pde-ode reference of linear advection; skipped with a log line for Burgers)."""
-    from .study import reference_overrides
+    from .study import fluid_equation
 
     if text is not None:
         return tuple(parse_list(text, "--budget-n", int)) if text else ()
     if reference is not references.ReferenceModel.PDE_ODE:
         return ()
-    equation = dict(reference_overrides(system, reference)).get("equation", 0)
+    equation = fluid_equation(system)
     if equation != 0:
         log.info("error budget skipped: it needs linear advection's exact field, not equation = %s", equation)
         return ()

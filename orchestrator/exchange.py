@@ -256,7 +256,7 @@ class Exchange:
 
         Afterwards each connected input holds factor * source + offset of the values read.
         """
-        itf, slaves, signal_columns = self.interface, self.interface.slaves, self._signal_columns
+        itf, signal_columns = self.interface, self._signal_columns
         values = [math.nan] * len(itf.outputs)
         ordered = self.mode is ExchangeMode.ORDERED
         for stage in self.stages:

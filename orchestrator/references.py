@@ -275,9 +275,13 @@ def _region_of(q: float, breaks: np.ndarray) -> int:
     return min(int(np.searchsorted(breaks, q, side="right")), len(breaks) - 1)
 
 
+def _fluid_of(values: Mapping[str, Number]) -> advection.AdvectionParams:
+    """The fluid's parameters; two-way coupling's F = h u_q uses the body's h (one parameter for both)."""
+    return advection.AdvectionParams(**_pick(values, _FLUID_NAMES), h=values["h"])
+
+
 def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
-    # two-way coupling: the fluid's F = h u_q uses the body's h (one parameter for both)
-    fluid = advection.AdvectionParams(**_pick(values, _FLUID_NAMES), h=values["h"])
+    fluid = _fluid_of(values)
     scheme = fluid_models.mol(fluid)   # linear advection or Burgers: the FMU's own rates
     two_way = advection.TwoWay(fluid) if fluid.two_way else None
     params, body0 = _body_of(values)
@@ -563,7 +567,7 @@ class ReferenceSolution:
         """The fluid's parameters (``pde-ode`` only; ConfigurationError for the other models)."""
         if self.model is not ReferenceModel.PDE_ODE:
             raise ConfigurationError(f"model {self.model.value!r} has no MOL field (only pde-ode has)")
-        return advection.AdvectionParams(**_pick(self.parameters, _FLUID_NAMES), h=self.parameters["h"])
+        return _fluid_of(self.parameters)
 
     def field(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x, u): the grid (m) and the field at every node, inflow node 0 included, one row per

@@ -277,6 +277,12 @@ def reference_overrides(system: System, model: ReferenceModel) -> tuple[tuple[st
     return tuple(sorted((name, value) for name, (_, value) in found.items()))
 
 
+def fluid_equation(system: System) -> int | float:
+    """The ``equation`` the system's fluid solves as the pde-ode reference sees it (0, linear
+    advection, where no component sets it)."""
+    return dict(reference_overrides(system, ReferenceModel.PDE_ODE)).get("equation", 0)
+
+
 def grid(start: float, stop: float, h: float) -> np.ndarray:
     """Communication points start + i h, i = 0..N (the master's own time rule)."""
     return start + np.arange(step_count(start, stop, h) + 1) * h
@@ -310,8 +316,7 @@ class StudyConfig:
         for n in self.budget_ns:
             if n < 2:
                 raise ConfigurationError(f"--budget-n {n!r}: n must be >= 2")
-        equation = dict(reference_overrides(self.system, ReferenceModel.PDE_ODE)).get("equation", 0) \
-            if self.budget_ns else 0
+        equation = fluid_equation(self.system) if self.budget_ns else 0
         if equation != 0:
             raise ConfigurationError(f"--budget-n: the error budget compares with the exact field of linear "
                                      f"advection (characteristics), not equation = {equation} (give --budget-n '')")

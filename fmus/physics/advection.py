@@ -29,7 +29,7 @@ import functools
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from scipy import integrate, linalg, signal, sparse, special
@@ -179,7 +179,8 @@ class Upwind1:
         i = np.arange(1, params.n)
         ratio = self.c / (self.c + 1j * params.omega)
         self._z = (1j * params.A) * ratio**i
-        self._cache: dict[tuple[str, float], object] = {}
+        self._weights_cache: dict[float, tuple[int, np.ndarray]] = {}
+        self._integrated_cache: dict[float, np.ndarray] = {}
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
@@ -212,21 +213,22 @@ class Upwind1:
         keep = np.nonzero(w > Upwind1.WEIGHT_CUTOFF)[0]
         return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
 
-    def _cached(self, H: float, compute: Callable[[float], object]) -> object:
-        """compute(H), remembered per step size (and per function) for the next steps."""
-        key = (compute.__name__, H)
-        value = self._cache.get(key)
+    @staticmethod
+    def _remembered(cache: dict, H: float, compute: Callable[[float], Any]) -> Any:
+        """compute(H), kept in ``cache`` per step size for the next steps (at most 64 sizes)."""
+        value = cache.get(H)
         if value is None:
-            if len(self._cache) > 128:
-                self._cache.clear()
-            value = self._cache[key] = compute(H)
+            if len(cache) > 64:
+                cache.clear()
+            value = cache[H] = compute(H)
         return value
 
     def _weights(self, H: float) -> tuple[int, np.ndarray]:
         """Significant Poisson weights of exp(M H): (first diagonal index, weights)."""
-        def poisson_weights(H: float) -> tuple[int, np.ndarray]:
-            return self.poisson_band(self.c * H, self.params.n - 2)
-        return self._cached(H, poisson_weights)  # type: ignore[return-value]
+        return self._remembered(self._weights_cache, H, self._poisson_weights)
+
+    def _poisson_weights(self, H: float) -> tuple[int, np.ndarray]:
+        return self.poisson_band(self.c * H, self.params.n - 2)
 
     def _integrated_weights(self, H: float) -> np.ndarray:
         """int_0^H of the Poisson weights of exp(M s) ds, k = 0..n-2:
@@ -235,9 +237,10 @@ class Upwind1:
 
         with P the regularised lower incomplete gamma function (= the probability that a
         Poisson(c H) count is at least k + 1)."""
-        def integrated_poisson_weights(H: float) -> np.ndarray:
-            return special.gammainc(np.arange(1, self.params.n, dtype=float), self.c * H) / self.c
-        return self._cached(H, integrated_poisson_weights)  # type: ignore[return-value]
+        return self._remembered(self._integrated_cache, H, self._integrated_poisson_weights)
+
+    def _integrated_poisson_weights(self, H: float) -> np.ndarray:
+        return special.gammainc(np.arange(1, self.params.n, dtype=float), self.c * H) / self.c
 
     def homogeneous(self, w: np.ndarray, H: float) -> np.ndarray:
         """exp(M H) w: the unforced propagation of the state vector w over H seconds."""
@@ -253,7 +256,11 @@ class Upwind1:
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: u_p(t+H) + exp(M H) (u(t) - u_p(t))."""
-        return self.particular(t + H) + self.homogeneous(states - self.particular(t), H)
+        return self._advance(states - self.particular(t), t, H)
+
+    def _advance(self, deviation: np.ndarray, t: float, H: float) -> np.ndarray:
+        """The states at t + H from their deviation u(t) - u_p(t) at t."""
+        return self.particular(t + H) + self.homogeneous(deviation, H)
 
     def particular_integral(self, t: float, H: float) -> np.ndarray:
         """int_0^H u_p(t + s) ds = U0 H + Re(z (e^{i omega (t+H)} - e^{i omega t}) / (i omega))."""
@@ -339,8 +346,7 @@ class Upwind1:
         from one deviation u(t) - u_p(t) (the one-way fluid's step does not depend on q; the
         integral does)."""
         deviation = states - self.particular(t)
-        return (self.particular(t + H) + self.homogeneous(deviation, H),
-                self._integral(deviation, t, H, q, q_der1, q_der2))
+        return self._advance(deviation, t, H), self._integral(deviation, t, H, q, q_der1, q_der2)
 
 
 @functools.lru_cache(maxsize=64)

@@ -238,12 +238,12 @@ def report_markdown(result: StudyResult) -> str:
     out += ["## What was run", "",
             f"- System `{c.system.name}`: " + ", ".join(f"`{x.name}` ({x.fmu.name})" for x in c.system.components) + ".",
             f"- Interval [{c.start:g}, {c.stop:g}] s; macro steps H = " + ", ".join(f"{h:g}" for h in c.steps) + " s.",
-            f"- Schemes: " + ", ".join(f"`{s.label}`" for s in c.schemes)
+            "- Schemes: " + ", ".join(f"`{s.label}`" for s in c.schemes)
             + (f"; Gauss-Seidel order {','.join(c.order)}" if c.order else "; Gauss-Seidel in system order") + ".",
             f"- Error: max and RMS over the communication points of |body.q - q| against the monolithic "
             f"`{c.reference.value}` reference (scipy solve_ivp, rtol 1e-10; solved in {_fmt(result.reference_wall_s)} s). "
             f"The body reaches q = {_fmt(result.reference_q_max, 4)} m.",
-            f"- Parameters (the .ssp's values and `--set`; the reference gets those it has): "
+            "- Parameters (the .ssp's values and `--set`; the reference gets those it has): "
             + "; ".join(f"`{x.name}`: " + (", ".join(f"{k} = {v:g}" for k, v in sorted(x.parameters.items())) or "defaults")
                         for x in c.system.components) + ".",
             f"- {len(result.rows)} runs, {len(failed)} failed.", *_warnings_lines(result.rows), ""]
@@ -358,11 +358,11 @@ def balance_section(result: StudyResult) -> list[str]:
     steps = sorted(result.config.steps, reverse=True)
     cell = {(r.scheme, r.step): r.balance for r in result.rows if r.balance and not r.failure}
     out = [f"## Balance: `{name}`", "",
-           f"What one component received minus what the other handed over, per step (the system's "
-           f"balance; advection-msd: the momentum the fluid hands the body, N s, 0 for an exact exchange). "
-           f"Largest |residual| of a step, then (last columns) the fitted order of that largest value and the "
-           f"sum over the run. Theory: O(H^(k+2)) per step where u(q(t)) is smooth; the largest steps are "
-           f"where q crosses a grid node or leaves [0, L], and fall at order 2.", ""]
+           "What one component received minus what the other handed over, per step (the system's "
+           "balance; advection-msd: the momentum the fluid hands the body, N s, 0 for an exact exchange). "
+           "Largest |residual| of a step, then (last columns) the fitted order of that largest value and the "
+           "sum over the run. Theory: O(H^(k+2)) per step where u(q(t)) is smooth; the largest steps are "
+           "where q crosses a grid node or leaves [0, L], and fall at order 2.", ""]
     rows = []
     for s in result.config.schemes:
         mine = [(h, cell[(s, h)]) for h in steps if (s, h) in cell]
@@ -404,7 +404,7 @@ def budget_section(result: StudyResult) -> list[str]:
     if len(ns) >= 2:
         ratios = [result.discretisation[a] / result.discretisation[b] for a, b in zip(ns, ns[1:])
                   if result.discretisation[b] > 0]
-        out += [f"The discretisation error falls by " + ", ".join(f"{r:.2f}" for r in ratios)
+        out += ["The discretisation error falls by " + ", ".join(f"{r:.2f}" for r in ratios)
                 + " per doubling of n (first-order upwind: 2).", ""]
     for s in schemes:
         parts, coupling_everywhere = [], []

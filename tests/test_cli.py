@@ -9,9 +9,7 @@ that ever comes back it must crash a child process, not the pytest process.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 import os
 import stat
 import subprocess

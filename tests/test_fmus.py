@@ -23,7 +23,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from .fmi_helpers import DISCARD, ERROR, FATAL, WARNING, Fmu
+from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu
 from fmus.build import FmuName
 from fmus.physics.advection import (
     AdvectionParams,

@@ -39,3 +39,35 @@ def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu"]]:
     yield _open
     for fmu in reversed(opened):
         fmu.free()
+
+
+# --- leaving the test process -------------------------------------------------------------------
+# Once in about 11 full runs on 2026-12-13 (all 529 tests passed), the pytest process aborted
+# after its summary with glibc's "corrupted double-linked list", inside the interpreter's
+# final clean-up of the loaded pythonfmu binaries and their embedded objects. That is the same
+# family as the exit-time aborts noted in components.py and the README, and make then reports
+# the passed suite as failed. The suite's verdict is final by then, so the process leaves with
+# pytest's own exit status, after running the Python atexit handlers (the extracted FMU folders
+# are removed), without the native finalisation.
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    import atexit
+    import os
+    import sys
+
+    status = config.stash.get(_EXIT_STATUS, None)
+    if status is None or hasattr(config, "workerinput"):  # not a finished session of our own
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    atexit._run_exitfuncs()
+    os._exit(status)
+
+
+_EXIT_STATUS = pytest.StashKey[int]()

@@ -16,12 +16,12 @@ it is the step's mean force mismatch, which the adaptive step can control
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from .errors import ConfigurationError
-from .system import Balance
+from .system import Balance, ParameterValue
 
 
 def balance_columns(balance: Balance, columns: Sequence[str]) -> tuple[int, int]:
@@ -33,6 +33,24 @@ def balance_columns(balance: Balance, columns: Sequence[str]) -> tuple[int, int]
                                      f"(outputs: {', '.join(columns)})")
         found.append(list(columns).index(str(end)))
     return found[0], found[1]
+
+
+def check_shared(balance: Balance, values: Mapping[str, Mapping[str, ParameterValue | None]]) -> None:
+    """ConfigurationError if the two sides of ``balance`` give one of its ``shared`` parameters
+    different values. ``values[component][parameter]``: the value the run uses (set, else the
+    FMU's start value; None if the FMU lacks it)."""
+    for name in balance.shared:
+        sides = [(end.component, values.get(end.component, {}).get(name))
+                 for end in (balance.received, balance.given)]
+        for component, value in sides:
+            if value is None:
+                raise ConfigurationError(f"balance {balance.name!r}: {component} has no parameter {name!r}, "
+                                         "which both sides must share")
+        (a, va), (b, vb) = sides
+        if va != vb:
+            raise ConfigurationError(
+                f"{a}.{name} = {va!r} and {b}.{name} = {vb!r} differ: the balance {balance.name!r} needs one "
+                f"{name} on both sides (set both, e.g. --set {a}.{name}={vb!r} --set {b}.{name}={vb!r})")
 
 
 def residuals(balance: Balance, columns: Sequence[str], values: np.ndarray) -> np.ndarray:

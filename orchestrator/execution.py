@@ -17,7 +17,7 @@ from typing import Iterator, Protocol, Sequence
 import numpy as np
 
 from .adaptive import AdaptiveStats, Estimator, PIController, StepControl, StepSizeError, step_error
-from .balance import balance_columns, residuals
+from .balance import balance_columns, check_shared, residuals
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
 from .components import FmuSlave, Slave
 from .errors import ConfigurationError
@@ -281,6 +281,10 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
     recorder = Recorder()
     began = time.perf_counter()
     with opened(system) as slaves:
+        values = {c.name: {**{n: v.start for n, v in s.variables.items()}, **c.parameters}
+                  for s, c in zip(slaves, system.components)}
+        for balance in system.balances:
+            check_shared(balance, values)
         execution = Execution(slaves, system.connections, options, system.balances)
         for slave, component in zip(slaves, system.components):
             slave.initialize(start, stop, component.parameters)

@@ -47,7 +47,8 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-#: Our annotation of a system's balances (``system.Balance``): <cpo:Balance name received given/>.
+#: Our annotation of a system's balances (``system.Balance``): <cpo:Balance name received given
+#: [shared]/>, ``shared`` a space-separated list of parameter names both sides must agree on.
 BALANCE_NS = "urn:cosim-pde-ode:ssp:balances"
 BALANCE_ANNOTATION = "org.cosim-pde-ode.balances"
 #: The prefixes libcosim needs literally (it matches tag names, not namespaces).
@@ -360,7 +361,7 @@ def parse_ssd(archive: SspArchive, report: _Report) -> SsdDocument:
 
 
 def _parse_balance(report: _Report, node: Any) -> Balance | None:
-    """A <cpo:Balance name="..." received="component.output" given="component.output"/>."""
+    """A <cpo:Balance name="..." received="component.output" given="component.output" [shared="p ..."]/>."""
     label = f"Balance {node.get('name', '')!r}"
     values = {attr: node.get(attr) for attr in ("name", "received", "given")}
     missing = [attr for attr, value in values.items() if not value]
@@ -368,7 +369,8 @@ def _parse_balance(report: _Report, node: Any) -> Balance | None:
         report.add(SSD_FILE, node, label, f"needs the attributes name, received and given (missing: {', '.join(missing)})")
         return None
     try:
-        return Balance(values["name"], Endpoint.parse(values["received"]), Endpoint.parse(values["given"]))
+        return Balance(values["name"], Endpoint.parse(values["received"]), Endpoint.parse(values["given"]),
+                       tuple(node.get("shared", "").split()))
     except ConfigurationError as error:
         report.add(SSD_FILE, node, label, str(error))
         return None
@@ -656,7 +658,8 @@ def _check_connectors(report: _Report, c: SsdComponent, fmu_vars: dict[str, FmuV
 
 
 def _check_balances(report: _Report, doc: SsdDocument, variables: dict[str, dict[str, FmuVariable]]) -> None:
-    """Each balance's received and given must be Real outputs of components of the system."""
+    """Each balance's received and given must be Real outputs of components of the system, and
+    each of its shared names a parameter of both components."""
     for balance, node in doc.balances:
         for end in (balance.received, balance.given):
             fmu_vars = variables.get(end.component)
@@ -668,6 +671,11 @@ def _check_balances(report: _Report, doc: SsdDocument, variables: dict[str, dict
             if var is None or var.causality != "output" or var.type != "Real":
                 report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"{end} is not a Real output of the FMU "
                            f"({_known(fmu_vars, ('output',))})")
+            for name in balance.shared:
+                shared = fmu_vars.get(name)
+                if shared is None or shared.causality != "parameter":
+                    report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"shared {name!r} is not a parameter of "
+                               f"{end.component} ({_known(fmu_vars, ('parameter',))})")
 
 
 def _known(fmu_vars: dict[str, FmuVariable], causalities: Sequence[str]) -> str:

@@ -61,15 +61,22 @@ class Component:
 @dataclass(frozen=True)
 class Balance:
     """A quantity handed from one component to another, counted by both as cumulative outputs:
-    per step, what ``received`` gained should equal what ``given`` handed over."""
+    per step, what ``received`` gained should equal what ``given`` handed over.
+
+    ``shared`` names parameters both components have and must agree on for the two counts to
+    be of the same quantity (advection-msd: ``h``, as both count h u); ``simulate`` refuses a
+    system in which they differ.
+    """
 
     name: str
     received: Endpoint
     given: Endpoint
+    shared: tuple[str, ...] = ()
 
 
-#: advection-msd's balance: the momentum the fluid hands the body (both outputs in N s).
-MOMENTUM_BALANCE = Balance("momentum_residual", Endpoint("body", "impulse"), Endpoint("fluid", "impulse"))
+#: advection-msd's balance: the momentum the fluid hands the body (both outputs in N s, both h u dt).
+MOMENTUM_BALANCE = Balance("momentum_residual", Endpoint("body", "impulse"), Endpoint("fluid", "impulse"),
+                           shared=("h",))
 
 
 @dataclass(frozen=True)

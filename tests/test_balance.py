@@ -192,6 +192,18 @@ def test_adaptive_balance_estimator_bounds_the_residual(advection_msd, error_per
     assert do_steps[1] > do_steps[0]
 
 
+def test_a_balance_refuses_different_shared_parameters(advection_msd) -> None:
+    """Both sides count h u dt: a run with fluid.h != body.h is refused before any step, naming
+    both values; the FMU's start value stands for an unset one."""
+    options = MasterOptions(0.5)
+    for sets in ({"body": 2.0}, {"fluid": 2.0}, {"fluid": 2.0, "body": 3.0}):
+        system = advection_msd.with_parameters({Endpoint(c, "h"): v for c, v in sets.items()})
+        with pytest.raises(ConfigurationError, match=r"body\.h = .* and fluid\.h = .* differ"):
+            simulate(system, options, stop=1.0)
+    same = advection_msd.with_parameters({Endpoint("fluid", "h"): 2.0, Endpoint("body", "h"): 2.0})
+    assert simulate(same, options, stop=1.0).steps == 2
+
+
 # --- SSP: the balance annotation -----------------------------------------------------------------
 
 def test_packed_advection_msd_declares_the_momentum_balance(fmu_dir: Path, tmp_path: Path) -> None:
@@ -205,6 +217,7 @@ def test_packed_advection_msd_declares_the_momentum_balance(fmu_dir: Path, tmp_p
     ('received="body.impulse"', 'received="bodyx.impulse"', ["no component 'bodyx'"]),
     ('received="body.impulse" ', '', ["missing: received"]),
     ('given="fluid.impulse"', 'given="fluid"', ["'fluid' is not of the form component.variable"]),
+    ('shared="h"', 'shared="h v"', ["shared 'v' is not a parameter of body"]),
 ])
 def test_a_bad_balance_is_reported_naming_it(fmu_dir: Path, tmp_path: Path, old: str, new: str,
                                              named: list[str]) -> None:

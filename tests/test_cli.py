@@ -311,6 +311,7 @@ RUN_ERRORS = {
     "order without gauss-seidel": (["--order", "body,fluid"], ["--order"]),
     "tolerance without iterate": (["--tolerance", "1e-6"], ["--tolerance"]),
     "estimator without adaptive": (["--estimator", "balance"], ["--estimator"]),
+    "balance: h differs on its sides": (["--set", "fluid.h=2"], ["fluid.h = 2", "body.h = 1.0", "momentum_residual"]),
     "balance estimator without a balance": (["run", "wave-msd", "--adaptive", "--tolerance", "1e-3", "--stop", "2",
                                              "--estimator", "balance"], ["--estimator balance", "no balance"]),
 }

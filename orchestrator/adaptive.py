@@ -28,6 +28,24 @@ of steps, the smallest accumulated error (the classical error-per-step argument)
 equal doSteps the adaptive run beats a fixed step. "unit-time" puts the same bound on every
 instant and spends more steps where the mismatch is large.
 
+Ripple (``--ripple-time tau``, default 0: off). An interface can carry a fast ripple whose
+coupling errors cancel: advection-msd's u(q(t)) kinks wherever q crosses a grid node (linear
+interpolation), about every dx/|q'| = 0.1 s. On a uniform step the mismatch of the quadratic
+(k = 2) extrapolation is the third difference of the signal, so a kink's mismatches over the
+k + 1 steps it touches sum to exactly zero, and the fixed step keeps its order 3; the raw
+estimate, though, is dominated by that ripple at small H (15x the smooth part at H = 0.04 s),
+scales like H^2 there, and makes the steps jitter, which breaks the cancellation. With
+tau > 0 the signed per-step estimates e_n (a vector: one per signal or balance) are summed
+with memory tau,
+
+    I_n = exp(-H_n / tau) I_(n-1) + e_n,
+    err = (1 - exp(-H_n / tau)) * max(|I_n|, |I_j| of the accepted points in (t1 - tau, t1]),
+
+so ripple that cancels within tau does not count, a systematic error counts fully (a
+constant e gives err = |e| at any H), and the max over the last tau keeps a momentary zero
+of I from opening the step. tau = 0 is the raw estimate. Choose tau about one period of the
+ripple (advection-msd: 0.1 s), shorter than the time the receiver takes to respond.
+
 Controller (Gustafsson's PI, exponents for the order p of the estimate):
 
     H_next = H * safety * err^(-0.7/p) * err_prev^(0.4/p),   limited to [0.2, 5] x H
@@ -38,6 +56,7 @@ and after a rejection H * max(0.1, safety * err^(-1/p)). err <= 1 accepts the st
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Sequence
@@ -82,6 +101,7 @@ class StepControl:
     safety: float = 0.9
     estimator: Estimator = Estimator.INTERFACE
     error_per: ErrorPer = ErrorPer.STEP
+    ripple_time: float = 0.0  #: memory tau of the ripple filter in s (``RippleFilter``); 0 = off
 
     def order(self, extrapolation: int) -> int:
         """The order in H of the estimate with extrapolation order k: k + 2 per step, k + 1 per unit time."""
@@ -94,6 +114,9 @@ class StepControl:
                             ("--max-step", self.max_step)):
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigurationError(f"{name} = {value!r} must be a finite number > 0")
+        if not (isinstance(self.ripple_time, (int, float)) and math.isfinite(self.ripple_time)
+                and self.ripple_time >= 0):
+            raise ConfigurationError(f"--ripple-time = {self.ripple_time!r} must be a finite number >= 0 (s)")
         if self.min_step is not None and self.max_step is not None and self.min_step > self.max_step:
             raise ConfigurationError(f"--min-step = {self.min_step!r} is larger than --max-step = {self.max_step!r}")
 
@@ -148,8 +171,9 @@ class PIController:
 
 
 def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float, before: np.ndarray,
-               balances: Sequence[tuple[int, int]] = ()) -> tuple[np.ndarray, float]:
-    """Take one macro step; return the outputs at t1 and the scaled error estimate (see above).
+               balances: Sequence[tuple[int, int]] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Take one macro step; return the outputs at t1 and the signed estimates, scaled by TOL (see
+    above): one per interface signal (``interface``) or per balance (``balance``).
 
     ``before`` are the outputs at t0; ``balances`` the output columns (received, given) of each
     balance (``balance.balance_columns``), used by ``Estimator.BALANCE``.
@@ -159,10 +183,40 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
     per_step = control.error_per is ErrorPer.STEP
     if control.estimator is Estimator.BALANCE:
         outputs = macro_step.step(t0, t1)
-        worst = max(abs(step_residual(columns, before, outputs)) for columns in balances)
-        return outputs, worst / ((1.0 if per_step else H) * control.tolerance)
+        signed = np.array([step_residual(columns, before, outputs) for columns in balances])
+        return outputs, signed / ((1.0 if per_step else H) * control.tolerance)
     predicted = c.history.point(c.order, t1, t0, t1)
     outputs = macro_step.step(t0, t1)
-    end = outputs[c.interface.signal_columns]
-    mismatch = float(np.max(np.abs(end - predicted))) if end.size else 0.0
+    mismatch = outputs[c.interface.signal_columns] - predicted
     return outputs, mismatch * (H / (c.order + 2) if per_step else 1.0) / control.tolerance
+
+
+class RippleFilter:
+    """The scaled error err of a step from its signed estimates, with memory ``ripple_time``
+    (the ripple filter above; 0: err = max |e|). ``error`` scores a trial step, ``accept``
+    keeps its sum once the step is accepted."""
+
+    def __init__(self, ripple_time: float) -> None:
+        self.tau = ripple_time
+        self._sum: np.ndarray | None = None     # I of the last accepted step
+        self._recent: deque[tuple[float, float]] = deque()   # (t_j, max |I_j|) within tau
+        self._trial: tuple[float, np.ndarray] | None = None
+
+    def error(self, t1: float, H: float, signed: np.ndarray) -> float:
+        """err of the step [t1 - H, t1] whose signed estimates are ``signed``."""
+        decay = math.exp(-H / self.tau) if self.tau > 0 else 0.0
+        total = signed if self._sum is None else decay * self._sum + signed
+        self._trial = (t1, total)
+        largest = float(np.max(np.abs(total))) if total.size else 0.0
+        recent = max((m for t, m in self._recent if t > t1 - self.tau), default=0.0)
+        return (1.0 - decay) * max(largest, recent)
+
+    def accept(self) -> None:
+        """The last scored step was accepted: its sum joins the memory."""
+        assert self._trial is not None
+        t1, total = self._trial
+        self._sum = total
+        if self.tau > 0:
+            self._recent.append((t1, float(np.max(np.abs(total))) if total.size else 0.0))
+            while self._recent and self._recent[0][0] <= t1 - self.tau:
+                self._recent.popleft()

@@ -73,11 +73,11 @@ def resolve_system(name: str, build_dir: Path) -> System:
 
 def step_control(args: argparse.Namespace) -> StepControl | None:
     """The adaptive step's control from the ``run`` options (None without --adaptive)."""
-    step_options = ("initial_step", "min_step", "max_step", "estimator", "error_per")
+    step_options = ("initial_step", "min_step", "max_step", "estimator", "error_per", "ripple_time")
     if not args.adaptive:
         given = [f"--{name.replace('_', '-')}" for name in step_options if getattr(args, name) is not None]
         if given:
-            raise ConfigurationError(f"{', '.join(given)} need --adaptive")
+            raise ConfigurationError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} --adaptive")
         return None
     if args.iterate:
         raise ConfigurationError("--adaptive and --iterate cannot be combined (both use --tolerance)")
@@ -88,7 +88,7 @@ def step_control(args: argparse.Namespace) -> StepControl | None:
     estimator = Estimator(args.estimator) if args.estimator else Estimator.INTERFACE
     error_per = ErrorPer(args.error_per) if args.error_per else ErrorPer.STEP
     return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step, estimator=estimator,
-                       error_per=error_per)
+                       error_per=error_per, ripple_time=args.ripple_time if args.ripple_time is not None else 0.0)
 
 
 def master_options(args: argparse.Namespace, control: StepControl | None = None) -> MasterOptions:
@@ -237,6 +237,8 @@ def command_study(args: argparse.Namespace) -> int:
                                              lambda x: float(parse_number(x, "--adaptive-tolerances"))))
         if args.adaptive_tolerances else (),
         adaptive_estimators=tuple(parse_list(args.adaptive_estimators, "--adaptive-estimators", Estimator)),
+        adaptive_ripple_times=tuple(parse_list(args.adaptive_ripple_times, "--adaptive-ripple-times",
+                                               lambda x: float(parse_number(x, "--adaptive-ripple-times")))),
     )
     runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.jobs)
     result = run_study(config, runner)
@@ -314,6 +316,10 @@ def parser() -> argparse.ArgumentParser:
                    help="adaptive: what --tolerance bounds (interface: the interface values at the step's end "
                         "against their extrapolation, the default; balance: the residual of the system's "
                         "balance per unit time, advection-msd: the momentum mismatch in N)")
+    r.add_argument("--ripple-time", type=float, default=None,
+                   help="adaptive: memory in s over which the signed estimates are summed, so that a ripple "
+                        "whose errors cancel within it does not count (about its period; advection-msd with "
+                        "k = 2: 0.1); default 0, the raw estimate")
     r.add_argument("--tolerance", type=float, default=None,
                    help="iteration tolerance, or the adaptive step's error tolerance, on the interface values")
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
@@ -358,6 +364,9 @@ def parser() -> argparse.ArgumentParser:
                          "ordered exchange, each extrapolation order; default none)")
     st.add_argument("--adaptive-estimators", default="interface",
                     help="comma-separated estimators of the adaptive runs: interface, balance (default interface)")
+    st.add_argument("--adaptive-ripple-times", default="0",
+                    help="comma-separated ripple times (s) of the adaptive runs, e.g. 0,0.1 to compare the raw "
+                         "estimate with the ripple filter (default 0)")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on instead")
     st.add_argument("--output-dir", required=True, help="folder for errors.csv, orders.csv, plots, report.md")

@@ -16,7 +16,7 @@ from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
-from .adaptive import AdaptiveStats, Estimator, PIController, StepControl, StepSizeError, step_error
+from .adaptive import AdaptiveStats, Estimator, PIController, RippleFilter, StepControl, StepSizeError, step_error
 from .balance import balance_columns, check_shared, residuals
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
 from .components import FmuSlave, Slave
@@ -195,6 +195,7 @@ class Execution:
                                      "(advection-msd's is the momentum the fluid hands the body)")
         self.coupling.nominal_step = None
         controller = PIController(control.order(self.options.extrapolation), control.safety)
+        ripple = RippleFilter(control.ripple_time)
         stats = AdaptiveStats()
         for o in observers:
             o.start(self.interface.columns, None)
@@ -211,8 +212,10 @@ class Execution:
                                     "(raise --min-step)")
             states = [s.get_state() for s in slaves]
             try:
-                outputs, error = step_error(self.macro_step, control, t, t1, before, balances)
+                outputs, signed = step_error(self.macro_step, control, t, t1, before, balances)
+                error = ripple.error(t1, t1 - t, signed)
                 if error <= 1.0:
+                    ripple.accept()
                     t, before = t1, outputs
                     stats.steps.append(H)
                     self._observe(observers, len(stats.steps), t, outputs)

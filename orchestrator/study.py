@@ -222,11 +222,13 @@ class AdaptiveTask:
     stop: float
     order: tuple[str, ...] | None = None
     estimator: Estimator = Estimator.INTERFACE
+    ripple_time: float = 0.0
 
     def run(self) -> AdaptiveOutcome:
+        control = StepControl(self.tolerance, estimator=self.estimator, ripple_time=self.ripple_time)
         with captured_warnings():
             result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
-                              control=StepControl(self.tolerance, estimator=self.estimator))
+                              control=control)
         assert result.adaptive is not None
         return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column("body.q").copy(), result.wall_s,
                                result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected)
@@ -251,6 +253,12 @@ class AdaptiveRow:
     rejected: int = 0
     failure: str | None = None
     estimator: Estimator = Estimator.INTERFACE
+    ripple_time: float = 0.0  #: s; 0 = the raw estimate
+
+    @property
+    def series(self) -> str:
+        """How the adaptive step was controlled: the estimator, and the ripple time if any."""
+        return self.estimator.value + (f", ripple {self.ripple_time:g} s" if self.ripple_time else "")
 
 
 def with_local_fmus(system: System, local: Mapping[str, Path]) -> System:
@@ -303,14 +311,18 @@ class StudyConfig:
     budget_ns: tuple[int, ...] = ()
     adaptive_tolerances: tuple[float, ...] = ()
     adaptive_estimators: tuple[Estimator, ...] = (Estimator.INTERFACE,)
+    adaptive_ripple_times: tuple[float, ...] = (0.0,)
 
     def __post_init__(self) -> None:
         if not self.steps or not self.schemes:
             raise ConfigurationError("a study needs at least one step and one scheme")
         if Estimator.BALANCE in self.adaptive_estimators and self.adaptive_tolerances and not self.system.balances:
             raise ConfigurationError(f"--adaptive-estimators balance: system {self.system.name!r} declares no balance")
+        if not self.adaptive_ripple_times:
+            raise ConfigurationError("--adaptive-ripple-times needs at least one value (0: the raw estimate)")
         for tol in self.adaptive_tolerances:
-            StepControl(tol)  # validates
+            for ripple_time in self.adaptive_ripple_times:
+                StepControl(tol, ripple_time=ripple_time)  # validates
         for h in self.steps:
             step_count(self.start, self.stop, h)
         for n in self.budget_ns:
@@ -427,8 +439,9 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                    for n in c.budget_ns for s in budget_schemes for h in c.steps]
     if c.budget_ns:
         tasks += [exact_field, *budget_refs.values(), *budget_runs]
-    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator)
-                     for estimator in c.adaptive_estimators for s in budget_schemes for tol in c.adaptive_tolerances]
+    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator, ripple)
+                     for estimator in c.adaptive_estimators for ripple in c.adaptive_ripple_times
+                     for s in budget_schemes for tol in c.adaptive_tolerances]
     tasks += adaptive_runs
     results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
 
@@ -471,23 +484,25 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
 
 def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:
     """Errors of the adaptive runs at their own (variable) communication points."""
+    def row(task: AdaptiveTask, **fields: object) -> AdaptiveRow:
+        return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time,
+                           **fields)  # type: ignore[arg-type]
+
     try:
         reference = references.solve(c.reference, stop=c.stop, start=c.start,
                                      overrides=dict(reference_overrides(c.system, c.reference)))
     except Exception as error:  # reported per row like any failed run
-        return [AdaptiveRow(t.scheme, t.tolerance, failure=f"reference failed: {error}", estimator=t.estimator)
-                for t in tasks]
+        return [row(t, failure=f"reference failed: {error}") for t in tasks]
     rows = []
     for task in tasks:
         out = results[id(task)]
         if isinstance(out, TaskFailure):
-            rows.append(AdaptiveRow(task.scheme, task.tolerance, failure=f"{out.kind}: {out.message}",
-                                    estimator=task.estimator))
+            rows.append(row(task, failure=f"{out.kind}: {out.message}"))
             continue
         assert isinstance(out, AdaptiveOutcome)
         err = error_of(out.q, reference.sample(out.times)["q"])
-        rows.append(AdaptiveRow(task.scheme, task.tolerance, err.max, err.rms, out.wall_s, out.do_steps,
-                                out.accepted, out.rejected, estimator=task.estimator))
+        rows.append(row(task, error_max=err.max, error_rms=err.rms, wall_s=out.wall_s, do_steps=out.do_steps,
+                        accepted=out.accepted, rejected=out.rejected))
     return rows
 
 

@@ -26,7 +26,7 @@ ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", 
 ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
                  "input_polynomial"]
 ADAPTIVE_HEADER = ["algorithm", "extrapolation", "exchange", "tolerance", "error_max", "error_rms", "wall_s",
-                   "do_steps", "accepted", "rejected", "status", "message", "estimator"]
+                   "do_steps", "accepted", "rejected", "status", "message", "estimator", "ripple_time"]
 BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
                  "discretisation_error", "total_error", "dominant"]
 #: A measured order this close to the theory's counts as agreeing.
@@ -103,7 +103,8 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
             tmp["adaptive.csv"].write_text(_csv_text(ADAPTIVE_HEADER, [
                 [a.scheme.algorithm.value, a.scheme.extrapolation, a.scheme.exchange.value, repr(a.tolerance),
                  repr(a.error_max), repr(a.error_rms), f"{a.wall_s:.4f}", a.do_steps, a.accepted, a.rejected,
-                 "failed" if a.failure else "ok", a.failure or "", a.estimator.value] for a in result.adaptive]))
+                 "failed" if a.failure else "ok", a.failure or "", a.estimator.value, repr(a.ripple_time)]
+                for a in result.adaptive]))
         if result.picture is not None:
             picture, name = result.picture, result.config.system.name
             plot_motion(tmp["model_motion.png"], picture.times, picture.q, picture.qdot,
@@ -160,11 +161,11 @@ def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
             rows = sorted(rows, key=lambda r: getattr(r, cost))
             ax.loglog([getattr(r, cost) for r in rows], [r.error_max for r in rows], style, marker="o", ms=4,
                       label=scheme.label)
-        for scheme, estimator in dict.fromkeys((a.scheme, a.estimator) for a in adaptive):
-            mine = sorted((a for a in adaptive if (a.scheme, a.estimator) == (scheme, estimator)),
+        for scheme, series in dict.fromkeys((a.scheme, a.series) for a in adaptive):
+            mine = sorted((a for a in adaptive if (a.scheme, a.series) == (scheme, series)),
                           key=lambda a: a.do_steps)
             ax.loglog([getattr(a, cost) for a in mine], [a.error_max for a in mine], "-.", marker="s", ms=5,
-                      label=f"{scheme.label}, adaptive ({estimator.value})")
+                      label=f"{scheme.label}, adaptive ({series})")
         ax.set_xlabel("FMU doSteps of the run" if cost == "do_steps" else "wall time of the run (s)")
     axes[0].set_ylabel("max |q - q_ref| (m)")
     fig.suptitle(f"{result.config.system.name}: error against cost (fixed steps: o, adaptive: squares)")
@@ -329,18 +330,19 @@ def adaptive_section(result: StudyResult) -> list[str]:
     out = ["## Adaptive macro step", "",
            "Each step's estimate must stay within TOL (per step: the mismatch integrated over the step); "
            "rejected steps are rolled back. Estimators: `interface` (the interface values at the step's "
-           "end against the extrapolation's prediction), `balance` (the step's balance residual). Error "
-           "against the same reference.", "",
+           "end against the extrapolation's prediction), `balance` (the step's balance residual); with a "
+           "ripple time tau the signed estimates are summed with memory tau first, so that a ripple whose "
+           "errors cancel within tau does not count. Error against the same reference.", "",
            "![error against cost](error_vs_cost.png)", ""]
     fixed = {s: sorted(((r.do_steps, r.error_max) for r in rows), key=lambda x: x[0])
              for s, rows in _series(result).items()}
     rows = []
     for a in result.adaptive:
         if a.failure:
-            rows.append([a.scheme.label, a.estimator.value, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
+            rows.append([a.scheme.label, a.series, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
             continue
         same_cost = _interpolate_loglog(fixed.get(a.scheme, []), a.do_steps)
-        rows.append([a.scheme.label, a.estimator.value, f"{a.tolerance:g}", _fmt(a.error_max),
+        rows.append([a.scheme.label, a.series, f"{a.tolerance:g}", _fmt(a.error_max),
                      _fmt(a.error_max / a.tolerance, 2),
                      str(a.do_steps), f"{a.rejected} of {a.accepted + a.rejected}",
                      "-" if same_cost is None else _fmt(a.error_max / same_cost, 2)])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from orchestrator import references
-from orchestrator.adaptive import ErrorPer, PIController, StepControl, StepSizeError
+from orchestrator.adaptive import ErrorPer, PIController, RippleFilter, StepControl, StepSizeError
 from orchestrator.cli import main
 from orchestrator.compare import error_against
 from orchestrator.errors import ConfigurationError
@@ -72,6 +72,8 @@ def test_rejection_at_the_minimum_step_stops_with_where_and_why():
     (dict(tolerance=0.0), "--tolerance"), (dict(tolerance=float("nan")), "--tolerance"),
     (dict(tolerance=1e-3, min_step=2.0, max_step=1.0), "--min-step = 2.0 is larger than --max-step"),
     (dict(tolerance=1e-3, initial_step=-1.0), "--initial-step"),
+    (dict(tolerance=1e-3, ripple_time=-0.1), "--ripple-time = -0.1"),
+    (dict(tolerance=1e-3, ripple_time=float("inf")), "--ripple-time = inf"),
 ])
 def test_bad_step_control(kwargs, message):
     with pytest.raises(ConfigurationError, match=message):
@@ -108,6 +110,56 @@ def test_controller_factors_are_bounded():
     assert pi.after_reject(1e9) == PIController.REJECT_MIN and pi.after_reject(1.01) < 1.0
 
 
+# --- the ripple filter -----------------------------------------------------------------------------
+
+def filtered(ripple_time: float, steps: list[tuple[float, list[float]]]) -> list[float]:
+    """err of each step (H, signed estimates), every step accepted, from t = 0."""
+    f, t, out = RippleFilter(ripple_time), 0.0, []
+    for H, signed in steps:
+        t += H
+        out.append(f.error(t, H, np.array(signed)))
+        f.accept()
+    return out
+
+
+def test_ripple_time_zero_is_the_raw_estimate():
+    steps = [(0.1, [0.5, -2.0]), (0.3, [0.25, 0.1]), (0.05, [-3.0, 1.0])]
+    assert filtered(0.0, steps) == [2.0, 0.25, 3.0]
+
+
+@pytest.mark.parametrize("H, tau", [(0.01, 0.1), (0.1, 0.1), (1.0, 0.1)])
+def test_a_systematic_error_counts_fully_at_any_step(H, tau):
+    # a constant e: I tends to e / (1 - exp(-H / tau)), so err tends to |e| itself
+    errs = filtered(tau, [(H, [-0.7, 0.2])] * 2000)
+    assert errs[-1] == pytest.approx(0.7, rel=1e-12)
+    assert all(e <= 0.7 * (1 + 1e-12) for e in errs)  # and builds up from below
+
+
+def test_a_cancelling_ripple_does_not_count():
+    # the mismatches of quadratic extrapolation at a kink on a uniform step: a third difference,
+    # e.g. (1, -2, 1) times the kink's size, plus a small systematic part s; raw, the ripple
+    # dominates (err = 2 - s), filtered over tau = 10 steps what is left is s plus the ripple's
+    # largest partial sum (1) times 1 - exp(-H/tau): 0.105, plus the little the decay leaves of
+    # earlier blocks (measured 0.107)
+    s, H = 0.01, 0.01
+    steps = [(H, [r + s]) for _ in range(100) for r in (1.0, -2.0, 1.0, 0.0)]
+    raw, smooth = filtered(0.0, steps), filtered(10 * H, steps)
+    assert max(raw[-40:]) == pytest.approx(2.0 - s)
+    assert max(smooth[-40:]) <= 0.12 and max(smooth[-40:]) < max(raw[-40:]) / 10
+
+
+def test_a_rejected_trial_leaves_the_memory_as_it_was():
+    f = RippleFilter(1.0)
+    f.error(0.1, 0.1, np.array([1.0]))
+    f.accept()
+    first = f.error(0.2, 0.1, np.array([100.0]))  # rejected: not accepted
+    again = f.error(0.2, 0.1, np.array([100.0]))
+    assert first == again
+    f.error(0.15, 0.05, np.array([0.0]))
+    f.accept()  # the retry: the memory holds 1.0 decayed, not the rejected 100
+    assert f.error(0.25, 0.1, np.array([0.0])) < 1.0
+
+
 def fixed_error_at(system, reference, do_steps: int, extrapolation: int) -> float:
     """The fixed step's error at ``do_steps`` doSteps (two FMUs), interpolated in log-log between
     the two whole numbers of steps on [0, 50] around it."""
@@ -137,10 +189,31 @@ def test_advection_msd_adaptive_beats_the_fixed_step_at_equal_doSteps(fmu_dir):
     assert 3.5 <= errors[0] / errors[1] <= 8
 
 
-def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys):
+@pytest.mark.slow
+def test_the_ripple_filter_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_dir):
+    # Quadratic extrapolation, TOL 1e-5: the raw estimate is dominated by the kinks of u(q(t))
+    # (whose errors cancel on a uniform step), jitters, and loses: measured 1.73x the fixed
+    # step's error at the same doSteps, 136 rejections. With ripple time 0.1 s (about dx/|q'|,
+    # the kinks' spacing in time): 0.95x, 11 rejections. Asserted: the issue's criterion with
+    # the filter, and that the filter is what makes the difference.
+    system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
+    reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
+    ratios, rejected = [], []
+    for ripple_time in (0.0, 0.1):
+        run = simulate(system, MasterOptions(step=1.0, extrapolation=2), stop=50.0,
+                       control=StepControl(1e-5, ripple_time=ripple_time))
+        ratios.append(error_against(run, reference).max / fixed_error_at(system, reference, run.stats.do_steps, 2))
+        assert run.adaptive is not None
+        rejected.append(run.adaptive.rejected)
+    assert ratios[1] <= 1.0 < ratios[0]
+    assert rejected[1] < rejected[0] / 4
+
+
+@pytest.mark.parametrize("ripple", [[], ["--ripple-time", "0.1"]])
+def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys, ripple):
     out = tmp_path / "a.csv"
     assert main(["--build-dir", str(fmu_dir.parent), "run", "wave-msd", "--adaptive", "--tolerance", "1e-3",
-                 "--extrapolation", "1", "--stop", "5", "--output", str(out)]) == 0
+                 "--extrapolation", "1", "--stop", "5", *ripple, "--output", str(out)]) == 0
     printed = capsys.readouterr().out
     header = out.read_text().splitlines()[0].split(",")
     assert header == ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse", "step"]

@@ -311,6 +311,9 @@ RUN_ERRORS = {
     "order without gauss-seidel": (["--order", "body,fluid"], ["--order"]),
     "tolerance without iterate": (["--tolerance", "1e-6"], ["--tolerance"]),
     "estimator without adaptive": (["--estimator", "balance"], ["--estimator"]),
+    "ripple time without adaptive": (["--ripple-time", "0.1"], ["--ripple-time needs --adaptive"]),
+    "negative ripple time": (["run", "advection-msd", "--adaptive", "--tolerance", "1e-3", "--stop", "2",
+                              "--ripple-time", "-1"], ["--ripple-time = -1.0"]),
     "balance: h differs on its sides": (["--set", "fluid.h=2"], ["fluid.h = 2", "body.h = 1.0", "momentum_residual"]),
     "balance estimator without a balance": (["run", "wave-msd", "--adaptive", "--tolerance", "1e-3", "--stop", "2",
                                              "--estimator", "balance"], ["--estimator balance", "no balance"]),
@@ -625,6 +628,8 @@ def test_study_writes_its_files(capsys, build_dir, tmp_path):
     (["--steps", "0.3"], ["0.3", "whole number"]),
     (["--reference", "nope"], ["nope"]),
     (["--jobs", "0", "--steps", "0.5"], ["--jobs"]),
+    (["--adaptive-tolerances", "1e-3", "--adaptive-ripple-times", "0,x"], ["--adaptive-ripple-times", "x"]),
+    (["--adaptive-tolerances", "1e-3", "--adaptive-ripple-times", "-1"], ["--ripple-time = -1.0"]),
 ])
 def test_study_bad_input(capsys, build_dir, tmp_path, extra, names):
     out_dir = tmp_path / "study"

@@ -191,6 +191,25 @@ def test_adaptive_series_beside_the_fixed_steps(fmu_dir, tmp_path):
     assert "## Adaptive macro step" in (tmp_path / "report.md").read_text()
 
 
+def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
+    cfg = replace(config(fmu_dir, budget_ns=(), stop=10.0), adaptive_tolerances=(1e-3,),
+                  schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]), adaptive_ripple_times=(0.0, 0.1))
+    result = run_study(cfg, LocalRunner(jobs=1))
+    assert [(a.ripple_time, a.series) for a in result.adaptive] == [(0.0, "interface"),
+                                                                    (0.1, "interface, ripple 0.1 s")]
+    assert all(a.failure is None and a.accepted > 0 for a in result.adaptive)
+    write_study(result, tmp_path)
+    with (tmp_path / "adaptive.csv").open() as f:
+        assert [float(r["ripple_time"]) for r in csv.DictReader(f)] == [0.0, 0.1]
+    assert "| interface, ripple 0.1 s | 0.001 |" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("times, message", [((-0.1,), "--ripple-time = -0.1"), ((), "--adaptive-ripple-times")])
+def test_bad_adaptive_ripple_times(fmu_dir, times, message):
+    with pytest.raises(ConfigurationError, match=message):
+        replace(config(fmu_dir, budget_ns=()), adaptive_tolerances=(1e-3,), adaptive_ripple_times=times)
+
+
 def test_balance_estimator_needs_a_system_with_a_balance(fmu_dir):
     with pytest.raises(ConfigurationError, match="--adaptive-estimators balance: system 'wave-msd' declares no balance"):
         StudyConfig(system=BuiltinSystem.WAVE_MSD.build(fmu_dir), steps=STEPS,

@@ -32,9 +32,10 @@ Ripple (``--ripple-time tau``, default 0: off). An interface can carry a fast ri
 coupling errors cancel: advection-msd's u(q(t)) kinks wherever q crosses a grid node (linear
 interpolation), about every dx/|q'| = 0.1 s. On a uniform step the mismatch of the quadratic
 (k = 2) extrapolation is the third difference of the signal, so a kink's mismatches over the
-k + 1 steps it touches sum to exactly zero, and the fixed step keeps its order 3; the raw
-estimate, though, is dominated by that ripple at small H (15x the smooth part at H = 0.04 s),
-scales like H^2 there, and makes the steps jitter, which breaks the cancellation. With
+k + 1 steps it touches sum to exactly zero, and the fixed step keeps its order of about 3;
+the raw estimate, though, is dominated by that ripple at small H (3.6x the mismatch of a
+fluid with 16x weaker kinks at H = 0.04 s), scales like H^2 there, and makes the steps
+jitter, which breaks the cancellation (README, "Ripple filter", has the measurements). With
 tau > 0 the signed per-step estimates e_n (a vector: one per signal or balance) are summed
 with memory tau,
 
@@ -50,7 +51,7 @@ Controller (Gustafsson's PI, exponents for the order p of the estimate):
 
     H_next = H * safety * err^(-0.7/p) * err_prev^(0.4/p),   limited to [0.2, 5] x H
 
-and after a rejection H * max(0.1, safety * err^(-1/p)). err <= 1 accepts the step.
+and after a rejection H * max(0.1, safety * err^(-1/min(p, 2))). err <= 1 accepts the step.
 """
 
 from __future__ import annotations

@@ -484,25 +484,24 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
 
 def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:
     """Errors of the adaptive runs at their own (variable) communication points."""
-    def row(task: AdaptiveTask, **fields: object) -> AdaptiveRow:
-        return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time,
-                           **fields)  # type: ignore[arg-type]
+    def row(task: AdaptiveTask) -> AdaptiveRow:
+        return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time)
 
     try:
         reference = references.solve(c.reference, stop=c.stop, start=c.start,
                                      overrides=dict(reference_overrides(c.system, c.reference)))
     except Exception as error:  # reported per row like any failed run
-        return [row(t, failure=f"reference failed: {error}") for t in tasks]
+        return [replace(row(t), failure=f"reference failed: {error}") for t in tasks]
     rows = []
     for task in tasks:
         out = results[id(task)]
         if isinstance(out, TaskFailure):
-            rows.append(row(task, failure=f"{out.kind}: {out.message}"))
+            rows.append(replace(row(task), failure=f"{out.kind}: {out.message}"))
             continue
         assert isinstance(out, AdaptiveOutcome)
         err = error_of(out.q, reference.sample(out.times)["q"])
-        rows.append(row(task, error_max=err.max, error_rms=err.rms, wall_s=out.wall_s, do_steps=out.do_steps,
-                        accepted=out.accepted, rejected=out.rejected))
+        rows.append(replace(row(task), error_max=err.max, error_rms=err.rms, wall_s=out.wall_s,
+                            do_steps=out.do_steps, accepted=out.accepted, rejected=out.rejected))
     return rows
 
 

@@ -201,23 +201,22 @@ class RippleFilter:
         self.tau = ripple_time
         self._sum: np.ndarray | None = None     # I of the last accepted step
         self._recent: deque[tuple[float, float]] = deque()   # (t_j, max |I_j|) within tau
-        self._trial: tuple[float, np.ndarray] | None = None
+        self._trial: tuple[float, np.ndarray, float] | None = None   # (t1, I, max |I|) of the last trial
 
     def error(self, t1: float, H: float, signed: np.ndarray) -> float:
         """err of the step [t1 - H, t1] whose signed estimates are ``signed``."""
         decay = math.exp(-H / self.tau) if self.tau > 0 else 0.0
-        total = signed if self._sum is None else decay * self._sum + signed
-        self._trial = (t1, total)
+        total = signed if self._sum is None or decay == 0.0 else decay * self._sum + signed
         largest = float(np.max(np.abs(total))) if total.size else 0.0
+        self._trial = (t1, total, largest)
         recent = max((m for t, m in self._recent if t > t1 - self.tau), default=0.0)
         return (1.0 - decay) * max(largest, recent)
 
     def accept(self) -> None:
         """The last scored step was accepted: its sum joins the memory."""
         assert self._trial is not None
-        t1, total = self._trial
-        self._sum = total
+        t1, self._sum, largest = self._trial
         if self.tau > 0:
-            self._recent.append((t1, float(np.max(np.abs(total))) if total.size else 0.0))
+            self._recent.append((t1, largest))
             while self._recent and self._recent[0][0] <= t1 - self.tau:
                 self._recent.popleft()

@@ -336,21 +336,31 @@ def adaptive_section(result: StudyResult) -> list[str]:
            "![error against cost](error_vs_cost.png)", ""]
     fixed = {s: sorted(((r.do_steps, r.error_max) for r in rows), key=lambda x: x[0])
              for s, rows in _series(result).items()}
-    rows = []
+    rows, losing, kinks_may_explain = [], [], False
     for a in result.adaptive:
         if a.failure:
             rows.append([a.scheme.label, a.series, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
             continue
         same_cost = _interpolate_loglog(fixed.get(a.scheme, []), a.do_steps)
+        ratio = None if same_cost is None else a.error_max / same_cost
         rows.append([a.scheme.label, a.series, f"{a.tolerance:g}", _fmt(a.error_max),
                      _fmt(a.error_max / a.tolerance, 2),
                      str(a.do_steps), f"{a.rejected} of {a.accepted + a.rejected}",
-                     "-" if same_cost is None else _fmt(a.error_max / same_cost, 2)])
+                     "-" if ratio is None else _fmt(ratio, 2)])
+        if ratio is not None and ratio > 1.0:
+            losing.append(f"{a.scheme.label} ({a.series}) at TOL {a.tolerance:g}: {_fmt(ratio, 2)}x")
+            kinks_may_explain |= a.scheme.extrapolation >= 2 and a.ripple_time == 0
     out += [_table(["scheme", "estimator", "TOL", "max error", "error / TOL", "doSteps", "rejected",
                     "error / fixed-step error at equal doSteps"], rows), "",
             "The last column interpolates the fixed-step errors (log-log) at the adaptive run's number of "
             "doSteps; below 1 the adaptive run is more accurate for the same number of doSteps ('-': outside "
             "the fixed steps' range).", ""]
+    if losing:
+        advice = (" Where extrapolation of order 2 meets an interface with kinks (a grid read by linear "
+                  "interpolation), the raw estimate follows the kinks, whose errors cancel on a uniform step: try "
+                  "a ripple time of about their spacing in time (`--adaptive-ripple-times 0,0.1`; README, "
+                  "\"Ripple filter\").") if kinks_may_explain else ""
+        out += ["A fixed step of the same cost was more accurate for: " + "; ".join(losing) + "." + advice, ""]
     return out
 
 

@@ -204,6 +204,18 @@ def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
     assert "| interface, ripple 0.1 s | 0.001 |" in (tmp_path / "report.md").read_text()
 
 
+def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp_path):
+    # k = 2 at TOL 1e-5 on the paper's case: the raw estimate follows the kinks of u(q(t)) and
+    # loses (measured 1.8x the fixed step at equal doSteps, interpolated); the report says so
+    # and points at the ripple filter
+    cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.05, 0.025)), adaptive_tolerances=(1e-5,),
+                  schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]))
+    write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    assert "A fixed step of the same cost was more accurate for: jacobi k=2 ordered (interface) at TOL 1e-05" in report
+    assert "--adaptive-ripple-times 0,0.1" in report
+
+
 @pytest.mark.parametrize("times, message", [((-0.1,), "--ripple-time = -0.1"), ((), "--adaptive-ripple-times")])
 def test_bad_adaptive_ripple_times(fmu_dir, times, message):
     with pytest.raises(ConfigurationError, match=message):

@@ -27,8 +27,9 @@ $(SSPS) &: $(FMUS) $(wildcard ssp/*/SystemStructure.ssd ssp/*/resources/*.ssv) o
 
 demo: build
 	$(PY) -m orchestrator paper --output-dir build/paper
-	$(PY) -m orchestrator study advection-msd --steps 0.2,0.1,0.05 --stop 50 --output-dir build/study
-	@echo "Results: build/paper/report.md (figures 5-11, two-way coupling, Burgers), build/study/report.md (errors, orders, balance, budget)"
+	$(PY) -m orchestrator study advection-msd --steps 0.2,0.1,0.05 --stop 50 --adaptive-tolerances 1e-3,1e-4 \
+		--output-dir build/study
+	@echo "Results: build/paper/report.md (figures 5-11, two-way coupling, Burgers), build/study/report.md (errors, orders, balance, budget, adaptive step)"
 
 test: build
 	$(PY) -m pytest -q

@@ -28,7 +28,7 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
     author = "cosim-pde-ode project"
     description = ("Linear advection u_t = -v u_x or Burgers u_t + (u^2/2)_x = nu u_xx by the method of lines; "
                    "u_q = u(q, t) by linear interpolation")
-    output_dependencies = {"u_q": ("q",), "u_in": (), "impulse": ()}
+    output_dependencies = {"u_q": ("q",), "u_q_smooth": ("q",), "u_in": (), "impulse": ()}
     saved_attributes = ("field", "impulse")
 
     def __init__(self, **kwargs):
@@ -42,6 +42,9 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
                    "only: otherwise the fluid's state does not depend on q)")
         self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)")
         self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
+        self.output("u_q_smooth", self._u_q_smooth,
+                    "Field value at q by cubic interpolation (four nodes): u_q without the grid's kinks, "
+                    "for the master's coupling-error estimate; direct feedthrough from q")
         self.output("u_in", self._u_in, "Inflow boundary value U(t) = U0 + A sin(-omega t)")
         self.output("impulse", lambda: self.impulse,
                     "Momentum handed to the body since the start by the fluid's account, int h u(q) dt "
@@ -83,13 +86,19 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         return float(advection.inflow(self.time, self.params.A, self.params.omega, self.params.U0))
 
     def _u_q(self):
+        return self._read_at_q(advection.interpolate)
+
+    def _u_q_smooth(self):
+        return self._read_at_q(advection.interpolate_cubic)
+
+    def _read_at_q(self, interpolation):
         x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
         if outside and not self.warned_outside:
             self.warned_outside = True
             self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
                       f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
         nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
-        return advection.interpolate(nodes, self.params.dx, x)
+        return interpolation(nodes, self.params.dx, x)
 
     def step(self, t, H):
         advection.clamp_position(self.q, self.params.L, self.params.outside)

@@ -28,6 +28,16 @@ of steps, the smallest accumulated error (the classical error-per-step argument)
 equal doSteps the adaptive run beats a fixed step. "unit-time" puts the same bound on every
 instant and spends more steps where the mismatch is large.
 
+Smooth companions (``SmoothEstimate``, ``--smooth-estimate auto|off``). An FMU may give, beside
+an output X, an output X_smooth: the same quantity without the kinks of an interpolation grid
+(our fluid's ``u_q_smooth``, the field at q by cubic instead of linear interpolation). With
+``auto`` (the default) and k >= 2 the interface estimator measures the mismatch of X_smooth,
+extrapolated from its own values at the same communication points, instead of X's. The
+reason is the identity below: for k >= 2 the kinks' mismatches cancel on a uniform step and do
+not accumulate, so what the step must control is the smooth part. For k <= 1 they do not
+cancel (for linear extrapolation they sum to the first difference of the kink's ramp), so X
+itself is used. ``off`` always uses X.
+
 Ripple (``--ripple-time tau``, default 0: off). An interface can carry a fast ripple whose
 coupling errors cancel: advection-msd's u(q(t)) kinks wherever q crosses a grid node (linear
 interpolation), about every dx/|q'| = 0.1 s. On a uniform step the mismatch of the quadratic
@@ -67,6 +77,14 @@ import numpy as np
 from .algorithms import MacroStep
 from .balance import step_residual
 from .errors import ConfigurationError, OrchestratorError
+from .extrapolation import History
+
+
+class SmoothEstimate(Enum):
+    """Whether the interface estimate uses the producers' ``X_smooth`` companions (``--smooth-estimate``)."""
+
+    AUTO = "auto"  #: where an FMU has one, and the extrapolation order is at least 2
+    OFF = "off"    #: the interface values themselves
 
 
 class StepSizeError(OrchestratorError):
@@ -103,6 +121,15 @@ class StepControl:
     estimator: Estimator = Estimator.INTERFACE
     error_per: ErrorPer = ErrorPer.STEP
     ripple_time: float = 0.0  #: memory tau of the ripple filter in s (``RippleFilter``); 0 = off
+    smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
+
+    def smooth_columns(self, macro_step: MacroStep) -> np.ndarray | None:
+        """The output columns the interface estimate reads instead of the signals' own, or None."""
+        c = macro_step.c
+        if (self.estimator is Estimator.BALANCE or self.smooth_estimate is SmoothEstimate.OFF or c.order < 2
+                or np.array_equal(c.interface.smooth_columns, c.interface.signal_columns)):
+            return None
+        return c.interface.smooth_columns
 
     def order(self, extrapolation: int) -> int:
         """The order in H of the estimate with extrapolation order k: k + 2 per step, k + 1 per unit time."""
@@ -172,12 +199,15 @@ class PIController:
 
 
 def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float, before: np.ndarray,
-               balances: Sequence[tuple[int, int]] = ()) -> tuple[np.ndarray, np.ndarray]:
+               balances: Sequence[tuple[int, int]] = (),
+               smooth: tuple[np.ndarray, History] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Take one macro step; return the outputs at t1 and the signed estimates, scaled by TOL (see
     above): one per interface signal (``interface``) or per balance (``balance``).
 
     ``before`` are the outputs at t0; ``balances`` the output columns (received, given) of each
-    balance (``balance.balance_columns``), used by ``Estimator.BALANCE``.
+    balance (``balance.balance_columns``), used by ``Estimator.BALANCE``; ``smooth`` the columns
+    of ``StepControl.smooth_columns`` with the history of their values at the communication
+    points, whose extrapolation stands for the signals' own.
     """
     c = macro_step.c
     H = t1 - t0
@@ -186,9 +216,10 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
         outputs = macro_step.step(t0, t1)
         signed = np.array([step_residual(columns, before, outputs) for columns in balances])
         return outputs, signed / ((1.0 if per_step else H) * control.tolerance)
-    predicted = c.history.point(c.order, t1, t0, t1)
+    columns, history = (c.interface.signal_columns, c.history) if smooth is None else smooth
+    predicted = history.point(c.order, t1, t0, t1)
     outputs = macro_step.step(t0, t1)
-    mismatch = outputs[c.interface.signal_columns] - predicted
+    mismatch = outputs[columns] - predicted
     return outputs, mismatch * (H / (c.order + 2) if per_step else 1.0) / control.tolerance
 
 

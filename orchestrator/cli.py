@@ -19,7 +19,7 @@ import numpy as np
 from fmus.physics.errors import ModelError
 
 from . import references
-from .adaptive import ErrorPer, Estimator, StepControl
+from .adaptive import ErrorPer, Estimator, SmoothEstimate, StepControl
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode, InputPolynomial
@@ -73,7 +73,8 @@ def resolve_system(name: str, build_dir: Path) -> System:
 
 def step_control(args: argparse.Namespace) -> StepControl | None:
     """The adaptive step's control from the ``run`` options (None without --adaptive)."""
-    step_options = ("initial_step", "min_step", "max_step", "estimator", "error_per", "ripple_time")
+    step_options = ("initial_step", "min_step", "max_step", "estimator", "error_per", "ripple_time",
+                    "smooth_estimate")
     if not args.adaptive:
         given = [f"--{name.replace('_', '-')}" for name in step_options if getattr(args, name) is not None]
         if given:
@@ -88,7 +89,8 @@ def step_control(args: argparse.Namespace) -> StepControl | None:
     estimator = Estimator(args.estimator) if args.estimator else Estimator.INTERFACE
     error_per = ErrorPer(args.error_per) if args.error_per else ErrorPer.STEP
     return StepControl(args.tolerance, args.initial_step, args.min_step, args.max_step, estimator=estimator,
-                       error_per=error_per, ripple_time=args.ripple_time if args.ripple_time is not None else 0.0)
+                       error_per=error_per, ripple_time=args.ripple_time if args.ripple_time is not None else 0.0,
+                       smooth_estimate=SmoothEstimate(args.smooth_estimate or "auto"))
 
 
 def master_options(args: argparse.Namespace, control: StepControl | None = None) -> MasterOptions:
@@ -239,6 +241,8 @@ def command_study(args: argparse.Namespace) -> int:
         adaptive_estimators=tuple(parse_list(args.adaptive_estimators, "--adaptive-estimators", Estimator)),
         adaptive_ripple_times=tuple(parse_list(args.adaptive_ripple_times, "--adaptive-ripple-times",
                                                lambda x: float(parse_number(x, "--adaptive-ripple-times")))),
+        adaptive_smooth_estimates=tuple(parse_list(args.adaptive_smooth_estimates, "--adaptive-smooth-estimates",
+                                                   SmoothEstimate)),
     )
     runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.jobs)
     result = run_study(config, runner)
@@ -320,6 +324,10 @@ def parser() -> argparse.ArgumentParser:
                    help="adaptive: memory in s over which the signed estimates are summed, so that a ripple "
                         "whose errors cancel within it does not count (about its period; advection-msd with "
                         "k = 2: 0.1); default 0, the raw estimate")
+    r.add_argument("--smooth-estimate", choices=[e.value for e in SmoothEstimate], default=None,
+                   help="adaptive, interface estimator, k >= 2: estimate from an output's X_smooth companion "
+                        "where the FMU has one (auto, the default; the fluid's u_q_smooth) or from the "
+                        "interface values themselves (off)")
     r.add_argument("--tolerance", type=float, default=None,
                    help="iteration tolerance, or the adaptive step's error tolerance, on the interface values")
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
@@ -364,6 +372,8 @@ def parser() -> argparse.ArgumentParser:
                          "ordered exchange, each extrapolation order; default none)")
     st.add_argument("--adaptive-estimators", default="interface",
                     help="comma-separated estimators of the adaptive runs: interface, balance (default interface)")
+    st.add_argument("--adaptive-smooth-estimates", default="auto",
+                    help="comma-separated smooth-estimate settings of the adaptive runs: auto, off (default auto)")
     st.add_argument("--adaptive-ripple-times", default="0",
                     help="comma-separated ripple times (s) of the adaptive runs, e.g. 0,0.1 to compare the raw "
                          "estimate with the ripple filter (default 0)")

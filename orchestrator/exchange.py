@@ -29,6 +29,9 @@ from .errors import AlgebraicLoopError, ConfigurationError
 from .system import Connection, Endpoint
 
 
+#: An output ``X_smooth`` beside an output ``X`` is X's smooth companion (``Interface.smooth_columns``).
+SMOOTH_SUFFIX = "_smooth"
+
 class InputPolynomial(Enum):
     """Whether the inputs of a step are set as a polynomial where the FMU accepts one.
 
@@ -117,6 +120,11 @@ class Interface:
                                    float(c.factor), float(c.offset)))
         #: column of each signal in the outputs array
         self.signal_columns = np.array([column[s.endpoint] for s in self.signals], dtype=int)
+        #: per signal, the column of its producer's smooth companion ``<output>_smooth`` (the
+        #: same value without an interpolation grid's kinks; our fluid's ``u_q_smooth``), or
+        #: the signal's own column where there is none (``adaptive.SmoothEstimate``)
+        self.smooth_columns = np.array([column.get(Endpoint(s.endpoint.component, s.endpoint.variable + SMOOTH_SUFFIX),
+                                                   column[s.endpoint]) for s in self.signals], dtype=int)
         self._fed_by: dict[Endpoint, int] = {
             Endpoint(self.slaves[l.slave].name, _name_of(self.slaves[l.slave], l.vr)): l.signal
             for l in self.links

@@ -24,7 +24,7 @@ from . import references
 from .algorithms import Algorithm
 from .errors import ConfigurationError
 from .exchange import ExchangeMode, InputPolynomial
-from .adaptive import Estimator, StepControl
+from .adaptive import Estimator, SmoothEstimate, StepControl
 from .compare import error_of
 from .execution import MasterOptions, RunResult, simulate, step_count
 from .references import ReferenceModel
@@ -223,9 +223,11 @@ class AdaptiveTask:
     order: tuple[str, ...] | None = None
     estimator: Estimator = Estimator.INTERFACE
     ripple_time: float = 0.0
+    smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
 
     def run(self) -> AdaptiveOutcome:
-        control = StepControl(self.tolerance, estimator=self.estimator, ripple_time=self.ripple_time)
+        control = StepControl(self.tolerance, estimator=self.estimator, ripple_time=self.ripple_time,
+                              smooth_estimate=self.smooth_estimate)
         with captured_warnings():
             result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
                               control=control)
@@ -254,11 +256,14 @@ class AdaptiveRow:
     failure: str | None = None
     estimator: Estimator = Estimator.INTERFACE
     ripple_time: float = 0.0  #: s; 0 = the raw estimate
+    smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
 
     @property
     def series(self) -> str:
-        """How the adaptive step was controlled: the estimator, and the ripple time if any."""
-        return self.estimator.value + (f", ripple {self.ripple_time:g} s" if self.ripple_time else "")
+        """How the adaptive step was controlled: the estimator, whether smooth companions were
+        allowed (``smooth off`` if not) and the ripple time if any."""
+        return (self.estimator.value + (", smooth off" if self.smooth_estimate is SmoothEstimate.OFF else "")
+                + (f", ripple {self.ripple_time:g} s" if self.ripple_time else ""))
 
 
 def with_local_fmus(system: System, local: Mapping[str, Path]) -> System:
@@ -312,6 +317,7 @@ class StudyConfig:
     adaptive_tolerances: tuple[float, ...] = ()
     adaptive_estimators: tuple[Estimator, ...] = (Estimator.INTERFACE,)
     adaptive_ripple_times: tuple[float, ...] = (0.0,)
+    adaptive_smooth_estimates: tuple[SmoothEstimate, ...] = (SmoothEstimate.AUTO,)
 
     def __post_init__(self) -> None:
         if not self.steps or not self.schemes:
@@ -320,6 +326,8 @@ class StudyConfig:
             raise ConfigurationError(f"--adaptive-estimators balance: system {self.system.name!r} declares no balance")
         if not self.adaptive_ripple_times:
             raise ConfigurationError("--adaptive-ripple-times needs at least one value (0: the raw estimate)")
+        if not self.adaptive_smooth_estimates:
+            raise ConfigurationError("--adaptive-smooth-estimates needs at least one value (auto, off)")
         for tol in self.adaptive_tolerances:
             for ripple_time in self.adaptive_ripple_times:
                 StepControl(tol, ripple_time=ripple_time)  # validates
@@ -439,9 +447,9 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                    for n in c.budget_ns for s in budget_schemes for h in c.steps]
     if c.budget_ns:
         tasks += [exact_field, *budget_refs.values(), *budget_runs]
-    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator, ripple)
-                     for estimator in c.adaptive_estimators for ripple in c.adaptive_ripple_times
-                     for s in budget_schemes for tol in c.adaptive_tolerances]
+    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator, ripple, smooth)
+                     for estimator in c.adaptive_estimators for smooth in c.adaptive_smooth_estimates
+                     for ripple in c.adaptive_ripple_times for s in budget_schemes for tol in c.adaptive_tolerances]
     tasks += adaptive_runs
     results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
 
@@ -485,7 +493,8 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
 def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:
     """Errors of the adaptive runs at their own (variable) communication points."""
     def row(task: AdaptiveTask) -> AdaptiveRow:
-        return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time)
+        return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time,
+                           smooth_estimate=task.smooth_estimate)
 
     try:
         reference = references.solve(c.reference, stop=c.stop, start=c.start,

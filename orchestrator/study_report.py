@@ -18,6 +18,7 @@ from typing import Sequence
 from .algorithms import Algorithm
 from .exchange import ExchangeMode
 from .results import atomic_paths, plot_motion, plot_space_time, pyplot, save_figure
+from .adaptive import SmoothEstimate
 from .study import BUDGET_GRID, PICTURE_STEP, BudgetRow, RunRow, Scheme, StudyResult, asymptotic_fit
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
@@ -26,7 +27,8 @@ ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", 
 ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
                  "input_polynomial"]
 ADAPTIVE_HEADER = ["algorithm", "extrapolation", "exchange", "tolerance", "error_max", "error_rms", "wall_s",
-                   "do_steps", "accepted", "rejected", "status", "message", "estimator", "ripple_time"]
+                   "do_steps", "accepted", "rejected", "status", "message", "estimator", "ripple_time",
+                   "smooth_estimate"]
 BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
                  "discretisation_error", "total_error", "dominant"]
 #: A measured order this close to the theory's counts as agreeing.
@@ -103,7 +105,8 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
             tmp["adaptive.csv"].write_text(_csv_text(ADAPTIVE_HEADER, [
                 [a.scheme.algorithm.value, a.scheme.extrapolation, a.scheme.exchange.value, repr(a.tolerance),
                  repr(a.error_max), repr(a.error_rms), f"{a.wall_s:.4f}", a.do_steps, a.accepted, a.rejected,
-                 "failed" if a.failure else "ok", a.failure or "", a.estimator.value, repr(a.ripple_time)]
+                 "failed" if a.failure else "ok", a.failure or "", a.estimator.value, repr(a.ripple_time),
+                 a.smooth_estimate.value]
                 for a in result.adaptive]))
         if result.picture is not None:
             picture, name = result.picture, result.config.system.name
@@ -349,7 +352,8 @@ def adaptive_section(result: StudyResult) -> list[str]:
                      "-" if ratio is None else _fmt(ratio, 2)])
         if ratio is not None and ratio > 1.0:
             losing.append(f"{a.scheme.label} ({a.series}) at TOL {a.tolerance:g}: {_fmt(ratio, 2)}x")
-            kinks_may_explain |= a.scheme.extrapolation >= 2 and a.ripple_time == 0
+            kinks_may_explain |= (a.scheme.extrapolation >= 2 and a.ripple_time == 0
+                                  and a.smooth_estimate is SmoothEstimate.OFF)
     out += [_table(["scheme", "estimator", "TOL", "max error", "error / TOL", "doSteps", "rejected",
                     "error / fixed-step error at equal doSteps"], rows), "",
             "The last column interpolates the fixed-step errors (log-log) at the adaptive run's number of "
@@ -357,9 +361,11 @@ def adaptive_section(result: StudyResult) -> list[str]:
             "the fixed steps' range).", ""]
     if losing:
         advice = (" Where extrapolation of order 2 meets an interface with kinks (a grid read by linear "
-                  "interpolation), the raw estimate follows the kinks, whose errors cancel on a uniform step: try "
-                  "a ripple time of about their spacing in time (`--adaptive-ripple-times 0,0.1`; README, "
-                  "\"Ripple filter\").") if kinks_may_explain else ""
+                  "interpolation), the estimate from the interface values follows the kinks, whose errors cancel "
+                  "on a uniform step: estimate from the FMU's smooth companion output where it has one "
+                  "(`--adaptive-smooth-estimates auto`, the default), or try a ripple time of about the kinks' "
+                  "spacing in time (`--adaptive-ripple-times 0,0.1`; README, \"Ripple filter\")."
+                  if kinks_may_explain else "")
         out += ["A fixed step of the same cost was more accurate for: " + "; ".join(losing) + "." + advice, ""]
     return out
 

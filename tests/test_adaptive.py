@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from orchestrator import references
-from orchestrator.adaptive import ErrorPer, PIController, RippleFilter, StepControl, StepSizeError
+from orchestrator.adaptive import ErrorPer, PIController, RippleFilter, SmoothEstimate, StepControl, StepSizeError
 from orchestrator.cli import main
 from orchestrator.compare import error_against
 from orchestrator.errors import ConfigurationError
@@ -160,6 +160,23 @@ def test_a_rejected_trial_leaves_the_memory_as_it_was():
     assert f.error(0.25, 0.1, np.array([0.0])) < 1.0
 
 
+def test_smooth_companions_are_found_and_used_from_k_2_on(fmu_dir):
+    system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
+    from orchestrator.execution import opened
+    with opened(system) as slaves:
+        for slave, component in zip(slaves, system.components):
+            slave.initialize(0.0, 1.0, component.parameters)
+        for k in (0, 1, 2):
+            execution = Execution(slaves, system.connections, MasterOptions(step=0.1, extrapolation=k))
+            interface = execution.interface
+            smooth = [interface.columns[j] for j in interface.smooth_columns]
+            # body.q has no companion; fluid.u_q has fluid.u_q_smooth
+            assert sorted(smooth) == ["body.q", "fluid.u_q_smooth"]
+            used = StepControl(1e-3).smooth_columns(execution.macro_step)
+            assert (used is None) is (k < 2)
+            assert StepControl(1e-3, smooth_estimate=SmoothEstimate.OFF).smooth_columns(execution.macro_step) is None
+
+
 def fixed_error_at(system, reference, do_steps: int, extrapolation: int) -> float:
     """The fixed step's error at ``do_steps`` doSteps (two FMUs), interpolated in log-log between
     the two whole numbers of steps on [0, 50] around it."""
@@ -190,18 +207,33 @@ def test_advection_msd_adaptive_beats_the_fixed_step_at_equal_doSteps(fmu_dir):
 
 
 @pytest.mark.slow
+def test_the_smooth_companion_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_dir):
+    # Quadratic extrapolation on the paper's case. Estimated from u_q itself the step follows
+    # the kinks of u(q(t)) (whose errors cancel on a uniform step), jitters, and loses: measured
+    # 1.73x the fixed step's error at the same doSteps at TOL 1e-5. Estimated from u_q_smooth
+    # (the default): 0.58x at 1e-5 and 0.66x at 1e-6. Asserted: the issue's criterion at both
+    # tolerances with the companion, and the loss without it.
+    system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
+    reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
+    for tol, smooth in ((1e-5, SmoothEstimate.AUTO), (1e-6, SmoothEstimate.AUTO), (1e-5, SmoothEstimate.OFF)):
+        run = simulate(system, MasterOptions(step=1.0, extrapolation=2), stop=50.0,
+                       control=StepControl(tol, smooth_estimate=smooth))
+        ratio = error_against(run, reference).max / fixed_error_at(system, reference, run.stats.do_steps, 2)
+        assert (ratio <= 1.0) is (smooth is SmoothEstimate.AUTO), (tol, smooth, ratio)
+
+
+@pytest.mark.slow
 def test_the_ripple_filter_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_dir):
-    # Quadratic extrapolation, TOL 1e-5: the raw estimate is dominated by the kinks of u(q(t))
-    # (whose errors cancel on a uniform step), jitters, and loses: measured 1.73x the fixed
-    # step's error at the same doSteps, 136 rejections. With ripple time 0.1 s (about dx/|q'|,
-    # the kinks' spacing in time): 0.95x, 11 rejections. Asserted: the issue's criterion with
-    # the filter, and that the filter is what makes the difference.
+    # The same from u_q itself (as with an FMU that has no smooth companion), TOL 1e-5: raw,
+    # 1.73x the fixed step's error at the same doSteps, 136 rejections; with ripple time 0.1 s
+    # (about dx/|q'|, the kinks' spacing in time): 0.95x, 11 rejections. Asserted: the issue's
+    # criterion with the filter, and that the filter is what makes the difference.
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
     ratios, rejected = [], []
     for ripple_time in (0.0, 0.1):
         run = simulate(system, MasterOptions(step=1.0, extrapolation=2), stop=50.0,
-                       control=StepControl(1e-5, ripple_time=ripple_time))
+                       control=StepControl(1e-5, ripple_time=ripple_time, smooth_estimate=SmoothEstimate.OFF))
         ratios.append(error_against(run, reference).max / fixed_error_at(system, reference, run.stats.do_steps, 2))
         assert run.adaptive is not None
         rejected.append(run.adaptive.rejected)
@@ -209,7 +241,7 @@ def test_the_ripple_filter_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_dir)
     assert rejected[1] < rejected[0] / 4
 
 
-@pytest.mark.parametrize("ripple", [[], ["--ripple-time", "0.1"]])
+@pytest.mark.parametrize("ripple", [[], ["--ripple-time", "0.1"], ["--smooth-estimate", "off"]])
 def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys, ripple):
     out = tmp_path / "a.csv"
     assert main(["--build-dir", str(fmu_dir.parent), "run", "wave-msd", "--adaptive", "--tolerance", "1e-3",

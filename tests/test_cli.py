@@ -29,7 +29,7 @@ STOP = 2.0
 N = 20  # STOP / H
 
 RUN_HEADERS = {
-    "advection-msd": ["time", "fluid.u_q", "fluid.u_in", "fluid.impulse", "body.q", "body.qdot", "body.impulse",
+    "advection-msd": ["time", "fluid.u_q", "fluid.u_q_smooth", "fluid.u_in", "fluid.impulse", "body.q", "body.qdot", "body.impulse",
                       "momentum_residual"],
     "wave-msd": ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse"],
     "wave-underwater-msd": ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse"],
@@ -149,10 +149,10 @@ def test_run_csv_is_plain_comma_separated(capsys, build_dir, tmp_path):
     assert cli(capsys, build_dir, "run", "advection-msd", "--step", "0.1", "--stop", "2",
                "--output", str(out)).status == 0
     lines = out.read_text().splitlines()
-    assert lines[0] == "time,fluid.u_q,fluid.u_in,fluid.impulse,body.q,body.qdot,body.impulse,momentum_residual"
+    assert lines[0] == "time,fluid.u_q,fluid.u_q_smooth,fluid.u_in,fluid.impulse,body.q,body.qdot,body.impulse,momentum_residual"
     assert len(lines) == N + 1 + 1
     rows = list(csv.reader(lines[1:]))
-    assert all(len(r) == 8 for r in rows)
+    assert all(len(r) == 9 for r in rows)
     assert [float(r[0]) for r in rows] == [i * 0.1 for i in range(N + 1)]
 
 
@@ -312,6 +312,7 @@ RUN_ERRORS = {
     "tolerance without iterate": (["--tolerance", "1e-6"], ["--tolerance"]),
     "estimator without adaptive": (["--estimator", "balance"], ["--estimator"]),
     "ripple time without adaptive": (["--ripple-time", "0.1"], ["--ripple-time needs --adaptive"]),
+    "smooth estimate without adaptive": (["--smooth-estimate", "off"], ["--smooth-estimate needs --adaptive"]),
     "negative ripple time": (["run", "advection-msd", "--adaptive", "--tolerance", "1e-3", "--stop", "2",
                               "--ripple-time", "-1"], ["--ripple-time = -1.0"]),
     "balance: h differs on its sides": (["--set", "fluid.h=2"], ["fluid.h = 2", "body.h = 1.0", "momentum_residual"]),
@@ -630,6 +631,8 @@ def test_study_writes_its_files(capsys, build_dir, tmp_path):
     (["--jobs", "0", "--steps", "0.5"], ["--jobs"]),
     (["--adaptive-tolerances", "1e-3", "--adaptive-ripple-times", "0,x"], ["--adaptive-ripple-times", "x"]),
     (["--adaptive-tolerances", "1e-3", "--adaptive-ripple-times", "-1"], ["--ripple-time = -1.0"]),
+    (["--adaptive-tolerances", "1e-3", "--adaptive-smooth-estimates", "auto,maybe"],
+     ["--adaptive-smooth-estimates", "maybe"]),
 ])
 def test_study_bad_input(capsys, build_dir, tmp_path, extra, names):
     out_dir = tmp_path / "study"

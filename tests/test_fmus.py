@@ -195,7 +195,7 @@ def test_body_outputs_do_not_depend_on_u_at_the_same_instant(open_fmu: OpenFmu) 
 # ---------------------------------------------------------------------------------------------
 
 EXPECTED_DEPENDENCIES = {
-    FLUID: {"u_q": ["q"], "u_in": [], "impulse": []},
+    FLUID: {"u_q": ["q"], "u_q_smooth": ["q"], "u_in": [], "impulse": []},
     BODY: {"q": [], "qdot": [], "impulse": []},
     WAVE: {"u_q": ["q"]},
 }

@@ -21,6 +21,7 @@ from fmus.physics.advection import (
     clamp_position,
     exact_field,
     interpolate,
+    interpolate_cubic,
     nodes_with_inflow,
 )
 from fmus.physics.body import BodyParams, BodyPropagator
@@ -392,3 +393,36 @@ def test_interpolate_is_piecewise_linear_not_smoothing() -> None:
     assert interpolate(nodes, p.dx, 0.625) == pytest.approx(1.5, abs=1e-15)    # mid of -1, 4
     assert interpolate(nodes, p.dx, 0.5) == pytest.approx(-1.0, abs=1e-15)
     assert interpolate(nodes, p.dx, 1.0) == pytest.approx(2.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("n", [4, 5, 21])
+def test_cubic_interpolation_is_exact_for_cubics_and_hits_the_nodes(n: int) -> None:
+    p = AdvectionParams(n=n, L=2.0)
+    cubic = lambda x: 0.3 - 1.7 * x + 0.8 * x**2 - 0.45 * x**3  # noqa: E731
+    nodes = cubic(p.grid)
+    for x in np.linspace(0.0, 2.0, 97):  # every cell, the ends' shifted stencils included
+        assert interpolate_cubic(nodes, p.dx, float(x)) == pytest.approx(cubic(x), abs=1e-12)
+    rough = np.random.default_rng(3).normal(size=n)
+    for i, x in enumerate(p.grid):
+        assert interpolate_cubic(rough, p.dx, float(x)) == pytest.approx(rough[i], abs=1e-12)
+
+
+def test_cubic_interpolation_converges_at_order_4_and_has_no_grid_kinks() -> None:
+    # u = sin(3x) on [0, 1]: the max error over x falls 16x per halving of dx (measured orders
+    # 3.99, 4.00; theory dx^4), and the slope of u(x) jumps at a node by O(dx^3) only (measured
+    # 0.013, 0.0017, 0.00021 at n = 11, 21, 41) against O(dx) for linear interpolation (0.89,
+    # 0.45, 0.22): at least 30x less is asserted, 67x..1060x measured
+    errors, jumps, linear_jumps = [], [], []
+    for n in (11, 21, 41):
+        p = AdvectionParams(n=n)
+        nodes = np.sin(3 * p.grid)
+        xs = np.linspace(0.0, 1.0, 2001)
+        errors.append(max(abs(interpolate_cubic(nodes, p.dx, float(x)) - math.sin(3 * x)) for x in xs))
+        e = 1e-7
+        node = p.grid[n // 2]
+        slope = lambda f, x: (f(nodes, p.dx, x + e) - f(nodes, p.dx, x)) / e  # noqa: E731
+        jumps.append(abs(slope(interpolate_cubic, node) - slope(interpolate_cubic, node - e)))
+        linear_jumps.append(abs(slope(interpolate, node) - slope(interpolate, node - e)))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all((orders > 3.7) & (orders < 4.5)), orders
+    assert all(j < lj / 30 for j, lj in zip(jumps, linear_jumps)), (jumps, linear_jumps)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.adaptive import Estimator
+from orchestrator.adaptive import Estimator, SmoothEstimate
 from orchestrator.algorithms import Algorithm
 from orchestrator.errors import ConfigurationError
 from orchestrator.exchange import ExchangeMode
@@ -205,15 +205,18 @@ def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
 
 
 def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp_path):
-    # k = 2 at TOL 1e-5 on the paper's case: the raw estimate follows the kinks of u(q(t)) and
-    # loses (measured 1.8x the fixed step at equal doSteps, interpolated); the report says so
-    # and points at the ripple filter
+    # k = 2 at TOL 1e-5 on the paper's case, estimated from u_q itself (smooth off): the estimate
+    # follows the kinks of u(q(t)) and loses (measured 1.8x the fixed step at equal doSteps,
+    # interpolated); the report says so and points at the smooth companion and the ripple
+    # filter. From u_q_smooth (auto) it wins (0.65x) and is not named.
     cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.05, 0.025)), adaptive_tolerances=(1e-5,),
-                  schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]))
+                  schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]),
+                  adaptive_smooth_estimates=(SmoothEstimate.AUTO, SmoothEstimate.OFF))
     write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
     report = (tmp_path / "report.md").read_text()
-    assert "A fixed step of the same cost was more accurate for: jacobi k=2 ordered (interface) at TOL 1e-05" in report
-    assert "--adaptive-ripple-times 0,0.1" in report
+    assert ("A fixed step of the same cost was more accurate for: jacobi k=2 ordered (interface, smooth off) at "
+            "TOL 1e-05: 1.8x.") in report
+    assert "--adaptive-smooth-estimates auto" in report and "--adaptive-ripple-times 0,0.1" in report
 
 
 @pytest.mark.parametrize("times, message", [((-0.1,), "--ripple-time = -0.1"), ((), "--adaptive-ripple-times")])

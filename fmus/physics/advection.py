@@ -389,6 +389,27 @@ def interpolate(nodes: np.ndarray, dx: float, x: float) -> float:
     return float((1.0 - theta) * nodes[i] + theta * nodes[i + 1])
 
 
+def interpolate_cubic(nodes: np.ndarray, dx: float, x: float) -> float:
+    """Field value at x in [0, L] by the cubic through the four nodes around it (nodes i - 1 ..
+    i + 2 for x in cell i, shifted inwards at the ends; linear below 4 nodes).
+
+    Lagrange form with s = x / dx - j0 the position in node spacings from the stencil's first
+    node j0: u = sum_k u_(j0+k) prod_(m != k) (s - m) / (k - m), k, m = 0..3. Error O(dx^4) for
+    a smooth field, and continuous in x; its slope jumps at nodes by O(dx^3) only, against O(dx)
+    for linear interpolation, so u(q(t)) read this way has no kinks of the grid's size. The
+    FMU's ``u_q_smooth``: a smooth companion of ``u_q`` for the coupling-error estimate.
+    """
+    n = nodes.size
+    if n < 4:
+        return interpolate(nodes, dx, x)
+    s = x / dx
+    j0 = min(max(int(s) - 1, 0), n - 4)
+    s -= j0
+    u0, u1, u2, u3 = nodes[j0:j0 + 4]
+    return float(-u0 * (s - 1) * (s - 2) * (s - 3) / 6 + u1 * s * (s - 2) * (s - 3) / 2
+                 - u2 * s * (s - 1) * (s - 3) / 2 + u3 * s * (s - 1) * (s - 2) / 6)
+
+
 def interpolation_weights(n: int, dx: float, x: float) -> tuple[int, float, float]:
     """(i, 1 - theta, theta): ``interpolate`` reads (1 - theta) nodes[i] + theta nodes[i + 1] at x."""
     s = x / dx

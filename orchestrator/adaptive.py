@@ -38,8 +38,8 @@ not accumulate, so what the step must control is the smooth part. For k <= 1 the
 cancel (for linear extrapolation they sum to the first difference of the kink's ramp), so X
 itself is used. ``off`` always uses X.
 
-Ripple (``--ripple-time tau``, default 0: off). An interface can carry a fast ripple whose
-coupling errors cancel: advection-msd's u(q(t)) kinks wherever q crosses a grid node (linear
+Ripple (``--ripple-time tau``, default 0: off), for interfaces without a smooth companion. An
+interface can carry a fast ripple whose coupling errors cancel: advection-msd's u(q(t)) kinks wherever q crosses a grid node (linear
 interpolation), about every dx/|q'| = 0.1 s. On a uniform step the mismatch of the quadratic
 (k = 2) extrapolation is the third difference of the signal, so a kink's mismatches over the
 k + 1 steps it touches sum to exactly zero, and the fixed step keeps its order of about 3;

@@ -405,9 +405,9 @@ def interpolate_cubic(nodes: np.ndarray, dx: float, x: float) -> float:
     s = x / dx
     j0 = min(max(int(s) - 1, 0), n - 4)
     s -= j0
-    u0, u1, u2, u3 = nodes[j0:j0 + 4]
-    return float(-u0 * (s - 1) * (s - 2) * (s - 3) / 6 + u1 * s * (s - 2) * (s - 3) / 2
-                 - u2 * s * (s - 1) * (s - 3) / 2 + u3 * s * (s - 1) * (s - 2) / 6)
+    u0, u1, u2, u3 = nodes[j0:j0 + 4].tolist()   # Python floats: numpy scalars would cost more than the sum
+    a, b, c, d = s, s - 1.0, s - 2.0, s - 3.0
+    return (-u0 * b * c * d + u3 * a * b * c) / 6.0 + (u1 * a * c * d - u2 * a * b * d) / 2.0
 
 
 def interpolation_weights(n: int, dx: float, x: float) -> tuple[int, float, float]:

@@ -123,11 +123,17 @@ class StepControl:
     ripple_time: float = 0.0  #: memory tau of the ripple filter in s (``RippleFilter``); 0 = off
     smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
 
+    def reads_companions(self, extrapolation: int) -> bool:
+        """Whether the estimate may use smooth companions: interface estimator, ``auto``, k >= 2."""
+        return (self.estimator is Estimator.INTERFACE and self.smooth_estimate is SmoothEstimate.AUTO
+                and extrapolation >= 2)
+
     def smooth_columns(self, macro_step: MacroStep) -> np.ndarray | None:
-        """The output columns the interface estimate reads instead of the signals' own, or None."""
+        """The output columns the interface estimate reads instead of the signals' own, or None
+        (the interface must read the companions: ``Interface(..., companions=True)``)."""
         c = macro_step.c
-        if (self.estimator is Estimator.BALANCE or self.smooth_estimate is SmoothEstimate.OFF or c.order < 2
-                or np.array_equal(c.interface.smooth_columns, c.interface.signal_columns)):
+        if not self.reads_companions(c.order) or np.array_equal(c.interface.smooth_columns,
+                                                                 c.interface.signal_columns):
             return None
         return c.interface.smooth_columns
 

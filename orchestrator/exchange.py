@@ -32,6 +32,11 @@ from .system import Connection, Endpoint
 #: An output ``X_smooth`` beside an output ``X`` is X's smooth companion (``Interface.smooth_columns``).
 SMOOTH_SUFFIX = "_smooth"
 
+
+def is_companion(name: str, outputs: Sequence[str]) -> bool:
+    """Whether output ``name`` is the smooth companion of another of the same FMU's ``outputs``."""
+    return name.endswith(SMOOTH_SUFFIX) and name[:-len(SMOOTH_SUFFIX)] in outputs
+
 class InputPolynomial(Enum):
     """Whether the inputs of a step are set as a polynomial where the FMU accepts one.
 
@@ -88,14 +93,19 @@ class Link:
 class Interface:
     """The resolved connections of a system over its running slaves."""
 
-    def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection]) -> None:
+    def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection], companions: bool = False) -> None:
+        """``companions``: also read the smooth companions ``X_smooth`` of outputs (only the
+        adaptive step's estimate uses them; each read costs an FMU call's share)."""
         self.slaves = list(slaves)
         index = {s.name: i for i, s in enumerate(self.slaves)}
-        #: every output of every slave, in slave then declaration order (the record's columns)
+        #: every output of every slave (smooth companions only if asked for), in slave then
+        #: declaration order (the record's columns)
         self.outputs: list[Output] = []
         for i, s in enumerate(self.slaves):
-            for name in s.names(Causality.OUTPUT):
-                self.outputs.append(Output(Endpoint(s.name, name), i, s.variables[name].vr))
+            names = s.names(Causality.OUTPUT)
+            for name in names:
+                if companions or not is_companion(name, names):
+                    self.outputs.append(Output(Endpoint(s.name, name), i, s.variables[name].vr))
         column = {o.endpoint: k for k, o in enumerate(self.outputs)}
         self.signals: list[Output] = []
         signal_of: dict[Endpoint, int] = {}
@@ -122,7 +132,8 @@ class Interface:
         self.signal_columns = np.array([column[s.endpoint] for s in self.signals], dtype=int)
         #: per signal, the column of its producer's smooth companion ``<output>_smooth`` (the
         #: same value without an interpolation grid's kinks; our fluid's ``u_q_smooth``), or
-        #: the signal's own column where there is none (``adaptive.SmoothEstimate``)
+        #: the signal's own column where there is none or companions are not read
+        #: (``adaptive.SmoothEstimate``)
         self.smooth_columns = np.array([column.get(Endpoint(s.endpoint.component, s.endpoint.variable + SMOOTH_SUFFIX),
                                                    column[s.endpoint]) for s in self.signals], dtype=int)
         self._fed_by: dict[Endpoint, int] = {

@@ -140,9 +140,10 @@ class Execution:
     """Runs a coupling of initialised slaves from start to stop."""
 
     def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection], options: MasterOptions,
-                 balances: Sequence[Balance] = ()) -> None:
+                 balances: Sequence[Balance] = (), companions: bool = False) -> None:
+        """``companions``: read the outputs' smooth companions too (``Interface``)."""
         self.options = options
-        self.interface = Interface(slaves, connections)
+        self.interface = Interface(slaves, connections, companions)
         self.balances = tuple(balances)
         if options.iteration is not None:
             missing = [s.name for s in slaves if not getattr(s, "can_rollback", True)]
@@ -295,7 +296,8 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
                   for s, c in zip(slaves, system.components)}
         for balance in system.balances:
             check_shared(balance, values)
-        execution = Execution(slaves, system.connections, options, system.balances)
+        companions = control is not None and control.reads_companions(options.extrapolation)
+        execution = Execution(slaves, system.connections, options, system.balances, companions)
         for slave, component in zip(slaves, system.components):
             slave.initialize(start, stop, component.parameters)
         adaptive = None

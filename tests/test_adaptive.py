@@ -167,14 +167,19 @@ def test_smooth_companions_are_found_and_used_from_k_2_on(fmu_dir):
         for slave, component in zip(slaves, system.components):
             slave.initialize(0.0, 1.0, component.parameters)
         for k in (0, 1, 2):
-            execution = Execution(slaves, system.connections, MasterOptions(step=0.1, extrapolation=k))
-            interface = execution.interface
-            smooth = [interface.columns[j] for j in interface.smooth_columns]
-            # body.q has no companion; fluid.u_q has fluid.u_q_smooth
-            assert sorted(smooth) == ["body.q", "fluid.u_q_smooth"]
-            used = StepControl(1e-3).smooth_columns(execution.macro_step)
-            assert (used is None) is (k < 2)
-            assert StepControl(1e-3, smooth_estimate=SmoothEstimate.OFF).smooth_columns(execution.macro_step) is None
+            for companions in (False, True):
+                execution = Execution(slaves, system.connections, MasterOptions(step=0.1, extrapolation=k),
+                                      companions=companions)
+                interface = execution.interface
+                smooth = sorted(interface.columns[j] for j in interface.smooth_columns)
+                # body.q has no companion; fluid.u_q has fluid.u_q_smooth, read only if asked for
+                assert smooth == ["body.q", "fluid.u_q_smooth" if companions else "fluid.u_q"]
+                assert ("fluid.u_q_smooth" in interface.columns) is companions
+                used = StepControl(1e-3).smooth_columns(execution.macro_step)
+                assert (used is None) is (k < 2 or not companions)
+                off = StepControl(1e-3, smooth_estimate=SmoothEstimate.OFF)
+                assert off.smooth_columns(execution.macro_step) is None and not off.reads_companions(k)
+            assert StepControl(1e-3).reads_companions(k) is (k >= 2)
 
 
 def fixed_error_at(system, reference, do_steps: int, extrapolation: int) -> float:

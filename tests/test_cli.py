@@ -29,7 +29,7 @@ STOP = 2.0
 N = 20  # STOP / H
 
 RUN_HEADERS = {
-    "advection-msd": ["time", "fluid.u_q", "fluid.u_q_smooth", "fluid.u_in", "fluid.impulse", "body.q", "body.qdot", "body.impulse",
+    "advection-msd": ["time", "fluid.u_q", "fluid.u_in", "fluid.impulse", "body.q", "body.qdot", "body.impulse",
                       "momentum_residual"],
     "wave-msd": ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse"],
     "wave-underwater-msd": ["time", "wave.u_q", "body.q", "body.qdot", "body.impulse"],
@@ -149,10 +149,10 @@ def test_run_csv_is_plain_comma_separated(capsys, build_dir, tmp_path):
     assert cli(capsys, build_dir, "run", "advection-msd", "--step", "0.1", "--stop", "2",
                "--output", str(out)).status == 0
     lines = out.read_text().splitlines()
-    assert lines[0] == "time,fluid.u_q,fluid.u_q_smooth,fluid.u_in,fluid.impulse,body.q,body.qdot,body.impulse,momentum_residual"
+    assert lines[0] == "time,fluid.u_q,fluid.u_in,fluid.impulse,body.q,body.qdot,body.impulse,momentum_residual"
     assert len(lines) == N + 1 + 1
     rows = list(csv.reader(lines[1:]))
-    assert all(len(r) == 9 for r in rows)
+    assert all(len(r) == 8 for r in rows)
     assert [float(r[0]) for r in rows] == [i * 0.1 for i in range(N + 1)]
 
 

@@ -204,16 +204,34 @@ class PIController:
         return max(self.REJECT_MIN, min(0.9, self.safety * error ** (-1.0 / min(self.p, 2))))
 
 
+class CompanionHistory:
+    """The smooth companions' values at the communication points, whose extrapolation the
+    interface estimate compares with their values at a step's end (``StepControl.smooth_columns``)."""
+
+    def __init__(self, columns: np.ndarray) -> None:
+        self.columns = columns
+        self.history = History(len(columns))
+
+    @classmethod
+    def of(cls, control: StepControl, macro_step: MacroStep) -> CompanionHistory | None:
+        """The history for ``control``'s estimate on this coupling, or None if it uses no companions."""
+        columns = control.smooth_columns(macro_step)
+        return None if columns is None else cls(columns)
+
+    def record(self, t: float, outputs: np.ndarray) -> None:
+        """Keep the companions' values at communication point t (the start, then each accepted step)."""
+        self.history.push(t, outputs[self.columns])
+
+
 def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float, before: np.ndarray,
                balances: Sequence[tuple[int, int]] = (),
-               smooth: tuple[np.ndarray, History] | None = None) -> tuple[np.ndarray, np.ndarray]:
+               companions: CompanionHistory | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Take one macro step; return the outputs at t1 and the signed estimates, scaled by TOL (see
     above): one per interface signal (``interface``) or per balance (``balance``).
 
     ``before`` are the outputs at t0; ``balances`` the output columns (received, given) of each
-    balance (``balance.balance_columns``), used by ``Estimator.BALANCE``; ``smooth`` the columns
-    of ``StepControl.smooth_columns`` with the history of their values at the communication
-    points, whose extrapolation stands for the signals' own.
+    balance (``balance.balance_columns``), used by ``Estimator.BALANCE``; ``companions`` the smooth
+    companions whose mismatch stands for the signals' own (``CompanionHistory``).
     """
     c = macro_step.c
     H = t1 - t0
@@ -222,7 +240,8 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
         outputs = macro_step.step(t0, t1)
         signed = np.array([step_residual(columns, before, outputs) for columns in balances])
         return outputs, signed / ((1.0 if per_step else H) * control.tolerance)
-    columns, history = (c.interface.signal_columns, c.history) if smooth is None else smooth
+    columns, history = ((c.interface.signal_columns, c.history) if companions is None
+                        else (companions.columns, companions.history))
     predicted = history.point(c.order, t1, t0, t1)
     outputs = macro_step.step(t0, t1)
     mismatch = outputs[columns] - predicted

@@ -16,13 +16,13 @@ from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
-from .adaptive import AdaptiveStats, Estimator, PIController, RippleFilter, StepControl, StepSizeError, step_error
+from .adaptive import (AdaptiveStats, CompanionHistory, Estimator, PIController, RippleFilter, StepControl,
+                       StepSizeError, step_error)
 from .balance import balance_columns, check_shared, residuals
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
 from .components import FmuSlave, Slave
 from .errors import ConfigurationError
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
-from .extrapolation import History
 from .system import Balance, Connection, System
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
@@ -198,15 +198,14 @@ class Execution:
         self.coupling.nominal_step = None
         controller = PIController(control.order(self.options.extrapolation), control.safety)
         ripple = RippleFilter(control.ripple_time)
-        smooth_columns = control.smooth_columns(self.macro_step)
-        smooth = None if smooth_columns is None else (smooth_columns, History(len(smooth_columns)))
+        companions = CompanionHistory.of(control, self.macro_step)
         stats = AdaptiveStats()
         for o in observers:
             o.start(self.interface.columns, None)
         before = self._initial_exchange()
         self._observe(observers, 0, start, before)
-        if smooth is not None:
-            smooth[1].push(start, before[smooth[0]])
+        if companions is not None:
+            companions.record(start, before)
         t, slaves, c = start, self.interface.slaves, self.coupling
         while stop - t > WHOLE_STEPS_TOLERANCE * (stop - start):
             H = min(H, h_max, stop - t)
@@ -218,12 +217,12 @@ class Execution:
                                     "(raise --min-step)")
             states = [s.get_state() for s in slaves]
             try:
-                outputs, signed = step_error(self.macro_step, control, t, t1, before, balances, smooth)
+                outputs, signed = step_error(self.macro_step, control, t, t1, before, balances, companions)
                 error = ripple.error(t1, t1 - t, signed)
                 if error <= 1.0:
                     ripple.accept()
-                    if smooth is not None:
-                        smooth[1].push(t1, outputs[smooth[0]])
+                    if companions is not None:
+                        companions.record(t1, outputs)
                     t, before = t1, outputs
                     stats.steps.append(H)
                     self._observe(observers, len(stats.steps), t, outputs)

@@ -39,10 +39,10 @@ cancel (for linear extrapolation they sum to the first difference of the kink's 
 itself is used. ``off`` always uses X.
 
 Ripple (``--ripple-time tau``, default 0: off), for interfaces without a smooth companion. An
-interface can carry a fast ripple whose coupling errors cancel: advection-msd's u(q(t)) kinks wherever q crosses a grid node (linear
-interpolation), about every dx/|q'| = 0.1 s. On a uniform step the mismatch of the quadratic
-(k = 2) extrapolation is the third difference of the signal, so a kink's mismatches over the
-k + 1 steps it touches sum to exactly zero, and the fixed step keeps its order of about 3;
+interface can carry a fast ripple whose coupling errors cancel: advection-msd's u(q(t)) kinks
+wherever q crosses a grid node (linear interpolation), about every dx/|q'| = 0.1 s. On a
+uniform step the mismatch of the quadratic (k = 2) extrapolation is the third difference of
+the signal, so a kink's mismatches over the k + 1 steps it touches sum to exactly zero, and the fixed step keeps its order of about 3;
 the raw estimate, though, is dominated by that ripple at small H (3.6x the mismatch of a
 fluid with 16x weaker kinks at H = 0.04 s), scales like H^2 there, and makes the steps
 jitter, which breaks the cancellation (README, "Ripple filter", has the measurements). With

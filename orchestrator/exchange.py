@@ -37,6 +37,7 @@ def is_companion(name: str, outputs: Sequence[str]) -> bool:
     """Whether output ``name`` is the smooth companion of another of the same FMU's ``outputs``."""
     return name.endswith(SMOOTH_SUFFIX) and name[:-len(SMOOTH_SUFFIX)] in outputs
 
+
 class InputPolynomial(Enum):
     """Whether the inputs of a step are set as a polynomial where the FMU accepts one.
 

@@ -24,9 +24,11 @@ What TOL bounds (``ErrorPer``, ``--error-per``):
 
 "step" is the mismatch integrated over the step (it grows like s^(k+1) inside the step), the
 share of the error the step adds; holding it equal in every step gives, for a given number
-of steps, the smallest accumulated error (the classical error-per-step argument), so at
-equal doSteps the adaptive run beats a fixed step. "unit-time" puts the same bound on every
-instant and spends more steps where the mismatch is large.
+of steps, the smallest sum of those shares (the classical error-per-step argument). That sum
+weighs every step's error alike, however it propagates, so where the solution leaves the step
+little to adapt to, a fixed step of the same cost can be as accurate (README, "At loose TOL").
+"unit-time" puts the same bound on every instant and spends more steps where the mismatch is
+large.
 
 Smooth companions (``SmoothEstimate``, ``--smooth-estimate auto|off``). An FMU may give, beside
 an output X, an output X_smooth: the same quantity without the kinks of an interpolation grid

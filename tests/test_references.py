@@ -121,6 +121,7 @@ def test_pde_ode_fluid_equals_exact_propagator(start: float) -> None:
         assert np.max(np.abs(sol.dense(t)[:-2] - exact)) < AGREE
 
 
+@pytest.mark.slow
 def test_pde_ode_approaches_characteristics_at_first_order(paper_characteristics: ReferenceSolution) -> None:
     """Upwind MOL error in q is first order in dx: doubling (n - 1) halves max |q_n - q_exact|
     on [0, 50] (measured ratios 2.02, 2.01; errors 0.047, 0.023, 0.012). The references' own

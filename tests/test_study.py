@@ -204,6 +204,7 @@ def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
     assert "| interface, ripple 0.1 s | 0.001 |" in (tmp_path / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp_path):
     # k = 2 at TOL 1e-5 on the paper's case, estimated from u_q itself (smooth off): the estimate
     # follows the kinks of u(q(t)) and loses (measured 1.8x the fixed step at equal doSteps,

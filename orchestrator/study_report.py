@@ -365,7 +365,10 @@ def adaptive_section(result: StudyResult) -> list[str]:
                   "on a uniform step: estimate from the FMU's smooth companion output where it has one "
                   "(`--adaptive-smooth-estimates auto`, the default), or try a ripple time of about the kinks' "
                   "spacing in time (`--adaptive-ripple-times 0,0.1`; README, \"Ripple filter\")."
-                  if kinks_may_explain else "")
+                  if kinks_may_explain else
+                  " A loss of a few percent at a loose TOL means the solution leaves the step little to adapt "
+                  "to at that cost (advection-msd at TOL 1e-2: a near-uniform step, and rejections where u(q(t)) "
+                  "kinks; README, \"At loose TOL\"): a fixed step is as good there.")
         out += ["A fixed step of the same cost was more accurate for: " + "; ".join(losing) + "." + advice, ""]
     return out
 

@@ -218,6 +218,19 @@ def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp
     assert ("A fixed step of the same cost was more accurate for: jacobi k=2 ordered (interface, smooth off) at "
             "TOL 1e-05: 1.8x.") in report
     assert "--adaptive-smooth-estimates auto" in report and "--adaptive-ripple-times 0,0.1" in report
+    assert "At loose TOL" not in report
+
+
+@pytest.mark.slow
+def test_the_report_explains_a_small_loss_at_loose_tol(fmu_dir, tmp_path):
+    # k = 1 at TOL 1e-2 on the paper's case: measured 1.07x the fixed step at equal doSteps
+    # (README, "At loose TOL"); the report names it and says why, without the kinks' advice.
+    cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.4, 0.2)), adaptive_tolerances=(1e-2,),
+                  schemes=schemes([Algorithm.JACOBI], [1], [ExchangeMode.ORDERED]))
+    write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    assert "A fixed step of the same cost was more accurate for: jacobi k=1 ordered (interface) at TOL 0.01" in report
+    assert "README, \"At loose TOL\"" in report and "--adaptive-ripple-times" not in report
 
 
 @pytest.mark.parametrize("times, message", [((-0.1,), "--ripple-time = -0.1"), ((), "--adaptive-ripple-times")])

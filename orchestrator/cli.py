@@ -23,9 +23,9 @@ from .adaptive import ErrorPer, Estimator, SmoothEstimate, StepControl
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode, InputPolynomial
-from .execution import MasterOptions, RunResult, simulate, step_count
+from .execution import MasterOptions, RunResult, check_step_times, simulate, step_count
 from .fmu_store import DEFAULT_BUILD_DIR
-from .results import atomic_paths, plot_motion, write_csv
+from .results import atomic_paths, plot_motion, read_csv_column, write_csv
 from .system import BuiltinSystem, Endpoint, System
 
 log = logging.getLogger("orchestrator")
@@ -94,7 +94,7 @@ def step_control(args: argparse.Namespace) -> StepControl | None:
 
 
 def master_options(args: argparse.Namespace, control: StepControl | None = None) -> MasterOptions:
-    """MasterOptions from the ``run`` options (with --adaptive, the step is a placeholder)."""
+    """MasterOptions from the ``run`` options (with --adaptive or --step-times, the step is a placeholder)."""
     iteration = None
     if args.iterate:
         iteration = Iteration(tolerance=args.tolerance, max_iterations=args.max_iterations)
@@ -103,7 +103,7 @@ def master_options(args: argparse.Namespace, control: StepControl | None = None)
     order = tuple(n.strip() for n in args.order.split(",")) if args.order else None
     if order and Algorithm(args.algorithm) is not Algorithm.GAUSS_SEIDEL:
         raise ConfigurationError("--order applies to --algorithm gauss-seidel only")
-    return MasterOptions(step=args.step if control is None else 1.0, algorithm=Algorithm(args.algorithm), order=order,
+    return MasterOptions(step=args.step if args.step is not None else 1.0, algorithm=Algorithm(args.algorithm), order=order,
                          extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
                          iteration=iteration, input_polynomial=InputPolynomial(args.input_polynomial))
 
@@ -135,23 +135,36 @@ def command_validate(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
+def step_times(args: argparse.Namespace) -> list[float] | None:
+    """The communication points of ``run --step-times FILE`` (its column ``time``), or None."""
+    if args.step_times is None:
+        return None
+    for option, given in (("--step", args.step is not None), ("--adaptive", args.adaptive)):
+        if given:
+            raise ConfigurationError(f"--step-times and {option} cannot be combined (both set the steps)")
+    path = Path(args.step_times)
+    return check_step_times(read_csv_column(path, "time"), f"--step-times {path}")
+
+
 def command_run(args: argparse.Namespace) -> int:
+    times = step_times(args)
     control = step_control(args)
     options = master_options(args, control)
     system = resolve_system(args.system, Path(args.build_dir))
     overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
     system = system.with_parameters(overrides)
-    start = args.start if args.start is not None else system.start
+    start = args.start if args.start is not None or times is not None else system.start
     stop = args.stop
-    if control is None:
+    if control is None and times is None:
         step_count(start, stop, options.step)
-    result = simulate(system, options, start=start, stop=stop, control=control)
+    result = simulate(system, options, start=start, stop=stop, control=control, times=times)
     rec = result.recorder
     header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
-    step_text = f"H = {options.step:g}"
-    if result.adaptive is not None:  # variable spacing: the step that ended at each point
+    step_text = f"H = {options.step:g}" if times is None else f"steps of {args.step_times}"
+    if result.adaptive is not None or times is not None:  # variable spacing: the step that ended at each point
         header.append("step")
-        columns.append(np.concatenate([[0.0], result.adaptive.steps]))
+        steps = result.adaptive.steps if result.adaptive is not None else np.diff(times)
+        columns.append(np.concatenate([[0.0], steps]))
     residuals = result.balance_residuals()
     for name, residual in residuals.items():  # per step, 0 at the start
         header.append(name)
@@ -295,10 +308,16 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="co-simulate a system")
     r.add_argument("system", help="built-in system (" + ", ".join(s.value for s in BuiltinSystem)
                    + ") or the path of an .ssp file")
-    r.add_argument("--step", type=float, default=None, help="macro step H in s (required unless --adaptive)")
-    r.add_argument("--stop", type=float, required=True,
-                   help="stop time in s (start + a whole number of steps, unless --adaptive)")
+    r.add_argument("--step", type=float, default=None,
+                   help="macro step H in s (required unless --adaptive or --step-times)")
+    r.add_argument("--stop", type=float, default=None,
+                   help="stop time in s (start + a whole number of steps, unless --adaptive; required "
+                        "unless --step-times)")
     r.add_argument("--start", type=float, default=None, help="start time in s (default 0)")
+    r.add_argument("--step-times", metavar="FILE", default=None,
+                   help="communication points from the column 'time' of a CSV file, e.g. an adaptive run's "
+                        "output, to replay its steps (instead of --step; --start and --stop, if given, must "
+                        "be its first and last time)")
     r.add_argument("--algorithm", choices=[a.value for a in Algorithm], default=Algorithm.JACOBI.value)
     r.add_argument("--order", help="Gauss-Seidel component order, e.g. body,fluid (default: system order)")
     r.add_argument("--extrapolation", type=int, choices=[0, 1, 2], default=0,
@@ -397,8 +416,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     cli_parser = parser()
     args = cli_parser.parse_args(argv)
-    if args.command == "run" and args.step is None and not args.adaptive:
-        cli_parser.error("the following arguments are required: --step (unless --adaptive)")
+    if args.command == "run" and args.step_times is None:
+        if args.step is None and not args.adaptive:
+            cli_parser.error("the following arguments are required: --step (unless --adaptive or --step-times)")
+        if args.stop is None:
+            cli_parser.error("the following arguments are required: --stop (unless --step-times)")
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="orchestrator: %(message)s", stream=sys.stderr)
     if args.command == "run":

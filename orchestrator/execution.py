@@ -66,6 +66,26 @@ def step_count(start: float, stop: float, step: float, step_option: str = "--ste
     return n
 
 
+def fixed_step_times(start: float, stop: float, step: float) -> list[float]:
+    """The communication points start + i * step, i = 0 .. N, of a fixed step (``step_count``)."""
+    return [start + i * step for i in range(step_count(start, stop, step) + 1)]
+
+
+def check_step_times(times: Sequence[float], source: str) -> list[float]:
+    """Given communication points as floats: at least two, finite, strictly increasing
+    (ConfigurationError naming ``source``, e.g. the file they came from, and the bad entry)."""
+    values = [float(t) for t in times]
+    if len(values) < 2:
+        raise ConfigurationError(f"{source}: needs at least two times (the start and the stop), has {len(values)}")
+    for i, t in enumerate(values):
+        if not math.isfinite(t):
+            raise ConfigurationError(f"{source}: time {i} = {t!r} is not a finite number")
+        if i and t <= values[i - 1]:
+            raise ConfigurationError(f"{source}: time {i} = {t!r} s does not come after time {i - 1} = "
+                                     f"{values[i - 1]!r} s (the times must increase)")
+    return values
+
+
 class Observer(Protocol):
     """Receives the outputs at every communication point."""
 
@@ -155,24 +175,24 @@ class Execution:
         self.coupling = Coupling(self.interface, self.exchange, options.extrapolation, options.input_polynomial)
         self.macro_step = make_step(options.algorithm, self.coupling, options.order)
 
-    def run(self, start: float, stop: float, observers: Sequence[Observer]) -> StepStats:
-        """Exchange at start, then N macro steps; every point goes to every observer."""
-        n = step_count(start, stop, self.options.step)
-        H = self.options.step
-        self.coupling.nominal_step = H
+    def run(self, times: Sequence[float], observers: Sequence[Observer],
+            nominal_step: float | None = None) -> StepStats:
+        """Exchange at times[0], then one macro step to each later time; every point goes to
+        every observer. ``nominal_step``: the step H if the times are start + i H (fixed step)."""
+        self.coupling.nominal_step = nominal_step
         for o in observers:
-            o.start(self.interface.columns, n + 1)
+            o.start(self.interface.columns, len(times))
         outputs = self._initial_exchange()
-        self._observe(observers, 0, start, outputs)
+        self._observe(observers, 0, times[0], outputs)
         iteration = self.options.iteration
         step = self.macro_step.step if iteration is None else functools.partial(iterate_step, self.macro_step, iteration)
         record, observing = self.coupling.record, [o.observe for o in observers]   # the loop's hot path
-        for i in range(n):
-            t1 = start + (i + 1) * H
-            outputs = step(start + i * H, t1)
+        for i in range(1, len(times)):
+            t1 = times[i]
+            outputs = step(times[i - 1], t1)
             record(t1, outputs)
             for observe in observing:
-                observe(i + 1, t1, outputs)
+                observe(i, t1, outputs)
         return self.coupling.stats
 
     def run_adaptive(self, start: float, stop: float, control: StepControl,
@@ -275,19 +295,31 @@ def opened(system: System) -> Iterator[list[Slave]]:
 
 
 def simulate(system: System, options: MasterOptions, start: float | None = None, stop: float | None = None,
-             observers: Sequence[Observer] = (), control: StepControl | None = None) -> RunResult:
+             observers: Sequence[Observer] = (), control: StepControl | None = None,
+             times: Sequence[float] | None = None) -> RunResult:
     """Co-simulate ``system`` with ``options`` from start to stop (defaults: its experiment).
 
-    With ``control`` the macro step is adaptive (``options.step`` is then not used).
+    With ``control`` the macro step is adaptive; with ``times`` the communication points are
+    these (``check_step_times``; start and stop, if given, must be the first and the last).
+    In both cases ``options.step`` is not used.
     """
+    if times is not None:
+        if control is not None:
+            raise ConfigurationError("--adaptive and --step-times cannot be combined (both set the steps)")
+        times = check_step_times(times, "--step-times")
+        for name, given, which, t in (("--start", start, "first", times[0]), ("--stop", stop, "last", times[-1])):
+            if given is not None and given != t:
+                raise ConfigurationError(f"{name} = {given!r} differs from the step times' {which}, {t!r}")
+        start, stop = times[0], times[-1]
     start = system.start if start is None else start
     stop = system.stop if stop is None else stop
     if stop is None:
         raise ConfigurationError(f"system {system.name!r} has no stop time: give --stop")
-    if control is None:
-        step_count(start, stop, options.step)
-    else:
+    nominal_step = None  # the fixed step, if the steps are one: start + i H
+    if control is not None:
         control.steps_for(start, stop)
+    elif times is None:
+        times, nominal_step = fixed_step_times(start, stop, options.step), options.step
     recorder = Recorder()
     began = time.perf_counter()
     with opened(system) as slaves:
@@ -301,10 +333,10 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
             slave.initialize(start, stop, component.parameters)
         adaptive = None
         if control is None:
-            stats = execution.run(start, stop, [recorder, *observers])
+            stats = execution.run(times, [recorder, *observers], nominal_step)
         else:
             adaptive = execution.run_adaptive(start, stop, control, [recorder, *observers])
             stats = execution.coupling.stats
-    steps = step_count(start, stop, options.step) if adaptive is None else adaptive.accepted
+    steps = len(times) - 1 if adaptive is None else adaptive.accepted
     return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive,
                      system.balances)

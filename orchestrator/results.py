@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import csv
 import os
 import tempfile
 from pathlib import Path
@@ -47,6 +48,35 @@ def _temporary_beside(path: Path) -> Path:
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file gets the usual mode
     return Path(tmp)
+
+
+def read_csv_column(path: Path, column: str) -> list[float]:
+    """The values of one column of a CSV file with a header row (e.g. a run's output).
+
+    ConfigurationError naming the file, and the line of a value that is not a number.
+    """
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as error:
+        raise ConfigurationError(f"{path}: cannot read ({error.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigurationError(f"{path}: is not a text CSV file") from None
+    header = [h.strip() for h in rows[0]] if rows else []
+    if column not in header:
+        found = f"its columns: {', '.join(header)}" if header else "it is empty"
+        raise ConfigurationError(f"{path}: has no column {column!r} ({found})")
+    k = header.index(column)
+    values = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        text = row[k].strip() if k < len(row) else ""
+        try:
+            values.append(float(text))
+        except ValueError:
+            raise ConfigurationError(f"{path}: line {line}: {column} = {text!r} is not a number") from None
+    return values
 
 
 def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray]) -> None:

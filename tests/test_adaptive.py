@@ -261,6 +261,28 @@ def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys, ripp
     assert data[-1, 0] == 5.0
 
 
+def test_cli_step_times_replay_an_adaptive_run_to_the_last_bit(fmu_dir, tmp_path, capsys):
+    # A rejected step leaves no trace: the FMUs' states are restored and the extrapolation keeps
+    # only accepted points. So the accepted times, replayed as given steps, give the same values
+    # exactly, for fewer doSteps (the rejected ones are not repeated). advection-msd, k = 1,
+    # TOL 1e-3 on [0, 10]: 75 accepted and 1 rejected step.
+    adaptive, replay = tmp_path / "a.csv", tmp_path / "r.csv"
+    base = ["--build-dir", str(fmu_dir.parent), "run", "advection-msd", "--extrapolation", "1"]
+    assert main([*base, "--adaptive", "--tolerance", "1e-3", "--stop", "10", "--output", str(adaptive)]) == 0
+    printed = capsys.readouterr().out
+    accepted, rejected = int(printed.split(" accepted")[0]), int(printed.split(" and ")[1].split(" rejected")[0])
+    assert rejected >= 1
+    assert main([*base, "--step-times", str(adaptive), "--output", str(replay)]) == 0
+    assert capsys.readouterr().out.startswith(f"{accepted} steps, {2 * accepted} doSteps")
+    a, r = (np.genfromtxt(path, delimiter=",", names=True) for path in (adaptive, replay))
+    assert r.dtype.names == a.dtype.names
+    for name in a.dtype.names:
+        if name != "step":
+            np.testing.assert_array_equal(r[name], a[name], err_msg=name)
+    # the adaptive run writes the H it chose, the replay t_i+1 - t_i: equal to rounding
+    np.testing.assert_allclose(r["step"], a["step"], rtol=1e-12)
+
+
 def test_cli_rejection_at_the_minimum_step_writes_nothing(fmu_dir, tmp_path, capsys):
     out = tmp_path / "a.csv"
     status = main(["--build-dir", str(fmu_dir.parent), "run", "advection-msd", "--adaptive", "--tolerance", "1e-6",

@@ -339,6 +339,39 @@ def test_run_bad_input(capsys, build_dir, tmp_path, case):
     assert_empty(out_dir)
 
 
+STEP_TIMES_ERRORS = {  # file text, further options, what the error line must name
+    "decreasing": ("time,x\n0,1\n0.5,2\n0.4,3\n", [], ["steps.csv", "time 2 = 0.4", "increase"]),
+    "not a number": ("time\n0\nabc\n", [], ["steps.csv", "line 3", "'abc'"]),
+    "NaN": ("time\n0\nnan\n", [], ["steps.csv", "nan"]),
+    "no time column": ("t\n0\n1\n", [], ["steps.csv", "no column 'time'", "t"]),
+    "empty file": ("", [], ["steps.csv", "empty"]),
+    "one time": ("time\n0\n", [], ["steps.csv", "at least two"]),
+    "with --step": ("time\n0\n1\n", ["--step", "0.1"], ["--step-times and --step"]),
+    "with --adaptive": ("time\n0\n1\n", ["--adaptive", "--tolerance", "1e-3"], ["--step-times and --adaptive"]),
+    "--stop is not the last time": ("time\n0\n1\n", ["--stop", "2"], ["--stop = 2.0", "last", "1.0"]),
+    "--start is not the first time": ("time\n0\n1\n", ["--start", "0.5"], ["--start = 0.5", "first", "0.0"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(STEP_TIMES_ERRORS))
+def test_run_bad_step_times(capsys, build_dir, tmp_path, case):
+    text, extra, names = STEP_TIMES_ERRORS[case]
+    steps = tmp_path / "steps.csv"
+    steps.write_text(text)
+    out_dir = tmp_path / "results"
+    outcome = cli(capsys, build_dir, "run", "advection-msd", "--step-times", str(steps), *extra,
+                  "--output", str(out_dir / "out.csv"))
+    assert_one_error(outcome, *names)
+    assert_empty(out_dir)
+
+
+def test_run_step_times_file_missing(capsys, build_dir, tmp_path):
+    outcome = cli(capsys, build_dir, "run", "advection-msd", "--step-times", str(tmp_path / "none.csv"),
+                  "--output", str(tmp_path / "out.csv"))
+    assert_one_error(outcome, "none.csv", "cannot read")
+    assert_empty(tmp_path)
+
+
 def test_run_bad_input_keeps_existing_output(capsys, build_dir, tmp_path):
     out = tmp_path / "out.csv"
     out.write_text("previous results\n")

@@ -15,7 +15,7 @@ from orchestrator.algorithms import Algorithm, Iteration
 from orchestrator.compare import fitted_order
 from orchestrator.errors import AlgebraicLoopError, ConfigurationError
 from orchestrator.exchange import Exchange, ExchangeMode, InputPolynomial, Interface
-from orchestrator.execution import Execution, MasterOptions, Recorder, step_count
+from orchestrator.execution import Execution, MasterOptions, Recorder, fixed_step_times, step_count
 from orchestrator.extrapolation import History, average_weights, point_weights, taylor_weights
 from orchestrator.system import Connection, Endpoint
 
@@ -27,7 +27,7 @@ def run(slaves, connections, options: MasterOptions, stop: float, start: float =
     execution = Execution(slaves, connections, options)
     for s in slaves:
         s.initialize(start, stop, {})
-    execution.run(start, stop, [recorder])
+    execution.run(fixed_step_times(start, stop, options.step), [recorder], options.step)
     return recorder
 
 
@@ -194,7 +194,7 @@ def test_iteration_converges_and_beats_the_hold():
     for s in (plant, source):
         s.initialize(0.0, 10.0, {})
     rec = Recorder()
-    stats = execution.run(0.0, 10.0, [rec])
+    stats = execution.run(fixed_step_times(0.0, 10.0, 0.1), [rec], 0.1)
     assert stats.not_converged == 0 and stats.max_change <= 1e-12
     assert max(stats.iterations) > 1  # it really iterated (and rolled back)
     assert plant.restores == sum(i - 1 for i in stats.iterations)

@@ -59,11 +59,17 @@ constant e gives err = |e| at any H), and the max over the last tau keeps a mome
 of I from opening the step. tau = 0 is the raw estimate. Choose tau about one period of the
 ripple (advection-msd: 0.1 s), shorter than the time the receiver takes to respond.
 
-Controller (Gustafsson's PI, exponents for the order p of the estimate):
+Controller (Gustafsson's PI, exponents for the order p of the estimate, setpoint err* =
+``target``):
 
-    H_next = H * safety * err^(-0.7/p) * err_prev^(0.4/p),   limited to [0.2, 5] x H
+    H_next = H * (err* / err)^(0.7/p) * (err_prev / err*)^(0.4/p),   limited to [0.2, 5] x H
 
-and after a rejection H * max(0.1, safety * err^(-1/min(p, 2))). err <= 1 accepts the step.
+It settles at err = err* whatever p. (The common form H * safety * err^(-0.7/p) * err_prev^(0.4/p)
+settles at err = safety^(p/0.3): with safety 0.9 that is 0.50 for the hold, p = 2, 0.35 for
+k = 1, 0.25 for k = 2, so TOL meant a different margin for every k.) err* = 0.25 is that old
+k = 2 setpoint. It leaves the estimate room to jump 4x in one step before a rejection:
+advection-msd's k = 1 estimate jumps up to 3.6x from one step to the next (TOL 1e-2). After a rejection
+the retry is H * max(0.1, safety * err^(-1/min(p, 2))), safety 0.9. err <= 1 accepts the step.
 """
 
 from __future__ import annotations
@@ -119,7 +125,8 @@ class StepControl:
     initial_step: float | None = None
     min_step: float | None = None
     max_step: float | None = None
-    safety: float = 0.9
+    target: float = 0.25  #: the PI controller's setpoint err* (``PIController``), 0 < err* < 1
+    safety: float = 0.9   #: the retry after a rejection aims at safety^min(p, 2)
     estimator: Estimator = Estimator.INTERFACE
     error_per: ErrorPer = ErrorPer.STEP
     ripple_time: float = 0.0  #: memory tau of the ripple filter in s (``RippleFilter``); 0 = off
@@ -153,6 +160,9 @@ class StepControl:
         if not (isinstance(self.ripple_time, (int, float)) and math.isfinite(self.ripple_time)
                 and self.ripple_time >= 0):
             raise ConfigurationError(f"--ripple-time = {self.ripple_time!r} must be a finite number >= 0 (s)")
+        for name, value in (("target", self.target), ("safety", self.safety)):
+            if not (isinstance(value, (int, float)) and 0 < value < 1):
+                raise ConfigurationError(f"the step control's {name} = {value!r} must lie in (0, 1)")
         if self.min_step is not None and self.max_step is not None and self.min_step > self.max_step:
             raise ConfigurationError(f"--min-step = {self.min_step!r} is larger than --max-step = {self.max_step!r}")
 
@@ -187,17 +197,18 @@ class PIController:
 
     GROW_MAX, SHRINK_MAX, REJECT_MIN = 5.0, 0.2, 0.1
 
-    def __init__(self, order: int, safety: float = 0.9) -> None:
+    def __init__(self, order: int, target: float = 0.25, safety: float = 0.9) -> None:
         self.p = order
+        self.target = target
         self.safety = safety
         self.previous: float | None = None
 
     def after_accept(self, error: float) -> float:
         """Factor for the next step after an accepted one with estimate ``error``."""
         error = max(error, 1e-10)
-        factor = self.safety * error ** (-0.7 / self.p)
+        factor = (self.target / error) ** (0.7 / self.p)
         if self.previous is not None:
-            factor *= self.previous ** (0.4 / self.p)
+            factor *= (self.previous / self.target) ** (0.4 / self.p)
         self.previous = error
         return min(self.GROW_MAX, max(self.SHRINK_MAX, factor))
 

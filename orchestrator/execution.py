@@ -216,7 +216,7 @@ class Execution:
             raise ConfigurationError("--estimator balance: the system declares no balance "
                                      "(advection-msd's is the momentum the fluid hands the body)")
         self.coupling.nominal_step = None
-        controller = PIController(control.order(self.options.extrapolation), control.safety)
+        controller = PIController(control.order(self.options.extrapolation), control.target, control.safety)
         ripple = RippleFilter(control.ripple_time)
         companions = CompanionHistory.of(control, self.macro_step)
         stats = AdaptiveStats()

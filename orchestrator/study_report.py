@@ -345,20 +345,20 @@ def adaptive_section(result: StudyResult) -> list[str]:
             rows.append([a.scheme.label, a.series, f"{a.tolerance:g}", "FAILED", "-", "-", "-", "-"])
             continue
         same_cost = _interpolate_loglog(fixed.get(a.scheme, []), a.do_steps)
-        ratio = None if same_cost is None else a.error_max / same_cost
+        ratio = None if same_cost is None else round(a.error_max / same_cost, 2)  # as shown
         rows.append([a.scheme.label, a.series, f"{a.tolerance:g}", _fmt(a.error_max),
                      _fmt(a.error_max / a.tolerance, 2),
                      str(a.do_steps), f"{a.rejected} of {a.accepted + a.rejected}",
-                     "-" if ratio is None else _fmt(ratio, 2)])
+                     "-" if ratio is None else f"{ratio:.2f}"])
         if ratio is not None and ratio > 1.0:
-            losing.append(f"{a.scheme.label} ({a.series}) at TOL {a.tolerance:g}: {_fmt(ratio, 2)}x")
+            losing.append(f"{a.scheme.label} ({a.series}) at TOL {a.tolerance:g}: {ratio:.2f}x")
             kinks_may_explain |= (a.scheme.extrapolation >= 2 and a.ripple_time == 0
                                   and a.smooth_estimate is SmoothEstimate.OFF)
     out += [_table(["scheme", "estimator", "TOL", "max error", "error / TOL", "doSteps", "rejected",
                     "error / fixed-step error at equal doSteps"], rows), "",
             "The last column interpolates the fixed-step errors (log-log) at the adaptive run's number of "
-            "doSteps; below 1 the adaptive run is more accurate for the same number of doSteps ('-': outside "
-            "the fixed steps' range).", ""]
+            "doSteps, to two decimals; below 1 the adaptive run is more accurate for the same number of doSteps "
+            "('-': outside the fixed steps' range).", ""]
     if losing:
         advice = (" Where extrapolation of order 2 meets an interface with kinks (a grid read by linear "
                   "interpolation), the estimate from the interface values follows the kinks, whose errors cancel "
@@ -367,8 +367,8 @@ def adaptive_section(result: StudyResult) -> list[str]:
                   "spacing in time (`--adaptive-ripple-times 0,0.1`; README, \"Ripple filter\")."
                   if kinks_may_explain else
                   " A loss of a few percent at a loose TOL means the solution leaves the step little to adapt "
-                  "to at that cost (advection-msd at TOL 1e-2: a near-uniform step, and rejections where u(q(t)) "
-                  "kinks; README, \"At loose TOL\"): a fixed step is as good there.")
+                  "to at that cost (advection-msd, the hold at TOL 3e-2: replayed step profiles do no better "
+                  "than the uniform step; README, \"At loose TOL\"): a fixed step is as good there.")
         out += ["A fixed step of the same cost was more accurate for: " + "; ".join(losing) + "." + advice, ""]
     return out
 

@@ -110,6 +110,22 @@ def test_controller_factors_are_bounded():
     assert pi.after_reject(1e9) == PIController.REJECT_MIN and pi.after_reject(1.01) < 1.0
 
 
+@pytest.mark.parametrize("order", [2, 3, 4])
+def test_controller_settles_at_its_target_for_every_order(order):
+    # A model estimate err = C H^p: the PI loop must drive err to the setpoint 0.25 whatever p
+    # (the old form, safety * err^(-0.7/p) * ..., settled at 0.9^(p/0.3): 0.50 / 0.35 / 0.25).
+    pi, H = PIController(order), 1.0
+    for _ in range(200):
+        H *= pi.after_accept(3.0 * H ** order)
+    assert 3.0 * H ** order == pytest.approx(0.25, rel=1e-9)
+
+
+@pytest.mark.parametrize("name, value", [("target", 0.0), ("target", 1.0), ("safety", 1.5), ("safety", math.nan)])
+def test_bad_controller_constants(name, value):
+    with pytest.raises(ConfigurationError, match=f"{name} = {value!r} must lie in"):
+        StepControl(1e-3, **{name: value})
+
+
 # --- the ripple filter -----------------------------------------------------------------------------
 
 def filtered(ripple_time: float, steps: list[tuple[float, list[float]]]) -> list[float]:
@@ -197,26 +213,26 @@ def fixed_error_at(system, reference, do_steps: int, extrapolation: int) -> floa
 @pytest.mark.slow
 def test_advection_msd_adaptive_beats_the_fixed_step_at_equal_doSteps(fmu_dir):
     # Paper's case, t in [0, 50], linear extrapolation, the default error per step. Measured:
-    # 0.92x, 0.77x, 0.72x, 0.73x the fixed step's error at the same doSteps for TOL = 1e-3 ..
-    # 1e-6, and 5.5, 5.5, 5.0 times less error per decade of TOL (theory 10^(2/3) = 4.6).
-    # Asserted: the issue's criterion (no worse than fixed at equal doSteps) at two tolerances,
-    # and the error falling 3.5..8x per decade.
+    # 0.94x, 0.95x, 0.77x, 0.76x, 0.71x the fixed step's error at the same doSteps for TOL =
+    # 1e-2 .. 1e-6, and 4.6, 6.0, 5.0, 5.2 times less error per decade of TOL (theory 10^(2/3)
+    # = 4.6). Asserted: the issue's criterion (no worse than fixed at equal doSteps) at the
+    # loosest and two tight tolerances, and the error falling 3.5..8x per decade.
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
     errors = []
-    for tol in (1e-4, 1e-5):
+    for tol in (1e-2, 1e-4, 1e-5):
         run = simulate(system, MasterOptions(step=1.0, extrapolation=1), stop=50.0, control=StepControl(tol))
         errors.append(error_against(run, reference).max)
         assert errors[-1] <= fixed_error_at(system, reference, run.stats.do_steps, 1)
-    assert 3.5 <= errors[0] / errors[1] <= 8
+    assert 3.5 <= errors[1] / errors[2] <= 8
 
 
 @pytest.mark.slow
 def test_the_smooth_companion_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_dir):
     # Quadratic extrapolation on the paper's case. Estimated from u_q itself the step follows
     # the kinks of u(q(t)) (whose errors cancel on a uniform step), jitters, and loses: measured
-    # 1.73x the fixed step's error at the same doSteps at TOL 1e-5. Estimated from u_q_smooth
-    # (the default): 0.58x at 1e-5 and 0.66x at 1e-6. Asserted: the issue's criterion at both
+    # 1.86x the fixed step's error at the same doSteps at TOL 1e-5. Estimated from u_q_smooth
+    # (the default): 0.57x at 1e-5 and 0.67x at 1e-6. Asserted: the issue's criterion at both
     # tolerances with the companion, and the loss without it.
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
@@ -230,8 +246,8 @@ def test_the_smooth_companion_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_d
 @pytest.mark.slow
 def test_the_ripple_filter_lets_k2_beat_the_fixed_step_on_advection_msd(fmu_dir):
     # The same from u_q itself (as with an FMU that has no smooth companion), TOL 1e-5: raw,
-    # 1.73x the fixed step's error at the same doSteps, 136 rejections; with ripple time 0.1 s
-    # (about dx/|q'|, the kinks' spacing in time): 0.95x, 11 rejections. Asserted: the issue's
+    # 1.86x the fixed step's error at the same doSteps, 125 rejections; with ripple time 0.1 s
+    # (about dx/|q'|, the kinks' spacing in time): 0.96x, 15 rejections. Asserted: the issue's
     # criterion with the filter, and that the filter is what makes the difference.
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     reference = references.solve(references.ReferenceModel.PDE_ODE, stop=50.0)
@@ -265,10 +281,10 @@ def test_cli_step_times_replay_an_adaptive_run_to_the_last_bit(fmu_dir, tmp_path
     # A rejected step leaves no trace: the FMUs' states are restored and the extrapolation keeps
     # only accepted points. So the accepted times, replayed as given steps, give the same values
     # exactly, for fewer doSteps (the rejected ones are not repeated). advection-msd, k = 1,
-    # TOL 1e-3 on [0, 10]: 75 accepted and 1 rejected step.
+    # TOL 1e-5 on [0, 10]: 367 accepted and 2 rejected steps.
     adaptive, replay = tmp_path / "a.csv", tmp_path / "r.csv"
     base = ["--build-dir", str(fmu_dir.parent), "run", "advection-msd", "--extrapolation", "1"]
-    assert main([*base, "--adaptive", "--tolerance", "1e-3", "--stop", "10", "--output", str(adaptive)]) == 0
+    assert main([*base, "--adaptive", "--tolerance", "1e-5", "--stop", "10", "--output", str(adaptive)]) == 0
     printed = capsys.readouterr().out
     accepted, rejected = int(printed.split(" accepted")[0]), int(printed.split(" and ")[1].split(" rejected")[0])
     assert rejected >= 1

@@ -207,29 +207,30 @@ def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
 @pytest.mark.slow
 def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp_path):
     # k = 2 at TOL 1e-5 on the paper's case, estimated from u_q itself (smooth off): the estimate
-    # follows the kinks of u(q(t)) and loses (measured 1.8x the fixed step at equal doSteps,
+    # follows the kinks of u(q(t)) and loses (measured 1.50x the fixed step at equal doSteps,
     # interpolated); the report says so and points at the smooth companion and the ripple
-    # filter. From u_q_smooth (auto) it wins (0.65x) and is not named.
-    cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.05, 0.025)), adaptive_tolerances=(1e-5,),
+    # filter. From u_q_smooth (auto) it wins (0.61x) and is not named.
+    cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.1, 0.05, 0.025)), adaptive_tolerances=(1e-5,),
                   schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]),
                   adaptive_smooth_estimates=(SmoothEstimate.AUTO, SmoothEstimate.OFF))
     write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
     report = (tmp_path / "report.md").read_text()
     assert ("A fixed step of the same cost was more accurate for: jacobi k=2 ordered (interface, smooth off) at "
-            "TOL 1e-05: 1.8x.") in report
+            "TOL 1e-05: 1.50x.") in report
     assert "--adaptive-smooth-estimates auto" in report and "--adaptive-ripple-times 0,0.1" in report
     assert "At loose TOL" not in report
 
 
 @pytest.mark.slow
 def test_the_report_explains_a_small_loss_at_loose_tol(fmu_dir, tmp_path):
-    # k = 1 at TOL 1e-2 on the paper's case: measured 1.07x the fixed step at equal doSteps
+    # The hold at TOL 3e-2 on the paper's case: measured 1.02x the fixed step at equal doSteps
     # (README, "At loose TOL"); the report names it and says why, without the kinks' advice.
-    cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.4, 0.2)), adaptive_tolerances=(1e-2,),
-                  schemes=schemes([Algorithm.JACOBI], [1], [ExchangeMode.ORDERED]))
+    cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.4, 0.2, 0.1)), adaptive_tolerances=(3e-2,),
+                  schemes=schemes([Algorithm.JACOBI], [0], [ExchangeMode.ORDERED]))
     write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
     report = (tmp_path / "report.md").read_text()
-    assert "A fixed step of the same cost was more accurate for: jacobi k=1 ordered (interface) at TOL 0.01" in report
+    assert ("A fixed step of the same cost was more accurate for: jacobi k=0 ordered (interface) at TOL 0.03: "
+            "1.02x.") in report
     assert "README, \"At loose TOL\"" in report and "--adaptive-ripple-times" not in report
 
 

@@ -64,12 +64,13 @@ Controller (Gustafsson's PI, exponents for the order p of the estimate, setpoint
 
     H_next = H * (err* / err)^(0.7/p) * (err_prev / err*)^(0.4/p),   limited to [0.2, 5] x H
 
-It settles at err = err* whatever p. (The common form H * safety * err^(-0.7/p) * err_prev^(0.4/p)
-settles at err = safety^(p/0.3): with safety 0.9 that is 0.50 for the hold, p = 2, 0.35 for
-k = 1, 0.25 for k = 2, so TOL meant a different margin for every k.) err* = 0.25 is that old
-k = 2 setpoint. It leaves the estimate room to jump 4x in one step before a rejection:
-advection-msd's k = 1 estimate jumps up to 3.6x from one step to the next (TOL 1e-2). After a rejection
-the retry is H * max(0.1, safety * err^(-1/min(p, 2))), safety 0.9. err <= 1 accepts the step.
+It settles at err = err* whatever p. The common form, H * safety * err^(-0.7/p) *
+err_prev^(0.4/p), settles at err = safety^(p/0.3): with safety 0.9 that is 0.50 for the hold
+(p = 2), 0.35 for k = 1 and 0.25 for k = 2, so TOL meant a different margin for every k.
+err* = 0.25 is that old k = 2 setpoint. It leaves the estimate room to jump 4x in one step
+before a rejection; advection-msd's k = 1 estimate jumps up to 3.6x from one step to the next
+(TOL 1e-2). After a rejection the retry is H * max(0.1, safety * err^(-1/min(p, 2))), safety
+0.9. err <= 1 accepts the step.
 """
 
 from __future__ import annotations

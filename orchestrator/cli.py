@@ -103,8 +103,8 @@ def master_options(args: argparse.Namespace, control: StepControl | None = None)
     order = tuple(n.strip() for n in args.order.split(",")) if args.order else None
     if order and Algorithm(args.algorithm) is not Algorithm.GAUSS_SEIDEL:
         raise ConfigurationError("--order applies to --algorithm gauss-seidel only")
-    return MasterOptions(step=args.step if args.step is not None else 1.0, algorithm=Algorithm(args.algorithm), order=order,
-                         extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
+    return MasterOptions(step=args.step if args.step is not None else 1.0, algorithm=Algorithm(args.algorithm),
+                         order=order, extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
                          iteration=iteration, input_polynomial=InputPolynomial(args.input_polynomial))
 
 

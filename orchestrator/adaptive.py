@@ -45,9 +45,9 @@ interface can carry a fast ripple whose coupling errors cancel: advection-msd's 
 wherever q crosses a grid node (linear interpolation), about every dx/|q'| = 0.1 s. On a
 uniform step the mismatch of the quadratic (k = 2) extrapolation is the third difference of
 the signal, so a kink's mismatches over the k + 1 steps it touches sum to exactly zero, and
-the fixed step keeps its order of about 3; the raw estimate, though, is dominated by that ripple at small H (3.6x the mismatch of a
-fluid with 16x weaker kinks at H = 0.04 s), scales like H^2 there, and makes the steps
-jitter, which breaks the cancellation (README, "Ripple filter", has the measurements). With
+the fixed step keeps its order of about 3; the raw estimate, though, is dominated by that
+ripple at small H (3.6x the mismatch of a fluid with 16x weaker kinks at H = 0.04 s), scales
+like H^2 there, and makes the steps jitter, which breaks the cancellation (README, "Ripple filter", has the measurements). With
 tau > 0 the signed per-step estimates e_n (a vector: one per signal or balance) are summed
 with memory tau,
 

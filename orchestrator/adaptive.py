@@ -47,9 +47,9 @@ uniform step the mismatch of the quadratic (k = 2) extrapolation is the third di
 the signal, so a kink's mismatches over the k + 1 steps it touches sum to exactly zero, and
 the fixed step keeps its order of about 3; the raw estimate, though, is dominated by that
 ripple at small H (3.6x the mismatch of a fluid with 16x weaker kinks at H = 0.04 s), scales
-like H^2 there, and makes the steps jitter, which breaks the cancellation (README, "Ripple filter", has the measurements). With
-tau > 0 the signed per-step estimates e_n (a vector: one per signal or balance) are summed
-with memory tau,
+like H^2 there, and makes the steps jitter, which breaks the cancellation (README, "Ripple
+filter", has the measurements). With tau > 0 the signed per-step estimates e_n (a vector: one
+per signal or balance) are summed with memory tau,
 
     I_n = exp(-H_n / tau) I_(n-1) + e_n,
     err = (1 - exp(-H_n / tau)) * max(|I_n|, |I_j| of the accepted points in (t1 - tau, t1]),

@@ -153,14 +153,15 @@ def command_run(args: argparse.Namespace) -> int:
     system = resolve_system(args.system, Path(args.build_dir))
     overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
     system = system.with_parameters(overrides)
-    start = args.start if args.start is not None or times is not None else system.start
-    stop = args.stop
-    if control is None and times is None:
-        step_count(start, stop, options.step)
-    result = simulate(system, options, start=start, stop=stop, control=control, times=times)
+    result = simulate(system, options, start=args.start, stop=args.stop, control=control, times=times)
     rec = result.recorder
     header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
-    step_text = f"H = {options.step:g}" if times is None else f"steps of {args.step_times}"
+    if result.adaptive is not None:
+        step_text = f"adaptive, TOL = {control.tolerance:g}"  # type: ignore[union-attr]
+    elif times is not None:
+        step_text = f"steps of {args.step_times}"
+    else:
+        step_text = f"H = {options.step:g}"
     if result.adaptive is not None or times is not None:  # variable spacing: the step that ended at each point
         header.append("step")
         steps = result.adaptive.steps if result.adaptive is not None else np.diff(times)
@@ -169,8 +170,6 @@ def command_run(args: argparse.Namespace) -> int:
     for name, residual in residuals.items():  # per step, 0 at the start
         header.append(name)
         columns.append(residual)
-    if result.adaptive is not None:
-        step_text = f"adaptive, TOL = {control.tolerance:g}"  # type: ignore[union-attr]
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
         write_csv(csv_tmp, header, columns)
         if png_tmp:

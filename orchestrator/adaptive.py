@@ -258,7 +258,7 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
                         else (companions.columns, companions.history))
     predicted = history.point(c.order, t1, t0, t1)
     outputs = macro_step.step(t0, t1)
-    mismatch = outputs[columns] - predicted
+    mismatch = np.asarray(outputs[columns], dtype=float) - predicted
     return outputs, mismatch * (H / (c.order + 2) if per_step else 1.0) / control.tolerance
 
 

@@ -101,6 +101,10 @@ class Coupling:
         """Remember the signal values of the outputs exchanged at communication point t."""
         self.history.push(t, outputs[self.interface.signal_columns])
 
+    def signal_values(self, outputs: np.ndarray) -> np.ndarray:
+        """The signals' values among the outputs of an exchange, as floats."""
+        return np.asarray(outputs[self.interface.signal_columns], dtype=float)
+
     def step_size(self, t0: float, t1: float) -> float:
         """The H the FMUs get for the step from t0 to t1.
 
@@ -199,7 +203,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
         outputs = base.step(t0, t1)
         degree = max(c.order, 1)
         for count in range(1, iteration.max_iterations + 1):
-            end = outputs[c.interface.signal_columns]
+            end = c.signal_values(outputs)
             change = float(np.max(np.abs(end - assumed))) if end.size else 0.0
             if change <= iteration.tolerance:
                 break

@@ -1,8 +1,11 @@
-"""Running components: an FMI 2.0 CS FMU through FMPy, or a pure-Python mock for tests.
+"""Running components: an FMI 2.0 or 3.0 co-simulation FMU through FMPy, or a pure-Python mock.
 
-Both offer the same small interface (``Slave``): variables with their causality and
-feedthrough dependencies, Real get/set by value reference, ``do_step``, and state save/restore.
-The master (exchange, algorithms, execution) only ever talks to this interface.
+All offer the same small interface (``Slave``): variables with their causality, type and
+feedthrough dependencies, typed get/set by *reference* (the master's handle of one scalar: a
+scalar variable has one, an FMI 3.0 array one per element, ``Variable.ref`` to
+``ref + size - 1``), ``do_step``, and state save/restore. The master (exchange, algorithms,
+execution) only ever talks to this interface; the FMU slaves map references to value
+references and to the get/set functions of each type (``variable_types``).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import math
 import shutil
 import threading
 from abc import ABC, abstractmethod
-from ctypes import byref
+from ctypes import byref, c_bool, c_double
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -28,9 +31,10 @@ import scipy.linalg  # noqa: F401,E402
 import scipy.signal  # noqa: F401,E402
 import scipy.stats  # noqa: F401,E402
 
-from fmpy.fmi2 import fmi2Real, fmi2ValueReference  # noqa: E402
+from fmpy.fmi2 import fmi2ValueReference  # noqa: E402
 
 from .errors import ConfigurationError, SlaveError
+from .variable_types import REAL, Family, ValueType, value_type
 
 log = logging.getLogger("orchestrator.fmu")
 
@@ -44,20 +48,48 @@ class Causality(Enum):
     OTHER = "other"
 
 
+ParameterInput = float | int | str  #: a parameter value as given: a number, or text to parse
+
+
 @dataclass(frozen=True)
 class Variable:
     """A component variable as the master sees it.
 
-    ``dependencies`` are the names of the inputs an output depends on at the same instant
-    (direct feedthrough); ``None`` means the FMU did not say, which FMI 2.0 reads as "every input".
+    ``ref`` is the master's handle of its first scalar (an array of ``size`` elements has
+    ``ref`` .. ``ref + size - 1``, in FMI 3.0's row-major order); ``vr`` the FMU's value
+    reference. ``dependencies`` are the names of the inputs an output depends on at the same
+    instant (direct feedthrough); ``None`` means the FMU did not say, which FMI reads as
+    "every input".
     """
 
     name: str
-    vr: int
+    ref: int
     causality: Causality
-    type: str = "Real"
+    type: ValueType = REAL
     dependencies: tuple[str, ...] | None = ()
-    start: float | int | None = None
+    start: Any = None
+    variability: str = "continuous"
+    shape: tuple[int, ...] = ()
+    vr: int | None = None
+
+    @property
+    def size(self) -> int:
+        """Number of scalar elements (1 for a scalar)."""
+        return math.prod(self.shape)
+
+    @property
+    def extrapolated(self) -> bool:
+        """Whether the master extrapolates it as a connection's source: continuous Reals only."""
+        return self.type.family is Family.REAL and self.variability == "continuous"
+
+    def element_names(self) -> list[str]:
+        """``name`` for a scalar; ``name[1]``, ``name[2]``, ... (``name[i,j]`` in n-D) for an array."""
+        if not self.shape:
+            return [self.name]
+        import itertools
+
+        return [f"{self.name}[{','.join(str(i + 1) for i in index)}]"
+                for index in itertools.product(*(range(n) for n in self.shape))]
 
 
 class Slave(ABC):
@@ -68,25 +100,25 @@ class Slave(ABC):
     may_roll_back: bool = False  #: the master may restore a state before the current point
 
     @abstractmethod
-    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
+    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
         """Set parameters, run the initialisation at ``start``."""
 
     @abstractmethod
-    def get_real(self, vrs: Sequence[int]) -> list[float]:
-        """Values of the Real variables with these value references."""
+    def get_values(self, refs: Sequence[int]) -> list[Any]:
+        """Values of the scalars with these references (floats, ints, 0/1, str by type)."""
 
     @abstractmethod
-    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        """Set Real inputs."""
+    def set_values(self, refs: Sequence[int], values: Sequence[Any]) -> None:
+        """Set inputs (an array's references all together)."""
 
-    def reader(self, vrs: Sequence[int]) -> Callable[[], list[float]]:
-        """``get_real(vrs)`` as a function of no arguments, for a master that reads the same
+    def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
+        """``get_values(refs)`` as a function of no arguments, for a master that reads the same
         variables at every step (a slave may bind its buffers once)."""
-        return functools.partial(self.get_real, list(vrs))
+        return functools.partial(self.get_values, list(refs))
 
-    def writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
-        """``set_real(vrs, values)`` as a function of the values (buffers bound once, as ``reader``)."""
-        return functools.partial(self.set_real, list(vrs))
+    def writer(self, refs: Sequence[int]) -> Callable[[Sequence[Any]], None]:
+        """``set_values(refs, values)`` as a function of the values (buffers bound once, as ``reader``)."""
+        return functools.partial(self.set_values, list(refs))
 
     @abstractmethod
     def do_step(self, t: float, H: float) -> None:
@@ -127,50 +159,145 @@ class Slave(ABC):
         return tuple(self.names(Causality.INPUT)) if deps is None else deps
 
 
-def check_parameter(slave: Slave, name: str, value: float | int) -> Variable:
-    """The parameter variable ``name``, after checking that ``value`` is a finite number."""
+    def scalar(self, ref: int) -> tuple[Variable, int]:
+        """The variable holding the scalar ``ref`` and the element's index in it."""
+        table = self.__dict__.get("_scalars")
+        if table is None:
+            table = self.__dict__["_scalars"] = {v.ref + k: (v, k) for v in self.variables.values()
+                                                 for k in range(v.size)}
+        return table[ref]
+
+
+def check_parameter(slave: Slave, name: str, value: ParameterInput) -> tuple[Variable, Any]:
+    """The parameter variable ``name`` and ``value`` as its type takes it (a number, or text
+    parsed for the type: ``true``/``false`` for a Boolean, the text itself for a String)."""
     var = slave.variable(name, Causality.PARAMETER)
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigurationError(f"{slave.name}.{name} = {value!r} is not a finite number")
-    if var.type == "Integer" and int(value) != value:
-        raise ConfigurationError(f"{slave.name}.{name} = {value!r} must be an integer")
-    return var
+    if var.shape or not var.type.supported:
+        what = "an array" if var.shape else f"a {var.type} parameter"
+        raise ConfigurationError(f"{slave.name}.{name} is {what}: the master cannot set it")
+    return var, var.type.parse(value, f"{slave.name}.{name}")
+
+
+def parameter_values(slave: Slave, parameters: Mapping[str, ParameterInput]) -> dict[str, Any]:
+    """Every parameter value checked and converted for its variable's type (``check_parameter``)."""
+    return {name: check_parameter(slave, name, value)[1] for name, value in parameters.items()}
 
 
 # ---------------------------------------------------------------------------------------
+def read_description(name: str, fmu: Path) -> Any:
+    """The model description of a co-simulation FMU the master can run (FMI 2.0 or 3.0).
+
+    ConfigurationError naming the FMU for a missing or unreadable file, another FMI version,
+    and an FMU without a co-simulation interface (Model Exchange or Scheduled Execution only).
+    """
+    from fmpy import read_model_description
+
+    if not fmu.is_file():
+        raise ConfigurationError(f"{fmu}: FMU file not found (component {name!r}; run 'orchestrator build')")
+    try:
+        md = read_model_description(str(fmu), validate=False)
+    except Exception as error:  # fmpy raises assorted errors for bad archives
+        raise ConfigurationError(f"{fmu}: not a readable FMU ({error})") from None
+    problem = description_problem(md)
+    if problem:
+        raise ConfigurationError(f"{fmu}: {problem}")
+    return md
+
+
+def description_problem(md: Any) -> str | None:
+    """Why the master cannot run the FMU of this model description, or None."""
+    if md.fmiVersion not in ("2.0", "3.0"):
+        return f"FMI {md.fmiVersion} is not supported (FMI 2.0 and 3.0 co-simulation FMUs)"
+    if md.coSimulation is None:
+        others = [label for label, part in (("Model Exchange", md.modelExchange),
+                                            ("Scheduled Execution", getattr(md, "scheduledExecution", None)))
+                  if part is not None]
+        only = f"only a {' and a '.join(others)} interface" if others else "no co-simulation interface"
+        return f"the FMU has {only}: the master runs co-simulation FMUs only"
+    return None
+
+
+def variables_of(md: Any) -> dict[str, Variable]:
+    """The variables of a model description as the master sees them (ConfigurationError for
+    a variable of a type the master does not know)."""
+    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER}
+    deps: dict[str, tuple[str, ...] | None] = {}
+    for unknown in md.outputs:
+        deps[unknown.variable.name] = (None if unknown.dependencies is None
+                                       else tuple(d.name for d in unknown.dependencies))
+    result = {}
+    ref = 0
+    for v in md.modelVariables:
+        c = causality.get(v.causality, Causality.OTHER)
+        vtype = value_type(v.type, md.fmiVersion)
+        shape = tuple(int(n) for n in (v.shape or ()))
+        start = None
+        if v.start is not None and vtype.supported and not shape:
+            try:
+                start = vtype.parse(v.start, v.name)
+            except ConfigurationError:
+                start = None
+            if vtype.family is Family.REAL and start is not None:
+                start = float(start)
+        result[v.name] = Variable(v.name, ref, c, vtype, deps.get(v.name, None) if c is Causality.OUTPUT else (),
+                                  start, v.variability or "continuous", shape, v.valueReference)
+        ref += math.prod(shape)
+    return result
+
+
+def unsupported_variables(md: Any) -> str | None:
+    """What the master cannot run among the FMU's inputs and outputs (Binary, Clock and clocked
+    variables), or None."""
+    names = [f"{v.causality} {v.name} ({v.type}{', clocked' if v.clocks else ''})" for v in md.modelVariables
+             if v.causality in ("input", "output") and (v.type in ("Binary", "Clock") or v.clocks)]
+    if not names:
+        return None
+    return (f"{', '.join(names)}: Binary, Clock and clocked variables are not supported (the master "
+            "never enters Event Mode)")
+
+
+def open_fmu(name: str, fmu: Path) -> FmuSlave:
+    """An instance of the FMU at ``fmu``: an FMI 2.0 or an FMI 3.0 co-simulation slave."""
+    md = read_description(name, Path(fmu))
+    return (Fmu3Slave if md.fmiVersion.startswith("3") else FmuSlave)(name, Path(fmu), md)
+
+
+@dataclass
+class _TypedCall:
+    """One get/set call of one type: the function, value references and value buffers."""
+
+    type: ValueType
+    function: Any
+    vrs: Any
+    values: Any
+    variables: list[Variable]
+
+
 class FmuSlave(Slave):
-    """An FMI 2.0 co-simulation FMU instantiated through FMPy's ``FMU2Slave``.
+    """An FMI 2.0 co-simulation FMU instantiated through FMPy's ``FMU2Slave``
+    (``Fmu3Slave``: FMI 3.0); ``open_fmu`` picks the class for an FMU.
 
     FMU log messages go to the ``orchestrator.fmu`` logger (warnings shown); when a call fails
     the SlaveError carries the FMU's first error message, not FMPy's generic status text.
     """
 
-    def __init__(self, name: str, fmu: Path) -> None:
-        from fmpy import read_model_description
-        from fmpy.fmi2 import FMU2Slave
+    PREFIX = "fmi2"
 
+    def __init__(self, name: str, fmu: Path, md: Any = None) -> None:
         self.name = name
         self.fmu = Path(fmu)
-        if not self.fmu.is_file():
-            raise ConfigurationError(f"{self.fmu}: FMU file not found (component {name!r}; run 'orchestrator build')")
-        try:
-            md = read_model_description(str(self.fmu))
-        except Exception as error:  # fmpy raises assorted errors for bad archives
-            raise ConfigurationError(f"{self.fmu}: not a readable FMU ({error})") from None
-        if md.coSimulation is None:
-            raise ConfigurationError(f"{self.fmu}: the FMU has no co-simulation interface")
-        if md.fmiVersion != "2.0":
-            raise ConfigurationError(f"{self.fmu}: FMI {md.fmiVersion} is not supported (FMI 2.0 only)")
+        md = md if md is not None else read_description(name, self.fmu)
         self.model_description = md
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
-        self.variables = _variables_of(md)
+        self.variables = variables_of(md)
+        unsupported = unsupported_variables(md)
+        if unsupported:
+            raise ConfigurationError(f"{self.fmu}: {unsupported}")
         self.errors: list[str] = []
         self._unzip = _extracted(self.fmu)
         self.instance_name = _register_instance(name, self._on_log)
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.instance_name)
         try:
-            self._call(lambda: self._fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True), "instantiate")
+            self._fmu = self._instantiate(md)
         except SlaveError:
             _HANDLERS.pop(self.instance_name, None)
             raise
@@ -178,13 +305,27 @@ class FmuSlave(Slave):
         # The per-step calls go straight to the binary's ctypes functions (argument types set
         # by FMPy) with value-reference and value buffers made once per set of variables:
         # FMPy's wrappers rebuild both and re-check the status on every call.
-        dll = self._fmu.dll
-        self._get_real, self._set_real, self._do_step = dll.fmi2GetReal, dll.fmi2SetReal, dll.fmi2DoStep
-        self._buffers: dict[tuple[int, ...], tuple[Any, Any]] = {}
-        self._buffers_by_id: dict[int, tuple[Sequence[int], tuple[Any, Any]]] = {}
+        self._dll = self._fmu.dll
+        if self.PREFIX == "fmi2":  # the all-Real fast path (``reader``, ``writer``)
+            self._get_real, self._set_real = self._function("Get", REAL), self._function("Set", REAL)
+        self._do_step = getattr(self._dll, f"{self.PREFIX}DoStep")
+        self._plans: dict[tuple[int, ...], list[_TypedCall]] = {}
+        self._plans_by_id: dict[int, tuple[Sequence[int], list[_TypedCall]]] = {}
         #: False promises the FMU no state before the current point will be restored
         #: (doStep's noSetFMUStatePriorToCurrentPoint); the execution sets it for iteration.
         self.may_roll_back = False
+
+    def _instantiate(self, md: Any) -> Any:
+        from fmpy.fmi2 import FMU2Slave
+
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.instance_name)
+        self._call(lambda: fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True), "instantiate")
+        return fmu
+
+    def _function(self, direction: str, vtype: ValueType) -> Any:
+        """The binary's ``fmi2Get<function>`` (or Set, or fmi3...) of a type."""
+        return getattr(self._dll, f"{self.PREFIX}{direction}{vtype.function}")
 
     def _on_log(self, status: int, category: str, message: str) -> None:
         if status >= 3:  # error, fatal
@@ -219,62 +360,133 @@ class FmuSlave(Slave):
             detail = f"{self.name}: {detail}"
         return f"{detail} (in {what})"
 
-    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
-        checked = [(check_parameter(self, n, v), v) for n, v in parameters.items()]
+    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
+        checked = [check_parameter(self, n, v) for n, v in parameters.items()]
+        self._enter_initialization(start, stop)
+        for var, value in checked:
+            call = self._plan([var.ref])[0]
+            call.values[0] = var.type.to_c(value)
+            status = self._typed_set(call)
+            if status > 1 or self.errors:
+                self._raise(status, f"set {var.name}")
+        self._call(self._fmu.exitInitializationMode, "exitInitializationMode")
+
+    def _enter_initialization(self, start: float, stop: float | None) -> None:
         f = self._fmu
         self._call(lambda: f.setupExperiment(startTime=start, stopTime=stop), "setupExperiment")
         self._call(f.enterInitializationMode, "enterInitializationMode")
-        for var, value in checked:
-            if var.type == "Integer":
-                self._call(lambda: f.setInteger([var.vr], [int(value)]), f"set {var.name}")
-            else:
-                self._call(lambda: f.setReal([var.vr], [float(value)]), f"set {var.name}")
-        self._call(f.exitInitializationMode, "exitInitializationMode")
 
-    def _buffer(self, vrs: Sequence[int]) -> tuple[Any, Any]:
-        # The master passes the same list objects every step: look them up by identity first
-        # (the entry keeps the list alive, so its id cannot be reused), by content otherwise.
-        entry = self._buffers_by_id.get(id(vrs))
-        if entry is not None and entry[0] is vrs:
+    # -- typed get and set ----------------------------------------------------------------
+    def _plan(self, refs: Sequence[int]) -> list[_TypedCall]:
+        """The calls that get or set these references: one per type, whole variables, buffers
+        made once. The master passes the same list objects every step: they are looked up by
+        identity first (the entry keeps the list alive, so its id cannot be reused)."""
+        entry = self._plans_by_id.get(id(refs))
+        if entry is not None and entry[0] is refs:
             return entry[1]
-        key = tuple(vrs)
-        pair = self._buffers.get(key)
-        if pair is None:
-            pair = self._buffers[key] = ((fmi2ValueReference * len(key))(*key), (fmi2Real * len(key))())
-        if isinstance(vrs, list) and len(self._buffers_by_id) < 256:
-            self._buffers_by_id[id(vrs)] = (vrs, pair)
-        return pair
+        key = tuple(refs)
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = self._make_plan(key)
+        if isinstance(refs, list) and len(self._plans_by_id) < 256:
+            self._plans_by_id[id(refs)] = (refs, plan)
+        return plan
 
-    def _raise(self, status: int, what: str) -> None:
-        """The SlaveError of a call that returned above warning or logged an error."""
-        if status == 4:  # fmi2Fatal: FMI 2.0 allows no further call
-            self._open = False
-        label = ["ok", "warning", "discard", "error", "fatal", "pending"][status] if 0 <= status <= 5 else "?"
-        raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
+    def _make_plan(self, refs: tuple[int, ...]) -> list[_TypedCall]:
+        by_type: dict[ValueType, list[Variable]] = {}
+        for ref in refs:
+            var, _ = self.scalar(ref)
+            chosen = by_type.setdefault(var.type, [])
+            if var not in chosen:
+                chosen.append(var)
+        calls = []
+        for vtype, variables in by_type.items():
+            n = sum(v.size for v in variables)
+            vrs = (fmi2ValueReference * len(variables))(*(v.vr for v in variables))
+            calls.append(_TypedCall(vtype, (self._function("Get", vtype), self._function("Set", vtype)), vrs,
+                                    (vtype.ctype * n)(), variables))
+        return calls
 
-    def get_real(self, vrs: Sequence[int]) -> list[float]:
-        return self._read(*self._buffer(vrs))
+    def _positions(self, refs: Sequence[int], plan: list[_TypedCall]) -> list[tuple[int, int]]:
+        """(call, index in its value buffer) of each reference."""
+        where = {}
+        for c, call in enumerate(plan):
+            offset = 0
+            for v in call.variables:
+                for k in range(v.size):
+                    where[v.ref + k] = (c, offset + k)
+                offset += v.size
+        return [where[r] for r in refs]
 
-    def reader(self, vrs: Sequence[int]) -> Callable[[], list[float]]:
-        return functools.partial(self._read, *self._buffer(list(vrs)))
+    def _typed_get(self, call: _TypedCall) -> int:
+        return call.function[0](self._fmu.component, call.vrs, len(call.vrs), call.values)
+
+    def _typed_set(self, call: _TypedCall) -> int:
+        return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values)
+
+    def get_values(self, refs: Sequence[int]) -> list[Any]:
+        return self.reader(refs)()
+
+    def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
+        refs = list(refs)
+        plan = self._plan(refs)
+        if len(plan) == 1 and plan[0].function[0] is self._get_real and len(plan[0].vrs) == len(refs) \
+                and [self.scalar(r)[0].ref for r in refs] == [v.ref for v in plan[0].variables]:
+            return functools.partial(self._read, plan[0].vrs, plan[0].values)  # the all-Real path
+        return functools.partial(self._read_typed, plan, self._positions(refs, plan))
 
     def _read(self, vr: Any, value: Any) -> list[float]:
         status = self._get_real(self._fmu.component, vr, len(vr), value)
         if status > 1 or self.errors:
-            self._raise(status, "getReal")
+            self._raise(status, f"get{REAL.function}")
         return value[:]
 
-    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        self._write(*self._buffer(vrs), values)
+    def _read_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]]) -> list[Any]:
+        read = []
+        for call in plan:
+            status = self._typed_get(call)
+            if status > 1 or self.errors:
+                self._raise(status, f"get{call.type.function}")
+            convert = call.type.from_c
+            read.append(call.values[:] if call.type.family in (Family.REAL, Family.INTEGER, Family.ENUMERATION)
+                        else [convert(v) for v in call.values])
+        return [read[c][k] for c, k in positions]
 
-    def writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
-        return functools.partial(self._write, *self._buffer(list(vrs)))
+    def set_values(self, refs: Sequence[int], values: Sequence[Any]) -> None:
+        self.writer(refs)(values)
+
+    def writer(self, refs: Sequence[int]) -> Callable[[Sequence[Any]], None]:
+        refs = list(refs)
+        plan = self._plan(refs)
+        positions = self._positions(refs, plan)
+        missing = {(c, k) for c, call in enumerate(plan) for k in range(len(call.values))} - set(positions)
+        if missing:
+            names = sorted({v.name for c, _ in missing for v in plan[c].variables})
+            raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
+        if len(plan) == 1 and plan[0].function[1] is self._set_real and positions == [(0, k) for k in range(len(refs))]:
+            return functools.partial(self._write, plan[0].vrs, plan[0].values)  # the all-Real path
+        return functools.partial(self._write_typed, plan, positions)
 
     def _write(self, vr: Any, value: Any, values: Sequence[float]) -> None:
         value[:] = values
         status = self._set_real(self._fmu.component, vr, len(vr), value)
         if status > 1 or self.errors:
-            self._raise(status, "setReal")
+            self._raise(status, f"set{REAL.function}")
+
+    def _write_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]], values: Sequence[Any]) -> None:
+        for (c, k), value in zip(positions, values):
+            plan[c].values[k] = plan[c].type.to_c(value)
+        for call in plan:
+            status = self._typed_set(call)
+            if status > 1 or self.errors:
+                self._raise(status, f"set{call.type.function}")
+
+    def _raise(self, status: int, what: str) -> None:
+        """The SlaveError of a call that returned above warning or logged an error."""
+        if status == 4:  # fatal: FMI allows no further call
+            self._open = False
+        label = ["ok", "warning", "discard", "error", "fatal", "pending"][status] if 0 <= status <= 5 else "?"
+        raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, 0 if self.may_roll_back else 1)
@@ -297,10 +509,92 @@ class FmuSlave(Slave):
                 self._fmu.terminate()
             except Exception:  # a failed FMU may refuse terminate; freeing is what matters
                 pass
-            # fmi2FreeInstance without FMPy's freeLibrary: instances of one FMU share one loaded
+            # FreeInstance without FMPy's freeLibrary: instances of one FMU share one loaded
             # binary for the process's life (unloading pythonfmu binaries is not safe either).
-            self._fmu.fmi2FreeInstance(self._fmu.component)
+            self._free_instance()
         _HANDLERS.pop(getattr(self, "instance_name", None), None)
+
+    def _free_instance(self) -> None:
+        self._fmu.fmi2FreeInstance(self._fmu.component)
+
+
+class Fmu3Slave(FmuSlave):
+    """An FMI 3.0 co-simulation FMU through FMPy's ``FMU3Slave``.
+
+    Instantiated without Event Mode and without early return: a doStep that asks for event
+    handling, returns early or asks to terminate is a SlaveError saying so. Array variables
+    are read and written whole (``nValues`` = their element count).
+    """
+
+    PREFIX = "fmi3"
+
+    def _instantiate(self, md: Any) -> Any:
+        from fmpy.fmi3 import FMU3Slave
+
+        fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzip,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.instance_name)
+        handler = _HANDLERS[self.instance_name]
+
+        def log_message(_env: Any, status: int, category: bytes, message: bytes) -> None:
+            handler(int(status), (category or b"").decode("utf-8", "replace"),
+                    (message or b"").decode("utf-8", "replace"))
+
+        self._call(lambda: fmu.instantiate(loggingOn=True, eventModeUsed=False, earlyReturnAllowed=False,
+                                           logMessage=log_message), "instantiate")
+        self._event = c_bool()
+        self._terminate = c_bool()
+        self._early = c_bool()
+        self._last_time = c_double()
+        self._step_flags = (byref(self._event), byref(self._terminate), byref(self._early), byref(self._last_time))
+        return fmu
+
+    def _enter_initialization(self, start: float, stop: float | None) -> None:
+        f = self._fmu
+        self._call(lambda: f.enterInitializationMode(startTime=start, stopTime=stop), "enterInitializationMode")
+
+    def _typed_get(self, call: _TypedCall) -> int:
+        return call.function[0](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+
+    def _typed_set(self, call: _TypedCall) -> int:
+        return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+
+    def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
+        refs = list(refs)
+        plan = self._plan(refs)
+        return functools.partial(self._read_typed, plan, self._positions(refs, plan))
+
+    def writer(self, refs: Sequence[int]) -> Callable[[Sequence[Any]], None]:
+        refs = list(refs)
+        plan = self._plan(refs)
+        positions = self._positions(refs, plan)
+        missing = {(c, k) for c, call in enumerate(plan) for k in range(len(call.values))} - set(positions)
+        if missing:
+            names = sorted({v.name for c, _ in missing for v in plan[c].variables})
+            raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
+        return functools.partial(self._write_typed, plan, positions)
+
+    def do_step(self, t: float, H: float) -> None:
+        status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
+        if status > 1 or self.errors:
+            self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
+        if self._event.value or self._terminate.value or self._early.value:
+            what = ("asks for Event Mode (eventHandlingNeeded), which the master does not enter: FMUs that "
+                    "need Event Mode are not supported" if self._event.value
+                    else "asks to terminate the simulation (terminateSimulation)" if self._terminate.value
+                    else f"returned early at t = {self._last_time.value!r} (earlyReturn was not allowed)")
+            raise SlaveError(f"{self.name}: {what} (in doStep at t = {t!r}, H = {H!r})")
+
+    def get_state(self) -> Any:
+        return self._call(self._fmu.getFMUState, "getFMUState")
+
+    def set_state(self, state: Any) -> None:
+        self._call(lambda: self._fmu.setFMUState(state), "setFMUState")
+
+    def free_state(self, state: Any) -> None:
+        self._call(lambda: self._fmu.freeFMUState(state), "freeFMUState")
+
+    def _free_instance(self) -> None:
+        self._fmu.fmi3FreeInstance(self._fmu.component)
 
 
 #: FMU file (path, modification time) -> its extracted folder, kept for the process's life so
@@ -317,23 +611,6 @@ def _extracted(fmu: Path) -> str:
         _EXTRACTED[key] = extract(str(fmu))
         atexit.register(shutil.rmtree, _EXTRACTED[key], ignore_errors=True)
     return _EXTRACTED[key]
-
-
-def _variables_of(md: Any) -> dict[str, Variable]:
-    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER}
-    deps: dict[str, tuple[str, ...] | None] = {}
-    for unknown in md.outputs:
-        deps[unknown.variable.name] = (None if unknown.dependencies is None
-                                       else tuple(d.name for d in unknown.dependencies))
-    result = {}
-    for v in md.modelVariables:
-        c = causality.get(v.causality, Causality.OTHER)
-        start = None
-        if v.start is not None:
-            start = int(v.start) if v.type == "Integer" else float(v.start) if v.type == "Real" else None
-        result[v.name] = Variable(v.name, v.valueReference, c, v.type,
-                                  deps.get(v.name, None) if c is Causality.OUTPUT else (), start)
-    return result
 
 
 #: FMPy's native logger proxy holds one Python logger per process, so one set of callbacks
@@ -397,19 +674,26 @@ class MockSlave(Slave):
 
     def __init__(self, name: str, inputs: Mapping[str, float], outputs: Mapping[str, tuple[str, ...]],
                  state: Mapping[str, float], step: StepFunction, output: OutputFunction,
-                 parameters: Mapping[str, float] | None = None) -> None:
+                 parameters: Mapping[str, float] | None = None, types: Mapping[str, str] | None = None,
+                 discrete: Sequence[str] = ()) -> None:
+        """``types``: FMI 2.0 type names of variables that are not Real; ``discrete``: names of
+        variables of variability discrete (the rest are continuous)."""
         self.name = name
         names = list(inputs) + list(outputs) + list(parameters or {})
         self.variables = {}
         for vr, n in enumerate(names):
+            vtype = value_type((types or {}).get(n, "Real"))
+            variability = "discrete" if n in discrete else "continuous"
             if n in inputs:
-                self.variables[n] = Variable(n, vr, Causality.INPUT, start=inputs[n])
+                self.variables[n] = Variable(n, vr, Causality.INPUT, vtype, start=inputs[n], variability=variability)
             elif n in outputs:
-                self.variables[n] = Variable(n, vr, Causality.OUTPUT, dependencies=tuple(outputs[n]))
+                self.variables[n] = Variable(n, vr, Causality.OUTPUT, vtype, dependencies=tuple(outputs[n]),
+                                             variability=variability)
             else:
-                self.variables[n] = Variable(n, vr, Causality.PARAMETER, start=(parameters or {})[n])
+                self.variables[n] = Variable(n, vr, Causality.PARAMETER, vtype, start=(parameters or {})[n],
+                                             variability=variability)
         self._names = names
-        self._values = {n: float(v) for n, v in inputs.items()}
+        self._values = {n: self._typed(n, v) for n, v in inputs.items()}
         self._params = dict(parameters or {})
         self._state0 = dict(state)
         self._state = dict(state)
@@ -418,24 +702,28 @@ class MockSlave(Slave):
         self.steps = 0
         self.restores = 0
 
-    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, float | int]) -> None:
+    def _typed(self, name: str, value: Any) -> Any:
+        vtype = self.variables[name].type
+        return float(value) if vtype.family is Family.REAL else vtype.parse(value, f"{self.name}.{name}")
+
+    def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
         for n, v in parameters.items():
-            check_parameter(self, n, v)
-            self._params[n] = v
+            self._params[n] = check_parameter(self, n, v)[1]
         self.t = start
         self._state = dict(self._state0)
 
-    def get_real(self, vrs: Sequence[int]) -> list[float]:
+    def get_values(self, refs: Sequence[int]) -> list[Any]:
         outs = self._output(self._state, self._values, self._params, self.t)
         result = []
-        for vr in vrs:
-            n = self._names[vr]
+        for ref in refs:
+            n = self._names[ref]
             result.append(outs[n] if n in outs else self._values.get(n, self._params.get(n)))
         return result
 
-    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        for vr, v in zip(vrs, values):
-            self._values[self._names[vr]] = float(v)
+    def set_values(self, refs: Sequence[int], values: Sequence[Any]) -> None:
+        for ref, v in zip(refs, values):
+            name = self._names[ref]
+            self._values[name] = self._typed(name, v)
 
     def do_step(self, t: float, H: float) -> None:
         self._state = self._step(dict(self._state), self._values, self._params, t, H)

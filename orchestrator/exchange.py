@@ -1,8 +1,10 @@
 """Transfer of values at a communication point: dependency-ordered, or naive.
 
 ``Interface`` resolves a system's connections over running slaves into *signals* (connected
-source outputs) and *links* (signal -> target input, with the SSP factor/offset). ``Exchange``
-runs one transfer:
+continuous Real outputs, which the algorithms extrapolate), *links* (signal -> target input,
+with the SSP factor/offset) and *held* links (every other connection: discrete Reals and the
+other types, set to the value read at the exchange and left alone by the algorithms).
+``Exchange`` runs one transfer:
 
 - ``ordered``: outputs are read in stages. Stage 0 holds the outputs that depend on no connected
   input (e.g. the body's q); the inputs they feed are set; stage 1 holds feedthrough outputs
@@ -11,22 +13,23 @@ runs one transfer:
 - ``naive``: read every output, then write every input: what FMPy's simulate_ssp and libcosim
   do. A feedthrough output is then evaluated with last step's input (an extra lag).
 
-Values are read and written with one FMI call per component and stage.
+Values are read and written with one FMI call per component, stage and type.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .components import Causality, Slave
+from .components import Causality, Slave, Variable
 from .errors import AlgebraicLoopError, ConfigurationError
 from .system import Connection, Endpoint
+from .variable_types import REAL, Family, ValueType, connection_problem, needs_objects
 
 
 #: An output ``X_smooth`` beside an output ``X`` is X's smooth companion (``Interface.smooth_columns``).
@@ -60,11 +63,13 @@ class ExchangeMode(Enum):
 
 @dataclass(frozen=True)
 class Output:
-    """An output of a slave: its endpoint, slave index and value reference."""
+    """A scalar output of a slave (an array's element): its endpoint (``name[k]`` for an
+    element), slave index, reference and type."""
 
     endpoint: Endpoint
     slave: int
-    vr: int
+    ref: int
+    type: ValueType = REAL
 
 
 @dataclass
@@ -72,63 +77,112 @@ class LinkGroup:
     """The links into one slave, set with one FMI call."""
 
     slave: int
-    vrs: list[int]
-    terms: list[tuple[int, float, float]]  #: (signal, factor, offset) of each link, in vrs order
-    #: per link: the value references of its input's ``_der1``, ``_der2`` inputs, or None
+    refs: list[int]
+    terms: list[tuple[int, float, float]]  #: (signal, factor, offset) of each link, in refs order
+    #: per link: the references of its input's ``_der1``, ``_der2`` inputs, or None
     derivatives: list[tuple[int, int] | None]
-    #: sets the values of ``vrs`` (the slave's ``writer``)
+    #: sets the values of ``refs`` (the slave's ``writer``)
     write: Callable[[Sequence[float]], None]
 
 
 @dataclass(frozen=True)
 class Link:
-    """A connection resolved: signal index -> (target slave, target vr), value f * s + o."""
+    """A connection resolved: signal index -> (target slave, target reference), value f * s + o."""
 
     signal: int
     slave: int
-    vr: int
+    ref: int
     factor: float
     offset: float
 
 
+@dataclass(frozen=True)
+class HeldGroup:
+    """Held links into one slave (discrete and non-Real sources): set at each exchange to the
+    value read there, ``factor * value + offset`` for a Real input, the value itself otherwise."""
+
+    slave: int
+    refs: list[int]
+    terms: list[tuple[int, float | None, float]]  #: (output column, factor or None, offset) per link
+    write: Callable[[Sequence[Any]], None]
+
+
+def connect_problem(source: Variable, target: Variable, factor: float, offset: float) -> str | None:
+    """Why a connection from output ``source`` to input ``target`` is refused, or None
+    (types: ``variable_types.connection_problem``; arrays of one shape; a linear
+    transformation only into a Real input)."""
+    problem = connection_problem(source.type, target.type)
+    if problem:
+        return problem
+    if source.shape != target.shape:
+        def shape(v: Variable) -> str:
+            return f"an array of shape {'x'.join(map(str, v.shape))}" if v.shape else "a scalar"
+        return f"{source.name} is {shape(source)} and {target.name} {shape(target)}: the shapes must agree"
+    if (factor, offset) != (1.0, 0.0) and target.type.family is not Family.REAL:
+        return f"a linear transformation (factor, offset) needs a Real input, and {target.name} is {target.type}"
+    return None
+
+
 class Interface:
-    """The resolved connections of a system over its running slaves."""
+    """The resolved connections of a system over its running slaves.
+
+    A connection whose source is a continuous Real is a *signal* (extrapolated by the
+    algorithms, ``signals`` and ``links``); every other one is *held* (``held``): its input
+    gets the value of the last exchange, in every algorithm.
+    """
 
     def __init__(self, slaves: Sequence[Slave], connections: Sequence[Connection], companions: bool = False) -> None:
         """``companions``: also read the smooth companions ``X_smooth`` of outputs (only the
         adaptive step's estimate uses them; each read costs an FMU call's share)."""
         self.slaves = list(slaves)
         index = {s.name: i for i, s in enumerate(self.slaves)}
-        #: every output of every slave (smooth companions only if asked for), in slave then
-        #: declaration order (the record's columns)
+        #: every scalar output of every slave (smooth companions only if asked for), in slave
+        #: then declaration order (the record's columns)
         self.outputs: list[Output] = []
+        first_column: dict[Endpoint, int] = {}
         for i, s in enumerate(self.slaves):
             names = s.names(Causality.OUTPUT)
             for name in names:
                 if companions or not is_companion(name, names):
-                    self.outputs.append(Output(Endpoint(s.name, name), i, s.variables[name].vr))
+                    var = s.variables[name]
+                    first_column[Endpoint(s.name, name)] = len(self.outputs)
+                    for k, element in enumerate(var.element_names()):
+                        self.outputs.append(Output(Endpoint(s.name, element), i, var.ref + k, var.type))
         column = {o.endpoint: k for k, o in enumerate(self.outputs)}
         self.signals: list[Output] = []
-        signal_of: dict[Endpoint, int] = {}
+        signal_of: dict[int, int] = {}
         self.links: list[Link] = []
+        held: list[tuple[int, int, int, float | None, float]] = []  # (column, slave, ref, factor, offset)
         fed: set[Endpoint] = set()
+        #: (slave, input name) -> the output columns that feed it
+        self._fed_by: dict[tuple[int, str], list[int]] = {}
         for c in connections:
             for end in (c.source, c.target):
                 if end.component not in index:
                     raise ConfigurationError(f"connection {c}: unknown component {end.component!r}")
             src = self.slaves[index[c.source.component]].variable(c.source.variable, Causality.OUTPUT)
             dst = self.slaves[index[c.target.component]].variable(c.target.variable, Causality.INPUT)
-            for var, end in ((src, c.source), (dst, c.target)):
-                if var.type != "Real":
-                    raise ConfigurationError(f"connection {c}: {end} is {var.type}; only Real is supported")
+            problem = connect_problem(src, dst, float(c.factor), float(c.offset))
+            if problem:
+                raise ConfigurationError(f"connection {c}: {problem}")
             if c.target in fed:
                 raise ConfigurationError(f"connection {c}: input {c.target} is already connected")
+            if c.source not in first_column:
+                raise ConfigurationError(f"connection {c}: {c.source} is a smooth companion, read only by "
+                                         "the adaptive step's estimate")
             fed.add(c.target)
-            if c.source not in signal_of:
-                signal_of[c.source] = len(self.signals)
-                self.signals.append(self.outputs[column[c.source]])
-            self.links.append(Link(signal_of[c.source], index[c.target.component], dst.vr,
-                                   float(c.factor), float(c.offset)))
+            target = index[c.target.component]
+            columns = [first_column[c.source] + k for k in range(src.size)]
+            self._fed_by[(target, dst.name)] = columns
+            for k, col in enumerate(columns):
+                if src.extrapolated:
+                    if col not in signal_of:
+                        signal_of[col] = len(self.signals)
+                        self.signals.append(self.outputs[col])
+                    self.links.append(Link(signal_of[col], target, dst.ref + k, float(c.factor), float(c.offset)))
+                else:
+                    real = dst.type.family is Family.REAL
+                    held.append((col, target, dst.ref + k, float(c.factor) if real else None, float(c.offset)))
         #: column of each signal in the outputs array
         self.signal_columns = np.array([column[s.endpoint] for s in self.signals], dtype=int)
         #: per signal, the column of its producer's smooth companion ``<output>_smooth`` (the
@@ -137,17 +191,26 @@ class Interface:
         #: (``adaptive.SmoothEstimate``)
         self.smooth_columns = np.array([column.get(Endpoint(s.endpoint.component, s.endpoint.variable + SMOOTH_SUFFIX),
                                                    column[s.endpoint]) for s in self.signals], dtype=int)
-        self._fed_by: dict[Endpoint, int] = {
-            Endpoint(self.slaves[l.slave].name, _name_of(self.slaves[l.slave], l.vr)): l.signal
-            for l in self.links
-        }
+        #: the held links, by target slave
+        self.held: list[HeldGroup] = []
+        for i in range(len(self.slaves)):
+            mine = [h for h in held if h[1] == i]
+            if mine:
+                refs = [h[2] for h in mine]
+                self.held.append(HeldGroup(i, refs, [(h[0], h[3], h[4]) for h in mine], self.slaves[i].writer(refs)))
         self.columns = [str(o.endpoint) for o in self.outputs]
-        #: per slave: input value reference -> the value the master set last
-        self._last_set: list[dict[int, float]] = [{} for _ in self.slaves]
+        #: the type of each column
+        self.column_types = [o.type for o in self.outputs]
+        #: whether the outputs need an object array (Int64, UInt64, String values)
+        self.objects = needs_objects(self.column_types)
+        #: columns whose values are numbers (all of them unless ``objects``)
+        self.number_columns = [k for k, o in enumerate(self.outputs) if o.type.family is not Family.STRING]
+        #: per slave: input reference -> the value the master set last
+        self._last_set: list[dict[int, Any]] = [{} for _ in self.slaves]
 
-    def feeding_signal(self, slave: int, input_name: str) -> int | None:
-        """The signal connected to an input, or None if the input is not connected."""
-        return self._fed_by.get(Endpoint(self.slaves[slave].name, input_name))
+    def feeding_columns(self, slave: int, input_name: str) -> list[int]:
+        """The output columns connected to an input (none if it is not connected)."""
+        return self._fed_by.get((slave, input_name), [])
 
     def signal_slaves(self) -> np.ndarray:
         """Index of the slave that produces each signal."""
@@ -161,24 +224,39 @@ class Interface:
         for i in range(len(self.slaves)) if slaves is None else slaves:
             mine = [l for l in links if l.slave == i]
             if mine:
-                vrs = [l.vr for l in mine]
-                groups.append(LinkGroup(i, vrs, [(l.signal, l.factor, l.offset) for l in mine],
-                                        [self._derivative_vrs(l) for l in mine], self.slaves[i].writer(vrs)))
+                refs = [l.ref for l in mine]
+                groups.append(LinkGroup(i, refs, [(l.signal, l.factor, l.offset) for l in mine],
+                                        [self._derivative_refs(l) for l in mine], self.slaves[i].writer(refs)))
         return groups
 
-    def _derivative_vrs(self, link: Link) -> tuple[int, int] | None:
+    def held_groups(self, columns: set[int] | None = None) -> list[HeldGroup]:
+        """The held links (only those from these output columns, if given), by target slave."""
+        if columns is None:
+            return self.held
+        groups = []
+        for g in self.held:
+            keep = [j for j, (c, _, _) in enumerate(g.terms) if c in columns]
+            if keep:
+                refs = [g.refs[j] for j in keep]
+                groups.append(HeldGroup(g.slave, refs, [g.terms[j] for j in keep], self.slaves[g.slave].writer(refs)))
+        return groups
+
+    def _derivative_refs(self, link: Link) -> tuple[int, int] | None:
         """The target input's ``<name>_der1``, ``<name>_der2`` Real inputs, if it has both."""
         slave = self.slaves[link.slave]
-        name = _name_of(slave, link.vr)
-        found = [slave.variables.get(f"{name}_der{j}") for j in (1, 2)]
-        if all(v is not None and v.causality is Causality.INPUT and v.type == "Real" for v in found):
-            return found[0].vr, found[1].vr  # type: ignore[union-attr]
+        var, _ = slave.scalar(link.ref)
+        if var.shape:
+            return None
+        found = [slave.variables.get(f"{var.name}_der{j}") for j in (1, 2)]
+        if all(v is not None and v.causality is Causality.INPUT and v.type.family is Family.REAL and not v.shape
+               for v in found):
+            return found[0].ref, found[1].ref  # type: ignore[union-attr]
         return None
 
     def inputs_without_polynomial(self) -> list[str]:
         """Connected inputs that lack the ``_der1``/``_der2`` inputs of an in-step polynomial."""
-        return [f"{self.slaves[l.slave].name}.{_name_of(self.slaves[l.slave], l.vr)}"
-                for l in self.links if self._derivative_vrs(l) is None]
+        return [f"{self.slaves[l.slave].name}.{self.slaves[l.slave].scalar(l.ref)[0].name}"
+                for l in self.links if self._derivative_refs(l) is None]
 
     def set_inputs(self, signal_values: Sequence[float], groups: Sequence[LinkGroup],
                    taylor: np.ndarray | None = None) -> None:
@@ -194,21 +272,32 @@ class Interface:
             signal_values = signal_values.tolist()
         rows = taylor.tolist() if taylor is not None else None
         for g in groups:
-            vrs, values = g.vrs, [f * signal_values[s] + o for s, f, o in g.terms]
+            refs, values = g.refs, [f * signal_values[s] + o for s, f, o in g.terms]
             write = g.write
             if rows is not None and any(g.derivatives):
-                vrs = list(vrs)
+                refs = list(refs)
                 for j, ((s, f, o), ders) in enumerate(zip(g.terms, g.derivatives)):
                     if ders is not None:
                         values[j] = f * rows[0][s] + o
-                        vrs += ders
+                        refs += ders
                         values += [f * rows[1][s], f * rows[2][s]]
-                write = functools.partial(self.slaves[g.slave].set_real, vrs)
+                write = functools.partial(self.slaves[g.slave].set_values, refs)
             last = self._last_set[g.slave]
-            if [last.get(vr) for vr in vrs] == values:
+            if [last.get(ref) for ref in refs] == values:
                 continue
             write(values)
-            last.update(zip(vrs, values))
+            last.update(zip(refs, values))
+
+    def set_held(self, values: Sequence[Any], groups: Sequence[HeldGroup]) -> None:
+        """Set held inputs to the output values just read (``values``: by column), skipping a
+        group whose values equal the ones it set last."""
+        for g in groups:
+            given = [values[c] if f is None else f * values[c] + o for c, f, o in g.terms]
+            last = self._last_set[g.slave]
+            if [last.get(ref) for ref in g.refs] == given:
+                continue
+            g.write(given)
+            last.update(zip(g.refs, given))
 
     def forget_inputs(self) -> None:
         """Forget the values set last (after a slave's state, inputs included, was restored)."""
@@ -220,24 +309,26 @@ class Interface:
         own = [k for k, s in enumerate(self.signals) if s.slave == slave]
         if not own:
             return {}
-        values = self.slaves[slave].get_real([self.signals[k].vr for k in own])
+        values = self.slaves[slave].get_values([self.signals[k].ref for k in own])
         return dict(zip(own, values))
 
-
-def _name_of(slave: Slave, vr: int) -> str:
-    for v in slave.variables.values():
-        if v.vr == vr and v.causality is Causality.INPUT:
-            return v.name
-    raise KeyError(vr)
+    def largest_change(self, before: np.ndarray, after: np.ndarray) -> float:
+        """The largest change of an output between two exchanges (inf if only a String changed)."""
+        if not self.objects:
+            return float(np.max(np.abs(after - before), initial=0.0))
+        cols = self.number_columns
+        change = float(np.max(np.abs(after[cols].astype(float) - before[cols].astype(float)), initial=0.0))
+        return math.inf if change == 0.0 and any(a != b for a, b in zip(after, before)) else change
 
 
 @dataclass(frozen=True)
 class Stage:
-    """Outputs read together (per slave), then the inputs fed by signals among them set."""
+    """Outputs read together (per slave), then the inputs fed by outputs among them set."""
 
-    reads: tuple[tuple[int, list[int], list[int]], ...]  # (slave, vrs, columns)
+    reads: tuple[tuple[int, list[int], list[int]], ...]  # (slave, refs, columns)
     writes: list[LinkGroup]  # inputs fed by the signals read in this stage (ordered mode)
-    readers: tuple[tuple[Callable[[], list[float]], list[int]], ...] = ()  # (read the vrs, columns), per read
+    readers: tuple[tuple[Callable[[], list[Any]], list[int]], ...] = ()  # (read the refs, columns), per read
+    held: list[HeldGroup] = field(default_factory=list)  # held inputs fed by outputs read in this stage
 
 
 class Exchange:
@@ -251,11 +342,11 @@ class Exchange:
         # An output that feeds no input is read with its slave's last signal read (or in the
         # last stage if the slave feeds nothing), never before its own dependencies: fewer FMI
         # calls (one read per slave and stage), and nothing transferred changes.
-        signal_columns = set(interface.signal_columns.tolist())
+        feeding = set(interface.signal_columns.tolist()) | {c for g in interface.held for c, _, _ in g.terms}
         last = max(levels, default=0)
-        latest = [max((lv for k, lv in enumerate(levels) if k in signal_columns and interface.outputs[k].slave == i),
+        latest = [max((lv for k, lv in enumerate(levels) if k in feeding and interface.outputs[k].slave == i),
                       default=last) for i in range(len(interface.slaves))]
-        levels = [lv if k in signal_columns else max(lv, latest[o.slave])
+        levels = [lv if k in feeding else max(lv, latest[o.slave])
                   for k, (lv, o) in enumerate(zip(levels, interface.outputs))]
         self.stages: list[Stage] = []
         for level in range(max(levels, default=-1) + 1):
@@ -263,45 +354,48 @@ class Exchange:
             for i in range(len(interface.slaves)):
                 cols = [k for k, o in enumerate(interface.outputs) if o.slave == i and levels[k] == level]
                 if cols:
-                    reads.append((i, [interface.outputs[k].vr for k in cols], cols))
+                    reads.append((i, [interface.outputs[k].ref for k in cols], cols))
             read_cols = {k for k, lv in enumerate(levels) if lv == level}
             links = [l for l in interface.links if interface.signal_columns[l.signal] in read_cols]
-            readers = tuple((interface.slaves[i].reader(vrs), cols) for i, vrs, cols in reads)
-            self.stages.append(Stage(tuple(reads), interface.link_groups(links), readers))
+            readers = tuple((interface.slaves[i].reader(refs), cols) for i, refs, cols in reads)
+            self.stages.append(Stage(tuple(reads), interface.link_groups(links), readers,
+                                     interface.held_groups(read_cols)))
         self._all_links = interface.link_groups()
         self._signal_columns = interface.signal_columns.tolist()
+        self._dtype = object if interface.objects else float
 
     def run(self) -> np.ndarray:
-        """Transfer values now; return every output's value (columns of ``interface.outputs``).
+        """Transfer values now; return every output's value (columns of ``interface.outputs``;
+        an object array if some are not floats exactly, ``Interface.objects``).
 
         Afterwards each connected input holds factor * source + offset of the values read.
         """
         itf, signal_columns = self.interface, self._signal_columns
-        values = [math.nan] * len(itf.outputs)
+        values: list[Any] = [math.nan] * len(itf.outputs)
         ordered = self.mode is ExchangeMode.ORDERED
         for stage in self.stages:
             for read, cols in stage.readers:
                 for col, value in zip(cols, read()):
                     values[col] = value
-            if ordered and stage.writes:
-                itf.set_inputs([values[c] for c in signal_columns], stage.writes)
+            if ordered:
+                if stage.writes:
+                    itf.set_inputs([values[c] for c in signal_columns], stage.writes)
+                if stage.held:
+                    itf.set_held(values, stage.held)
         if not ordered:
             itf.set_inputs([values[c] for c in signal_columns], self._all_links)
-        return np.array(values)
+            itf.set_held(values, itf.held)
+        return np.array(values, dtype=self._dtype)
 
 
 def _levels(interface: Interface, allow_loops: bool) -> list[int]:
     """Stage of each output: 0 if it depends on no connected input, else 1 + its sources' stage."""
-    column = {o.endpoint: k for k, o in enumerate(interface.outputs)}
     depends: list[list[int]] = []
     for o in interface.outputs:
         slave = interface.slaves[o.slave]
-        sources = []
-        for inp in slave.output_dependencies(o.endpoint.variable):
-            signal = interface.feeding_signal(o.slave, inp)
-            if signal is not None:
-                sources.append(column[interface.signals[signal].endpoint])
-        depends.append(sources)
+        name = slave.scalar(o.ref)[0].name
+        depends.append([col for inp in slave.output_dependencies(name)
+                        for col in interface.feeding_columns(o.slave, inp)])
 
     level: list[int | None] = [None] * len(interface.outputs)
     on_path: list[int] = []

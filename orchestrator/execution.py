@@ -20,10 +20,11 @@ from .adaptive import (AdaptiveStats, CompanionHistory, Estimator, PIController,
                        StepSizeError, step_error)
 from .balance import balance_columns, check_shared, residuals
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
-from .components import FmuSlave, Slave
+from .components import Slave, open_fmu, parameter_values
 from .errors import ConfigurationError
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
 from .system import Balance, Connection, System
+from .variable_types import ValueType
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
 WHOLE_STEPS_TOLERANCE = 1e-9
@@ -111,7 +112,7 @@ class Recorder:
 
     def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
         self._times.append(t)
-        self._rows.append(np.asarray(outputs, dtype=float))
+        self._rows.append(np.asarray(outputs))
         self._arrays = None
 
     def _as_arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -149,6 +150,7 @@ class RunResult:
     polynomial: bool = False  #: inputs were set as in-step polynomials where an FMU accepts them
     adaptive: AdaptiveStats | None = None  #: accepted steps and rejections of an adaptive run
     balances: tuple[Balance, ...] = ()  #: the system's balances (``balance_residuals``)
+    column_types: tuple[ValueType, ...] = ()  #: the type of each recorded column (``Recorder.columns``)
 
     def balance_residuals(self) -> dict[str, np.ndarray]:
         """Per balance, its residual per communication point (0 at the start, N s for momentum)."""
@@ -271,7 +273,7 @@ class Execution:
         if iteration is not None:
             for _ in range(iteration.max_iterations - 1):
                 previous, outputs = outputs, self.exchange.run()
-                if np.max(np.abs(outputs - previous), initial=0.0) <= iteration.tolerance:
+                if self.interface.largest_change(previous, outputs) <= iteration.tolerance:
                     break
         return outputs
 
@@ -287,7 +289,7 @@ def opened(system: System) -> Iterator[list[Slave]]:
     slaves: list[Slave] = []
     try:
         for c in system.components:
-            slaves.append(FmuSlave(c.name, c.fmu))
+            slaves.append(open_fmu(c.name, c.fmu))
         yield slaves
     finally:
         for s in slaves:
@@ -323,14 +325,15 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
     recorder = Recorder()
     began = time.perf_counter()
     with opened(system) as slaves:
-        values = {c.name: {**{n: v.start for n, v in s.variables.items()}, **c.parameters}
-                  for s, c in zip(slaves, system.components)}
+        parameters = [parameter_values(s, c.parameters) for s, c in zip(slaves, system.components)]
+        values = {c.name: {**{n: v.start for n, v in s.variables.items()}, **given}
+                  for s, c, given in zip(slaves, system.components, parameters)}
         for balance in system.balances:
             check_shared(balance, values)
         companions = control is not None and control.reads_companions(options.extrapolation)
         execution = Execution(slaves, system.connections, options, system.balances, companions)
-        for slave, component in zip(slaves, system.components):
-            slave.initialize(start, stop, component.parameters)
+        for slave, given in zip(slaves, parameters):
+            slave.initialize(start, stop, given)
         adaptive = None
         if control is None:
             stats = execution.run(times, [recorder, *observers], nominal_step)
@@ -339,4 +342,4 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
             stats = execution.coupling.stats
     steps = len(times) - 1 if adaptive is None else adaptive.accepted
     return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive,
-                     system.balances)
+                     system.balances, tuple(execution.interface.column_types))

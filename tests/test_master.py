@@ -93,8 +93,8 @@ def test_ordered_exchange_reads_feedthrough_after_its_input_is_set():
     naive = Exchange(itf2, ExchangeMode.NAIVE).run()
     assert naive[itf2.columns.index("source.y")] == 0.0
     # both leave the inputs set from what they read
-    assert source2.get_real([source2.variables["x"].vr]) == [1.0]
-    assert plant2.get_real([plant2.variables["y"].vr]) == [0.0]
+    assert source2.get_values([source2.variables["x"].ref]) == [1.0]
+    assert plant2.get_values([plant2.variables["y"].ref]) == [0.0]
 
 
 def test_ordered_exchange_stages_follow_model_structure():

@@ -12,7 +12,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Mapping, Sequence, TypeVar
+from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
@@ -27,32 +27,20 @@ from .execution import MasterOptions, RunResult, check_step_times, simulate, ste
 from .fmu_store import DEFAULT_BUILD_DIR
 from .results import atomic_paths, plot_motion, read_csv_column, write_csv
 from .system import BuiltinSystem, Endpoint, System
+from .variable_types import REAL, parse_number
 
 log = logging.getLogger("orchestrator")
 T = TypeVar("T")
 
-def parse_number(text: str, what: str) -> float | int:
-    """A finite int or float from the command line (ConfigurationError naming ``what``)."""
-    try:
-        value: float | int = int(text)
-    except ValueError:
-        try:
-            value = float(text)
-        except ValueError:
-            raise ConfigurationError(f"{what} = {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ConfigurationError(f"{what} = {text!r} is not a finite number")
-    return value
-
-
-def parse_assignments(items: Sequence[str]) -> dict[str, float | int]:
-    """``name=value`` pairs from repeated --set options."""
-    result: dict[str, float | int] = {}
+def parse_assignments(items: Sequence[str], as_text: bool = False) -> dict[str, Any]:
+    """``name=value`` pairs from repeated --set options: numbers, or with ``as_text`` the
+    text after ``=`` as given (the FMU variable's type reads it: ``variable_types``)."""
+    result: dict[str, Any] = {}
     for item in items:
         name, eq, text = item.partition("=")
-        if not eq or not name:
+        if not eq or not name.strip():
             raise ConfigurationError(f"--set {item!r} is not of the form name=value")
-        result[name.strip()] = parse_number(text.strip(), f"--set {name.strip()}")
+        result[name.strip()] = text if as_text else parse_number(text.strip(), f"--set {name.strip()}")
     return result
 
 
@@ -151,11 +139,12 @@ def command_run(args: argparse.Namespace) -> int:
     control = step_control(args)
     options = master_options(args, control)
     system = resolve_system(args.system, Path(args.build_dir))
-    overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
+    overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set, as_text=True).items()}
     system = system.with_parameters(overrides)
     result = simulate(system, options, start=args.start, stop=args.stop, control=control, times=times)
     rec = result.recorder
     header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
+    types = [REAL, *result.column_types]
     if result.adaptive is not None:
         step_text = f"adaptive, TOL = {control.tolerance:g}"  # type: ignore[union-attr]
     elif times is not None:
@@ -166,12 +155,14 @@ def command_run(args: argparse.Namespace) -> int:
         header.append("step")
         steps = result.adaptive.steps if result.adaptive is not None else np.diff(times)
         columns.append(np.concatenate([[0.0], steps]))
+        types.append(REAL)
     residuals = result.balance_residuals()
     for name, residual in residuals.items():  # per step, 0 at the start
         header.append(name)
         columns.append(residual)
+        types.append(REAL)
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
-        write_csv(csv_tmp, header, columns)
+        write_csv(csv_tmp, header, columns, types)
         if png_tmp:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
                         f"{system.name}: {options.algorithm.value}, {step_text}, "

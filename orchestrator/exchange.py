@@ -26,10 +26,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .components import Causality, Slave, Variable
+from .components import Causality, Slave
 from .errors import AlgebraicLoopError, ConfigurationError
 from .system import Connection, Endpoint
-from .variable_types import REAL, Family, ValueType, connection_problem, needs_objects
+from .variable_types import REAL, Family, ValueType, connect_problem, needs_objects
 
 
 #: An output ``X_smooth`` beside an output ``X`` is X's smooth companion (``Interface.smooth_columns``).
@@ -105,22 +105,6 @@ class HeldGroup:
     refs: list[int]
     terms: list[tuple[int, float | None, float]]  #: (output column, factor or None, offset) per link
     write: Callable[[Sequence[Any]], None]
-
-
-def connect_problem(source: Variable, target: Variable, factor: float, offset: float) -> str | None:
-    """Why a connection from output ``source`` to input ``target`` is refused, or None
-    (types: ``variable_types.connection_problem``; arrays of one shape; a linear
-    transformation only into a Real input)."""
-    problem = connection_problem(source.type, target.type)
-    if problem:
-        return problem
-    if source.shape != target.shape:
-        def shape(v: Variable) -> str:
-            return f"an array of shape {'x'.join(map(str, v.shape))}" if v.shape else "a scalar"
-        return f"{source.name} is {shape(source)} and {target.name} {shape(target)}: the shapes must agree"
-    if (factor, offset) != (1.0, 0.0) and target.type.family is not Family.REAL:
-        return f"a linear transformation (factor, offset) needs a Real input, and {target.name} is {target.type}"
-    return None
 
 
 class Interface:

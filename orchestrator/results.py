@@ -12,6 +12,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from .errors import ConfigurationError
+from .variable_types import ValueType
 
 
 @contextlib.contextmanager
@@ -79,13 +80,28 @@ def read_csv_column(path: Path, column: str) -> list[float]:
     return values
 
 
-def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray]) -> None:
+def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray],
+              types: Sequence[ValueType] | None = None) -> None:
     """Write equally long columns under ``header`` as CSV, full float precision (17 digits).
 
+    ``types`` (default: every column Real) formats each column (``ValueType.csv``): integers
+    as integers, Booleans 0/1, Strings quoted with inner quotes doubled (RFC 4180); a header
+    name with a comma, quote or line break is quoted too. Lines end in LF.
     Writes ``path`` directly: wrap in ``atomic_paths`` for an all-or-nothing result.
     """
-    data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
-    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    if types is None:
+        data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
+        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+        return
+    formats = [t.csv for t in types]
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        f.write(",".join(_header_field(h) for h in header) + "\n")
+        for row in zip(*columns):
+            f.write(",".join(fmt(v) for fmt, v in zip(formats, row)) + "\n")
+
+
+def _header_field(name: str) -> str:
+    return f'"{name.replace(chr(34), chr(34) * 2)}"' if any(c in name for c in ',"\r\n') else name
 
 
 def pyplot() -> Any:

@@ -14,8 +14,11 @@ against the FMUs' model descriptions; every problem is a ``Problem`` naming the 
 and the element, and ``read_ssp`` raises the first as a ``ConfigurationError``.
 ``orchestrator.validate`` adds the SSP 1.0 schema to the same checks.
 
-The supported subset: one flat system of FMI 2.0 co-simulation FMUs stored in the archive,
-Real connections between component connectors, Real and Integer parameters.
+The supported subset: one flat system of FMI 2.0 and FMI 3.0 co-simulation FMUs stored in the
+archive; connections between component connectors of equal types, or Integer, Enumeration or
+Boolean to Real (``variable_types.connect_problem``; FMI 3.0 arrays to arrays of one shape);
+Real, Integer, Boolean, String and Enumeration parameters (an Enumeration by item name or
+value). docs/master-support.md has the table.
 """
 
 from __future__ import annotations
@@ -38,7 +41,9 @@ from typing import Any, Iterable, Sequence
 
 from lxml import etree
 
+from .components import description_problem, unsupported_variables
 from .errors import ConfigurationError
+from .variable_types import Family, ValueType, connect_problem, value_type
 from .system import Balance, Component, Connection, Endpoint, ParameterValue, System
 
 log = logging.getLogger("orchestrator")
@@ -67,6 +72,8 @@ ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 CONNECTOR_KINDS = ("input", "output", "parameter", "calculatedParameter", "inout")
 TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+#: The parameter types of an SSV parameter set the orchestrator sets (an Enumeration by item name).
+SSV_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 INT32 = (-2**31, 2**31 - 1)
 
 _DOUBLE = re.compile(r"\s*[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?\s*|\s*(-?INF|NaN)\s*")
@@ -581,11 +588,15 @@ def _parse_experiment(report: _Report, node: Any, doc: SsdDocument) -> None:
 
 @dataclass(frozen=True)
 class FmuVariable:
+    """A variable of a component's FMU as the checks need it."""
+
     name: str
     causality: str
     variability: str
-    type: str
+    type: ValueType
     start: Any
+    shape: tuple[int, ...] = ()
+    items: dict[str, int] = field(default_factory=dict)  #: an enumeration's item names and values
 
 
 @dataclass
@@ -650,10 +661,11 @@ def _check_connectors(report: _Report, c: SsdComponent, fmu_vars: dict[str, FmuV
         if conn.kind != var.causality:
             report.add(SSD_FILE, conn.node, label,
                        f"kind {conn.kind!r} does not match the FMU variable's causality {var.causality!r}")
+        ssc = var.type.family.value  # the SSP 1.0 connector type of the FMU type (Float64: Real)
         if conn.type is None:
             report.add(SSD_FILE, conn.node, label,
-                       f"has no type (the FMU says {var.type}; libcosim needs <ssc:{var.type}/>)", warning=True)
-        elif conn.type != var.type:
+                       f"has no type (the FMU says {var.type}; libcosim needs <ssc:{ssc}/>)", warning=True)
+        elif conn.type != ssc:
             report.add(SSD_FILE, conn.node, label, f"type ssc:{conn.type} does not match the FMU variable's type {var.type}")
 
 
@@ -668,7 +680,7 @@ def _check_balances(report: _Report, doc: SsdDocument, variables: dict[str, dict
                     report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"no component {end.component!r}")
                 continue
             var = fmu_vars.get(end.variable)
-            if var is None or var.causality != "output" or var.type != "Real":
+            if var is None or var.causality != "output" or var.type.family is not Family.REAL or var.shape:
                 report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"{end} is not a Real output of the FMU "
                            f"({_known(fmu_vars, ('output',))})")
             for name in balance.shared:
@@ -717,11 +729,15 @@ def _check_connections(report: _Report, doc: SsdDocument, by_name: dict[str, Ssd
                            "connection goes from an output to an input")
                 ok = False
                 continue
-            var = variables.get(element, {}).get(connector)
-            vtype = var.type if var is not None else declared.type
-            if vtype is not None and vtype != "Real":
-                report.add(SSD_FILE, conn.node, label, f"{element}.{connector} is of type {vtype}: only Real "
-                           "connections are supported")
+        if ok:
+            source = variables.get(str(conn.start_element), {}).get(conn.start_connector)
+            target = variables.get(str(conn.end_element), {}).get(conn.end_connector)
+            problem = None if source is None or target is None else connect_problem(source, target, conn.factor,
+                                                                                      conn.offset)
+            if problem:
+                report.add(SSD_FILE, conn.node, label, f"{conn.start_element}.{conn.start_connector} "
+                           f"({source.type}) -> {conn.end_element}.{conn.end_connector} "  # type: ignore[union-attr]
+                           f"({target.type}): {problem}")  # type: ignore[union-attr]
                 ok = False
         if ok:
             key = (conn.end_element or "", conn.end_connector)
@@ -757,8 +773,8 @@ def _merge_parameters(report: _Report, doc: SsdDocument, by_name: dict[str, SsdC
 def _parameter_value(report: _Report, p: Parameter, component: str, name: str,
                      fmu_vars: dict[str, FmuVariable] | None) -> ParameterValue | None:
     label = f"Parameter {p.name!r} (bound to {component!r})"
-    if p.type not in ("Real", "Integer"):
-        report.add(p.part, p.node, label, f"ssv:{p.type} parameters are not supported (Real and Integer only)")
+    if p.type not in SSV_TYPES:
+        report.add(p.part, p.node, label, f"ssv:{p.type} parameters are not supported ({', '.join(SSV_TYPES)})")
         return None
     if fmu_vars is None:  # the component's FMU is missing: reported there
         return None
@@ -771,15 +787,31 @@ def _parameter_value(report: _Report, p: Parameter, component: str, name: str,
         report.add(p.part, p.node, label, f"{component}.{name} is a {var.variability} {var.causality}, not a "
                    "parameter (the orchestrator sets parameters only)")
         return None
-    if var.type == "Real":
-        return float(p.value)
-    if var.type == "Integer":
-        if p.type != "Integer":
-            report.add(p.part, p.node, label, f"{component}.{name} is an Integer: give <ssv:Integer value=.../>")
+    family = var.type.family
+    if var.shape or not var.type.supported:
+        what = "an array" if var.shape else f"a {var.type} parameter"
+        report.add(p.part, p.node, label, f"{component}.{name} is {what}: the orchestrator cannot set it")
+        return None
+    accepted = {Family.REAL: ("Real", "Integer"), Family.ENUMERATION: ("Enumeration", "Integer")}.get(family,
+                                                                                                  (family.value,))
+    if p.type not in accepted:
+        report.add(p.part, p.node, label, f"{component}.{name} is of type {var.type}: give "
+                   f"<ssv:{accepted[0]} value=.../>")
+        return None
+    value = p.value
+    if p.type == "Enumeration":
+        if value not in var.items:
+            known = ", ".join(var.items) or "none"
+            report.add(p.part, p.node, label, f"{value!r} is not an item of {component}.{name}'s enumeration "
+                       f"(items: {known})")
             return None
-        return int(p.value)
-    report.add(p.part, p.node, label, f"{component}.{name} is of type {var.type} (Real and Integer only)")
-    return None
+        value = var.items[value]
+    try:
+        parsed = var.type.parse(value, f"{component}.{name}")
+    except ConfigurationError as error:
+        report.add(p.part, p.node, label, str(error))
+        return None
+    return float(parsed) if family is Family.REAL else parsed
 
 
 def _check_inputs(report: _Report, doc: SsdDocument, variables: dict[str, dict[str, FmuVariable]]) -> None:
@@ -814,19 +846,21 @@ def _cached_fmu(archive: SspArchive, member: str) -> Path:
 
 
 def _fmu_variables(fmu: Path) -> dict[str, FmuVariable]:
-    """The variables of an FMI 2.0 co-simulation FMU (ConfigurationError if it is not one)."""
+    """The variables of an FMI 2.0 or 3.0 co-simulation FMU the master can run (ConfigurationError
+    saying why if it cannot: the same checks as ``components.open_fmu``)."""
     from fmpy import read_model_description
 
     try:
         md = read_model_description(str(fmu), validate=False)
     except Exception as error:  # fmpy raises assorted errors for damaged FMUs
         raise ConfigurationError(f"not a readable FMU ({error})") from None
-    if md.fmiVersion != "2.0":
-        raise ConfigurationError(f"FMI {md.fmiVersion} is not supported (FMI 2.0 only)")
-    if md.coSimulation is None:
-        raise ConfigurationError("the FMU has no co-simulation interface")
+    problem = description_problem(md) or unsupported_variables(md)
+    if problem:
+        raise ConfigurationError(problem)
     return {v.name: FmuVariable(v.name, v.causality or "local", v.variability or "continuous",
-                                v.type, v.start) for v in md.modelVariables}
+                                value_type(v.type, md.fmiVersion), v.start, tuple(int(n) for n in (v.shape or ())),
+                                {item.name: int(item.value) for item in getattr(v.declaredType, "items", None) or []})
+            for v in md.modelVariables}
 
 
 # --- reading ---------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from typing import Mapping
 
 from .errors import ConfigurationError
 
-ParameterValue = float | int
+ParameterValue = float | int | str  #: a number, or text the variable's type reads (a Boolean, a String)
 
 
 @dataclass(frozen=True)

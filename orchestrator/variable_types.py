@@ -19,7 +19,7 @@ import ctypes
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Callable
+from typing import Any, Protocol
 
 from .errors import ConfigurationError
 
@@ -205,4 +205,25 @@ def connection_problem(source: ValueType, target: ValueType) -> str | None:
             "or Integer, Enumeration or Boolean to Real)")
 
 
-Formatter = Callable[[Any], str]
+class Typed(Protocol):
+    """A variable as far as a connection cares: name, type and array shape (``()``: a scalar)."""
+
+    name: str
+    type: ValueType
+    shape: tuple[int, ...]
+
+
+def connect_problem(source: Typed, target: Typed, factor: float = 1.0, offset: float = 0.0) -> str | None:
+    """Why a connection from output ``source`` to input ``target`` is refused, or None
+    (types: ``variable_types.connection_problem``; arrays of one shape; a linear
+    transformation only into a Real input)."""
+    problem = connection_problem(source.type, target.type)
+    if problem:
+        return problem
+    if source.shape != target.shape:
+        def shape(v: Typed) -> str:
+            return f"an array of shape {'x'.join(map(str, v.shape))}" if v.shape else "a scalar"
+        return f"{source.name} is {shape(source)} and {target.name} {shape(target)}: the shapes must agree"
+    if (factor, offset) != (1.0, 0.0) and target.type.family is not Family.REAL:
+        return f"a linear transformation (factor, offset) needs a Real input, and {target.name} is {target.type}"
+    return None

@@ -172,7 +172,7 @@ class GaussSeidel(MacroStep):
         self.own_signals = [np.nonzero(produced == i)[0] for i in range(len(itf.slaves))]
         # a slave's signals need its inputs at t1 first if one of them is feedthrough
         self.needs_inputs = [
-            any(itf.slaves[i].output_dependencies(itf.signals[k].endpoint.variable) for k in self.own_signals[i])
+            any(itf.slaves[i].output_dependencies(itf.signals[k].variable) for k in self.own_signals[i])
             for i in range(len(itf.slaves))
         ]
 

@@ -64,12 +64,13 @@ class ExchangeMode(Enum):
 @dataclass(frozen=True)
 class Output:
     """A scalar output of a slave (an array's element): its endpoint (``name[k]`` for an
-    element), slave index, reference and type."""
+    element), slave index, reference, type and the name of its variable."""
 
     endpoint: Endpoint
     slave: int
     ref: int
     type: ValueType = REAL
+    variable: str = ""
 
 
 @dataclass
@@ -131,7 +132,7 @@ class Interface:
                     var = s.variables[name]
                     first_column[Endpoint(s.name, name)] = len(self.outputs)
                     for k, element in enumerate(var.element_names()):
-                        self.outputs.append(Output(Endpoint(s.name, element), i, var.ref + k, var.type))
+                        self.outputs.append(Output(Endpoint(s.name, element), i, var.ref + k, var.type, name))
         column = {o.endpoint: k for k, o in enumerate(self.outputs)}
         self.signals: list[Output] = []
         signal_of: dict[int, int] = {}
@@ -377,8 +378,7 @@ def _levels(interface: Interface, allow_loops: bool) -> list[int]:
     depends: list[list[int]] = []
     for o in interface.outputs:
         slave = interface.slaves[o.slave]
-        name = slave.scalar(o.ref)[0].name
-        depends.append([col for inp in slave.output_dependencies(name)
+        depends.append([col for inp in slave.output_dependencies(o.variable)
                         for col in interface.feeding_columns(o.slave, inp)])
 
     level: list[int | None] = [None] * len(interface.outputs)

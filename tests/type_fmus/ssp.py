@@ -30,8 +30,8 @@ def write_system(path: Path, components: Mapping[str, Path], connections: Sequen
     for name, fmu in components.items():
         md = read_model_description(str(fmu), validate=False)
         connectors = "".join(
-            f'<ssd:Connector name={quoteattr(v.name)} kind="{v.causality}">'
-            f'<ssc:{value_type(v.type, md.fmiVersion).family.value}/></ssd:Connector>'
+            f'<ssd:Connector name={quoteattr(v.name)} kind="{v.causality}"><ssc:{value_type(v.type, md.fmiVersion).family.value}'
+            + (f' name="{v.declaredType.name}"' if v.type == "Enumeration" else "") + '/></ssd:Connector>'
             for v in md.modelVariables if v.name in used[name])
         values = "".join(f'<ssv:Parameter name={quoteattr(p)}><ssv:{kind} value={quoteattr(text)}/></ssv:Parameter>'
                          for p, (kind, text) in (parameters or {}).get(name, {}).items())
@@ -39,8 +39,9 @@ def write_system(path: Path, components: Mapping[str, Path], connections: Sequen
                     f'<ssv:ParameterSet version="1.0" name="{name}"><ssv:Parameters>{values}</ssv:Parameters>'
                     f'</ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>'
                     if values else "")
+        connectors = f"<ssd:Connectors>{connectors}</ssd:Connectors>" if connectors else ""
         elements.append(f'<ssd:Component name="{name}" source="resources/{name}.fmu">'
-                        f'<ssd:Connectors>{connectors}</ssd:Connectors>{bindings}</ssd:Component>')
+                        f'{connectors}{bindings}</ssd:Component>')
     links = []
     for source, target in connections:
         (se, _, sc), (te, _, tc) = source.partition("."), target.partition(".")
@@ -56,7 +57,7 @@ def write_system(path: Path, components: Mapping[str, Path], connections: Sequen
         'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
         'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations" version="1.0" name="types">\n'
         f'<ssd:System name="types"><ssd:Elements>{"".join(elements)}</ssd:Elements>'
-        f'<ssd:Connections>{"".join(links)}</ssd:Connections></ssd:System>\n'
+        + (f'<ssd:Connections>{"".join(links)}</ssd:Connections>' if links else "") + '</ssd:System>\n'
         f'<ssd:DefaultExperiment startTime="0" stopTime="{stop!r}"><ssd:Annotations>'
         '<ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>'
         f'<osp:FixedStepAlgorithm baseStepSize="{step!r}"/></osp:Algorithm></ssc:Annotation>'

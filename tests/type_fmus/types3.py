@@ -1,7 +1,8 @@
 """Types3: an FMI 3.0 co-simulation FMU (pythonfmu3) with Float64, Int32, Int64, UInt64, Boolean,
 String and Float64-array ports: ``types_model.py``'s model (as Types2) plus 64-bit integer and array
 feedthrough (``l_out = l_in + count``, ``u_out = u_in + count``, ``a_out = a_in + x``, echoes).
-With the parameter ``event_at`` >= 0, a step that reaches it asks for Event Mode.
+With the parameter ``stop_at`` >= 0, a step that reaches it asks to terminate the simulation
+(pythonfmu3 0.3.4 passes terminateSimulation on, not eventHandlingNeeded).
 
 Works around three limits of pythonfmu3 0.3.4: its default array setter calls
 ``np.reshape(newshape=...)``, which numpy >= 2.4 refuses (each array gets its own setter here);
@@ -21,8 +22,6 @@ from pythonfmu3.fmi3slave import Fmi3StepResult
 import types_model as model
 
 SIZE = 3  #: elements of each array port
-#: start values of the inputs l_in, u_in and a_in: 64-bit integers that no float64 holds exactly
-L_START, U_START, A_START = 2**62 + 1, 2**64 - 2**40 + 1, (0.1, 0.2, 0.3)
 
 #: output -> the inputs it depends on at the same instant
 DEPENDENCIES = {"x_out": (), "d_out": (), "r_out": ("r_in",), "i_out": ("i_in",), "b_out": ("b_in",),
@@ -37,15 +36,15 @@ class Types3(Fmi3Slave):
         self.time = 0.0
         self.rate, self.start_count, self.invert, self.label = 1.0, 0, False, "src"
         self.r_in, self.i_in, self.b_in, self.s_in = 0.0, 0, False, ""
-        self.l_in, self.u_in, self.a_in = L_START, U_START, np.array(A_START)
-        self.event_at = -1.0
+        self.l_in, self.u_in, self.a_in = model.L_START, model.U_START, np.array(model.A_START)
+        self.stop_at = -1.0
         self.x, self.count = 0.0, 0
         C, V = Fmi3Causality, Fmi3Variability
         self.register_variable(Float64("time", causality=C.independent, variability=V.continuous))
         for kind, name in ((Float64, "rate"), (Int32, "start_count"), (Boolean, "invert"), (String, "label")):
             self.register_variable(kind(name, causality=C.parameter, variability=V.fixed))
         self.register_variable(Float64("r_in", causality=C.input, variability=V.continuous))
-        self.register_variable(Float64("event_at", causality=C.parameter, variability=V.fixed))
+        self.register_variable(Float64("stop_at", causality=C.parameter, variability=V.fixed))
         for kind, name in ((Int32, "i_in"), (Boolean, "b_in"), (String, "s_in"), (Int64, "l_in"), (UInt64, "u_in")):
             self.register_variable(kind(name, causality=C.input, variability=V.discrete))
         self.register_variable(Float64("a_in", causality=C.input, variability=V.continuous,
@@ -82,7 +81,7 @@ class Types3(Fmi3Slave):
 
     def do_step(self, current_time, step_size):
         self.x, self.count = model.step(self.x, self.count, self.rate, self.r_in, step_size)
-        return Fmi3StepResult(eventHandlingNeeded=0 <= self.event_at <= current_time + step_size)
+        return Fmi3StepResult(terminateSimulation=0 <= self.stop_at <= current_time + step_size)
 
     def to_xml(self, model_options=dict()) -> Element:
         """pythonfmu3's description plus each output's true ``dependencies`` (it writes none)."""

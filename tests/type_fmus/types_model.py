@@ -14,6 +14,9 @@ Inside an FMU this module travels beside the slave script.
 
 from __future__ import annotations
 
+#: Types3's start values of the inputs l_in, u_in (64-bit integers no float64 holds exactly) and a_in
+L_START, U_START, A_START = 2**62 + 1, 2**64 - 2**40 + 1, (0.1, 0.2, 0.3)
+
 
 def step(x: float, count: int, rate: float, r_in: float, H: float) -> tuple[float, int]:
     """The state after a step of H with input r_in held."""

@@ -246,14 +246,15 @@ def variables_of(md: Any) -> dict[str, Variable]:
 
 
 def unsupported_variables(md: Any) -> str | None:
-    """What the master cannot run among the FMU's inputs and outputs (Binary, Clock and clocked
-    variables), or None."""
+    """Why the master cannot run an FMU with clocks (Clock inputs or outputs, clocked variables:
+    they need Event Mode, which the master never enters), or None. Binary variables do not stop
+    an FMU: they are not recorded, and a connection or parameter of one is refused."""
     names = [f"{v.causality} {v.name} ({v.type}{', clocked' if v.clocks else ''})" for v in md.modelVariables
-             if v.causality in ("input", "output") and (v.type in ("Binary", "Clock") or v.clocks)]
+             if v.causality in ("input", "output") and (v.type == "Clock" or v.clocks)]
     if not names:
         return None
-    return (f"{', '.join(names)}: Binary, Clock and clocked variables are not supported (the master "
-            "never enters Event Mode)")
+    return (f"{', '.join(names)}: Clock and clocked variables are not supported (they need Event Mode, "
+            "which the master never enters)")
 
 
 def open_fmu(name: str, fmu: Path) -> FmuSlave:

@@ -121,15 +121,15 @@ class Interface:
         adaptive step's estimate uses them; each read costs an FMU call's share)."""
         self.slaves = list(slaves)
         index = {s.name: i for i, s in enumerate(self.slaves)}
-        #: every scalar output of every slave (smooth companions only if asked for), in slave
-        #: then declaration order (the record's columns)
+        #: every scalar output of every slave (smooth companions only if asked for; Binary
+        #: outputs never), in slave then declaration order (the record's columns)
         self.outputs: list[Output] = []
         first_column: dict[Endpoint, int] = {}
         for i, s in enumerate(self.slaves):
             names = s.names(Causality.OUTPUT)
             for name in names:
-                if companions or not is_companion(name, names):
-                    var = s.variables[name]
+                var = s.variables[name]
+                if var.type.supported and (companions or not is_companion(name, names)):
                     first_column[Endpoint(s.name, name)] = len(self.outputs)
                     for k, element in enumerate(var.element_names()):
                         self.outputs.append(Output(Endpoint(s.name, element), i, var.ref + k, var.type, name))
@@ -152,7 +152,7 @@ class Interface:
                 raise ConfigurationError(f"connection {c}: {problem}")
             if c.target in fed:
                 raise ConfigurationError(f"connection {c}: input {c.target} is already connected")
-            if c.source not in first_column:
+            if c.source not in first_column:  # the problem check refuses Binary sources
                 raise ConfigurationError(f"connection {c}: {c.source} is a smooth companion, read only by "
                                          "the adaptive step's estimate")
             fed.add(c.target)

@@ -289,7 +289,7 @@ ACCEPTED = {
     "all types, FMI 3.0": ({"a": "Types3", "b": "Types3"}, [(s, f"b.{k}_in") for s, k in ROUND_TRIP_3.items()]),
     "arrays": ({"a": "Types3", "b": "Types3", "c": "Types3"}, [("a.a_out", "b.a_in"), ("b.a_echo", "c.a_in")]),
     "mixed versions": ({"a": "Types2", "b": "Types3"}, [(s, f"b.{k}_in") for s, k in ROUND_TRIP_2.items()]
-                       + [("b.x_out", "a.r_in"), ("b.d_out", "a.r_in")][:1]),
+                       + [("b.x_out", "a.r_in")]),
     "widening": ({"a": "Types2Enum", "b": "Types3"}, [("a.i_echo", "b.r_in")]),
 }
 
@@ -316,8 +316,6 @@ FMI3_HEAD = ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVe
 FMI3_TAIL = '</ModelVariables><ModelStructure>{outputs}</ModelStructure></fmiModelDescription>'
 
 UNSUPPORTED = {
-    "Binary": ('<Binary name="blob" valueReference="1" causality="output" variability="discrete"/>',
-               ["blob", "Binary"]),
     "Clock": ('<Clock name="tick" valueReference="1" causality="output" intervalVariability="constant" '
               'intervalDecimal="1"/>', ["tick", "Clock"]),
     "clocked": ('<Clock name="tick" valueReference="2" causality="input" intervalVariability="triggered"/>'
@@ -327,7 +325,7 @@ UNSUPPORTED = {
 
 
 @pytest.mark.parametrize("case", UNSUPPORTED, ids=UNSUPPORTED)
-def test_binary_and_clocked_variables_are_refused(tmp_path, fmus, case):
+def test_fmus_with_clocks_are_refused(tmp_path, fmus, case):
     variables, words = UNSUPPORTED[case]
     outputs = "".join(f'<Output valueReference="{vr}"/>' for vr in (1,))
     fmu = _description_only_fmu(tmp_path / "M.fmu", FMI3_HEAD + variables + FMI3_TAIL.format(outputs=outputs))
@@ -423,3 +421,14 @@ def test_fmi3_state_is_saved_and_restored(fmus):
         slave.free_state(state)
     finally:
         slave.close()
+
+
+def test_binary_variables_are_left_out_and_cannot_be_connected(tmp_path, fmus):
+    """An FMU with Binary ports runs (they are not recorded); a connection of one is refused."""
+    variables = ('<Binary name="blob" valueReference="1" causality="output" variability="discrete"/>'
+                 '<Float64 name="y" valueReference="2" causality="output"/>')
+    outputs = '<Output valueReference="1" dependencies=""/><Output valueReference="2" dependencies=""/>'
+    fmu = _description_only_fmu(tmp_path / "M.fmu", FMI3_HEAD + variables + FMI3_TAIL.format(outputs=outputs))
+    assert validate_ssp(write_system(tmp_path / "ok.ssp", {"m": fmu, "b": fmus["Types3"]}, [("m.y", "b.r_in")])).ok
+    bad = validate_ssp(write_system(tmp_path / "bad.ssp", {"m": fmu, "b": fmus["Types3"]}, [("m.blob", "b.s_in")]))
+    assert not bad.ok and "m.blob (Binary) -> b.s_in (String): Binary variables are not supported" in str(bad.errors[0])

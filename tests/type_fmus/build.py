@@ -63,3 +63,35 @@ def enumerated(fmu: Path, dest: Path) -> Path:
         for name, data in members.items():
             zf.writestr(name, data)
     return dest
+
+
+#: The worked example of docs/master-support.md: FMI 3.0 -> FMI 2.0 -> FMI 3.0 through every
+#: common type, an FMI 3.0 array beside, parameters of four types.
+EXAMPLE_COMPONENTS = {"source": "Types3", "middle": "Types2", "sink": "Types3"}
+EXAMPLE_CONNECTIONS = [
+    ("source.x_out", "middle.r_in"), ("source.i_out", "middle.i_in"), ("source.b_out", "middle.b_in"),
+    ("source.s_out", "middle.s_in"), ("middle.r_out", "sink.r_in"), ("middle.i_out", "sink.l_in"),
+    ("middle.b_out", "sink.b_in"), ("middle.s_out", "sink.s_in"), ("source.a_out", "sink.a_in"),
+]
+EXAMPLE_PARAMETERS = {"source": {"rate": ("Real", "0.5"), "label": ("String", 'say "hi", source')},
+                      "middle": {"start_count": ("Integer", "10")}, "sink": {"invert": ("Boolean", "true")}}
+
+
+def build_example(dest: Path) -> Path:
+    """The test FMUs in ``dest`` and ``dest/mixed.ssp``, the worked example's system."""
+    from .ssp import write_system
+
+    fmus = build_types_fmus(dest)
+    return write_system(dest / "mixed.ssp", {c: fmus[k] for c, k in EXAMPLE_COMPONENTS.items()},
+                        EXAMPLE_CONNECTIONS, EXAMPLE_PARAMETERS, stop=1.0, step=0.1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tests.type_fmus.build [DEST]``: the test FMUs and mixed.ssp (default build/type_fmus)."""
+    argv = sys.argv[1:] if argv is None else argv
+    print(build_example(Path(argv[0]) if argv else Path("build/type_fmus")))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

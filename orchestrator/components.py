@@ -282,7 +282,9 @@ class FmuSlave(Slave):
     the SlaveError carries the FMU's first error message, not FMPy's generic status text.
     """
 
-    PREFIX = "fmi2"
+    PREFIX = "fmi2"  #: of the binary's function names
+    STATE = "FMUstate"  #: FMPy's spelling in get<STATE>, set<STATE>, free<STATE>
+    FAST_REAL = True  #: whether an all-Real read or write takes the fmi2GetReal/SetReal path
 
     def __init__(self, name: str, fmu: Path, md: Any = None) -> None:
         self.name = name
@@ -307,7 +309,7 @@ class FmuSlave(Slave):
         # by FMPy) with value-reference and value buffers made once per set of variables:
         # FMPy's wrappers rebuild both and re-check the status on every call.
         self._dll = self._fmu.dll
-        if self.PREFIX == "fmi2":  # the all-Real fast path (``reader``, ``writer``)
+        if self.FAST_REAL:  # the all-Real path of ``reader`` and ``writer``
             self._get_real, self._set_real = self._function("Get", REAL), self._function("Set", REAL)
         self._do_step = getattr(self._dll, f"{self.PREFIX}DoStep")
         self._plans: dict[tuple[int, ...], list[_TypedCall]] = {}
@@ -431,7 +433,7 @@ class FmuSlave(Slave):
     def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
         refs = list(refs)
         plan = self._plan(refs)
-        if len(plan) == 1 and plan[0].function[0] is self._get_real and len(plan[0].vrs) == len(refs) \
+        if self.FAST_REAL and len(plan) == 1 and plan[0].function[0] is self._get_real \
                 and [self.scalar(r)[0].ref for r in refs] == [v.ref for v in plan[0].variables]:
             return functools.partial(self._read, plan[0].vrs, plan[0].values)  # the all-Real path
         return functools.partial(self._read_typed, plan, self._positions(refs, plan))
@@ -464,7 +466,8 @@ class FmuSlave(Slave):
         if missing:
             names = sorted({v.name for c, _ in missing for v in plan[c].variables})
             raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
-        if len(plan) == 1 and plan[0].function[1] is self._set_real and positions == [(0, k) for k in range(len(refs))]:
+        if self.FAST_REAL and len(plan) == 1 and plan[0].function[1] is self._set_real \
+                and positions == [(0, k) for k in range(len(refs))]:
             return functools.partial(self._write, plan[0].vrs, plan[0].values)  # the all-Real path
         return functools.partial(self._write_typed, plan, positions)
 
@@ -495,13 +498,13 @@ class FmuSlave(Slave):
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
     def get_state(self) -> Any:
-        return self._call(self._fmu.getFMUstate, "getFMUstate")
+        return self._call(getattr(self._fmu, f"get{self.STATE}"), f"get{self.STATE}")
 
     def set_state(self, state: Any) -> None:
-        self._call(lambda: self._fmu.setFMUstate(state), "setFMUstate")
+        self._call(lambda: getattr(self._fmu, f"set{self.STATE}")(state), f"set{self.STATE}")
 
     def free_state(self, state: Any) -> None:
-        self._call(lambda: self._fmu.freeFMUstate(state), "freeFMUstate")
+        self._call(lambda: getattr(self._fmu, f"free{self.STATE}")(state), f"free{self.STATE}")
 
     def close(self) -> None:
         if getattr(self, "_open", False):
@@ -512,11 +515,8 @@ class FmuSlave(Slave):
                 pass
             # FreeInstance without FMPy's freeLibrary: instances of one FMU share one loaded
             # binary for the process's life (unloading pythonfmu binaries is not safe either).
-            self._free_instance()
+            getattr(self._fmu, f"{self.PREFIX}FreeInstance")(self._fmu.component)
         _HANDLERS.pop(getattr(self, "instance_name", None), None)
-
-    def _free_instance(self) -> None:
-        self._fmu.fmi2FreeInstance(self._fmu.component)
 
 
 class Fmu3Slave(FmuSlave):
@@ -528,6 +528,8 @@ class Fmu3Slave(FmuSlave):
     """
 
     PREFIX = "fmi3"
+    STATE = "FMUState"
+    FAST_REAL = False
 
     def _instantiate(self, md: Any) -> Any:
         from fmpy.fmi3 import FMU3Slave
@@ -559,21 +561,6 @@ class Fmu3Slave(FmuSlave):
     def _typed_set(self, call: _TypedCall) -> int:
         return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
 
-    def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
-        refs = list(refs)
-        plan = self._plan(refs)
-        return functools.partial(self._read_typed, plan, self._positions(refs, plan))
-
-    def writer(self, refs: Sequence[int]) -> Callable[[Sequence[Any]], None]:
-        refs = list(refs)
-        plan = self._plan(refs)
-        positions = self._positions(refs, plan)
-        missing = {(c, k) for c, call in enumerate(plan) for k in range(len(call.values))} - set(positions)
-        if missing:
-            names = sorted({v.name for c, _ in missing for v in plan[c].variables})
-            raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
-        return functools.partial(self._write_typed, plan, positions)
-
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
         if status > 1 or self.errors:
@@ -585,17 +572,6 @@ class Fmu3Slave(FmuSlave):
                     else f"returned early at t = {self._last_time.value!r} (earlyReturn was not allowed)")
             raise SlaveError(f"{self.name}: {what} (in doStep at t = {t!r}, H = {H!r})")
 
-    def get_state(self) -> Any:
-        return self._call(self._fmu.getFMUState, "getFMUState")
-
-    def set_state(self, state: Any) -> None:
-        self._call(lambda: self._fmu.setFMUState(state), "setFMUState")
-
-    def free_state(self, state: Any) -> None:
-        self._call(lambda: self._fmu.freeFMUState(state), "freeFMUState")
-
-    def _free_instance(self) -> None:
-        self._fmu.fmi3FreeInstance(self._fmu.component)
 
 
 #: FMU file (path, modification time) -> its extracted folder, kept for the process's life so

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 import zipfile
 from pathlib import Path
 
@@ -432,3 +433,40 @@ def test_binary_variables_are_left_out_and_cannot_be_connected(tmp_path, fmus):
     assert validate_ssp(write_system(tmp_path / "ok.ssp", {"m": fmu, "b": fmus["Types3"]}, [("m.y", "b.r_in")])).ok
     bad = validate_ssp(write_system(tmp_path / "bad.ssp", {"m": fmu, "b": fmus["Types3"]}, [("m.blob", "b.s_in")]))
     assert not bad.ok and "m.blob (Binary) -> b.s_in (String): Binary variables are not supported" in str(bad.errors[0])
+
+
+def test_the_worked_example_gives_what_the_docs_show(tmp_path):
+    """docs/master-support.md's example: its commands, and each value its table shows at t = 0.1 s."""
+    from .type_fmus.build import build_example
+
+    path = build_example(tmp_path / "type_fmus")
+    status, out, _ = cli("validate", str(path))
+    assert status == 0 and "OK (SSP 1.0 schema; 3 components, 9 connections, 4 parameters" in out
+    csv_path = tmp_path / "mixed.csv"
+    status, out, err = cli("run", str(path), "--step", "0.1", "--stop", "1", "--extrapolation", "1",
+                           "--output", str(csv_path))
+    assert status == 0 and out.startswith("10 steps, 30 doSteps"), err
+    lines = csv_path.read_text().splitlines()
+    header = next(csv.reader([lines[0]]))
+    assert len(header) == 51  # time and 50 outputs
+    row = dict(zip(header, _fields(lines[2])))
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "master-support.md").read_text()
+    shown = [re.split(r"(?<!\\)\|", line)[1:3]
+             for line in docs.split("| column | value | what it shows |")[1].splitlines()[2:] if line.startswith("| `")]
+    assert len(shown) == 10
+    for name, value in shown:
+        assert row[name.strip().strip("`")] == value.strip().strip("`").replace("\\|", "|"), name
+
+
+def _fields(line: str) -> list[str]:
+    """The raw fields of one CSV line, quotes kept (the docs show them as written)."""
+    fields, current, quoted = [], "", False
+    for ch in line:
+        if ch == '"':
+            quoted = not quoted
+        if ch == "," and not quoted:
+            fields.append(current)
+            current = ""
+        else:
+            current += ch
+    return fields + [current]

@@ -58,11 +58,6 @@ class Types2(Fmi2Slave):
     def to_xml(self, model_options=dict()) -> Element:
         """pythonfmu's description plus each output's true ``dependencies`` (it writes none)."""
         root = super().to_xml(model_options)
-        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
-        name_of = {str(i): name for name, i in index.items()}
-        for unknown in root.iter("Unknown"):
-            deps = DEPENDENCIES.get(name_of[unknown.get("index")], ())
-            unknown.set("dependencies", " ".join(str(index[d]) for d in deps))
-            if deps:
-                unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))
+        index = {v.name: str(i + 1) for i, v in enumerate(self.vars.values())}
+        model.add_dependencies(root.iter("Unknown"), "index", index, DEPENDENCIES)
         return root

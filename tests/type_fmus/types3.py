@@ -86,11 +86,6 @@ class Types3(Fmi3Slave):
     def to_xml(self, model_options=dict()) -> Element:
         """pythonfmu3's description plus each output's true ``dependencies`` (it writes none)."""
         root = super().to_xml(model_options)
-        vr = {v.name: v.value_reference for v in self.vars.values()}
-        name_of = {str(r): name for name, r in vr.items()}
-        for unknown in root.iter("Output"):
-            deps = DEPENDENCIES.get(name_of[unknown.get("valueReference")], ())
-            unknown.set("dependencies", " ".join(str(vr[d]) for d in deps))
-            if deps:
-                unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))
+        vr = {v.name: str(v.value_reference) for v in self.vars.values()}
+        model.add_dependencies(root.iter("Output"), "valueReference", vr, DEPENDENCIES)
         return root

@@ -42,3 +42,15 @@ def s_out(s_in: str, label: str, count: int) -> str:
 
 def d_out(count: int) -> float:
     return count / 2
+
+
+def add_dependencies(unknowns, attribute: str, keys: dict[str, str], dependencies: dict[str, tuple[str, ...]]) -> None:
+    """Write each output's ``dependencies`` (and their kind) into its ModelStructure element
+    (pythonfmu and pythonfmu3 write none); ``keys``: variable name -> what ``attribute`` holds
+    (FMI 2.0: the 1-based index, FMI 3.0: the value reference)."""
+    name_of = {key: name for name, key in keys.items()}
+    for unknown in unknowns:
+        deps = dependencies.get(name_of[unknown.get(attribute)], ())
+        unknown.set("dependencies", " ".join(keys[d] for d in deps))
+        if deps:
+            unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))

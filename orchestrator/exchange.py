@@ -324,6 +324,11 @@ class Exchange:
         self.mode = mode
         levels = (_levels(interface, allow_loops) if mode is ExchangeMode.ORDERED
                   else [0] * len(interface.outputs))
+        # An array is read (and the array input it feeds set) whole, in the stage of its last element.
+        whole: dict[tuple[int, str], int] = {}
+        for lv, o in zip(levels, interface.outputs):
+            whole[(o.slave, o.variable)] = max(lv, whole.get((o.slave, o.variable), lv))
+        levels = [whole[(o.slave, o.variable)] for o in interface.outputs]
         # An output that feeds no input is read with its slave's last signal read (or in the
         # last stage if the slave feeds nothing), never before its own dependencies: fewer FMI
         # calls (one read per slave and stage), and nothing transferred changes.

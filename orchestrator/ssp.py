@@ -597,6 +597,8 @@ class FmuVariable:
     start: Any
     shape: tuple[int, ...] = ()
     items: dict[str, int] = field(default_factory=dict)  #: an enumeration's item names and values
+    #: an output's inputs at the same instant (ModelStructure); None: not given, so every input
+    dependencies: tuple[str, ...] | None = ()
 
 
 @dataclass
@@ -646,6 +648,7 @@ def check_ssp(path: Path | str) -> CheckedSsp:
     _check_connections(report, doc, by_name, variables)
     parameters = _merge_parameters(report, doc, by_name, variables)
     _check_inputs(report, doc, variables)
+    _check_loops(report, doc, variables)
     _check_balances(report, doc, variables)
     return CheckedSsp(archive, doc, fmus, variables, parameters, report.problems)
 
@@ -823,6 +826,39 @@ def _check_inputs(report: _Report, doc: SsdDocument, variables: dict[str, dict[s
                            f"input {var.name!r} is not connected and has no start value")
 
 
+def _check_loops(report: _Report, doc: SsdDocument, variables: dict[str, dict[str, FmuVariable]]) -> None:
+    """A warning for an algebraic loop: a cycle of feedthrough outputs through the connections
+    (``run`` refuses it unless ``--iterate`` resolves it)."""
+    feeds: dict[tuple[str, str], list[tuple[str, str]]] = {}  # output -> the outputs it reaches at once
+    for conn in doc.connections:
+        target = variables.get(str(conn.end_element), {})
+        for out in target.values():
+            if out.causality == "output" and (out.dependencies is None or conn.end_connector in out.dependencies):
+                feeds.setdefault((str(conn.start_element), conn.start_connector), []).append(
+                    (str(conn.end_element), out.name))
+    done: set[tuple[str, str]] = set()
+
+    def cycle_from(node: tuple[str, str], path: list[tuple[str, str]]) -> list[tuple[str, str]] | None:
+        if node in path:
+            return path[path.index(node):] + [node]
+        if node in done:
+            return None
+        for nxt in feeds.get(node, []):
+            found = cycle_from(nxt, path + [node])
+            if found:
+                return found
+        done.add(node)
+        return None
+
+    for start in list(feeds):
+        loop = cycle_from(start, [])
+        if loop:
+            names = " -> ".join(f"{c}.{v}" for c, v in loop)
+            report.add(SSD_FILE, doc.connections[0].node, "Connections", f"algebraic loop between feedthrough "
+                       f"outputs: {names} (run needs --iterate)", warning=True)
+            return
+
+
 #: FMU bytes (sha256) -> the file extracted from an .ssp; one per process and content, so that
 #: reading the same .ssp again reuses the FMU (and the binary the master has loaded from it).
 _FMU_CACHE: dict[str, Path] = {}
@@ -857,9 +893,12 @@ def _fmu_variables(fmu: Path) -> dict[str, FmuVariable]:
     problem = description_problem(md) or unsupported_variables(md)
     if problem:
         raise ConfigurationError(problem)
+    deps = {u.variable.name: None if u.dependencies is None else tuple(d.name for d in u.dependencies)
+            for u in md.outputs}
     return {v.name: FmuVariable(v.name, v.causality or "local", v.variability or "continuous",
                                 value_type(v.type, md.fmiVersion), v.start, tuple(int(n) for n in (v.shape or ())),
-                                {item.name: int(item.value) for item in getattr(v.declaredType, "items", None) or []})
+                                {item.name: int(item.value) for item in getattr(v.declaredType, "items", None) or []},
+                                deps.get(v.name, None) if v.causality == "output" else ())
             for v in md.modelVariables}
 
 

@@ -22,7 +22,7 @@ import pytest
 from orchestrator.adaptive import StepControl
 from orchestrator.algorithms import Algorithm, Iteration
 from orchestrator.components import open_fmu
-from orchestrator.errors import ConfigurationError, SlaveError
+from orchestrator.errors import AlgebraicLoopError, ConfigurationError, SlaveError
 from orchestrator.execution import MasterOptions, simulate
 from orchestrator.exchange import ExchangeMode
 from orchestrator.ssp import read_ssp
@@ -470,3 +470,14 @@ def _fields(line: str) -> list[str]:
         else:
             current += ch
     return fields + [current]
+
+
+def test_an_algebraic_loop_is_a_warning_of_validate_and_runs_with_iterate(tmp_path, fmus):
+    path = system(tmp_path, fmus, {"a": "Types3", "b": "Types3"}, [("a.a_out", "b.a_in"), ("b.a_echo", "a.a_in")])
+    validation = validate_ssp(path)
+    assert validation.ok
+    warnings = [str(p) for p in validation.problems if p.warning]
+    assert any("algebraic loop" in w and "--iterate" in w and "a.a_out" in w for w in warnings), warnings
+    with pytest.raises(AlgebraicLoopError):
+        run(path)
+    assert run(path, iteration=Iteration(tolerance=1e-9)).recorder.times[-1] == 1.0

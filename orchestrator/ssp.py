@@ -798,7 +798,8 @@ def _parameter_value(report: _Report, p: Parameter, component: str, name: str,
     accepted = {Family.REAL: ("Real", "Integer"), Family.ENUMERATION: ("Enumeration", "Integer")}.get(family,
                                                                                                   (family.value,))
     if p.type not in accepted:
-        report.add(p.part, p.node, label, f"{component}.{name} is of type {var.type}: give "
+        article = "an" if var.type.name[0] in "AEIO" else "a"
+        report.add(p.part, p.node, label, f"{component}.{name} is {article} {var.type}: give "
                    f"<ssv:{accepted[0]} value=.../>")
         return None
     value = p.value

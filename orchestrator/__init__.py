@@ -1,4 +1,4 @@
-"""Co-simulation master for FMI 2.0 CS FMUs on FMPy's FMU API, with monolithic references."""
+"""Co-simulation master for FMI 2.0 and 3.0 CS FMUs on FMPy's FMU API, with monolithic references."""
 
 import os
 

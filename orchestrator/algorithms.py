@@ -4,7 +4,9 @@ Every algorithm ends its step with the exchange at t1 and returns the outputs re
 FMI 2.0 FMUs hold the inputs constant over a step, so each input set is the step average of a
 polynomial (``extrapolation``); an input that has ``_der1``/``_der2`` inputs beside it (our
 FMUs) gets the polynomial itself instead, as value and derivatives at the step's start
-(``InputPolynomial``), which lifts the order cap of 2:
+(``InputPolynomial``), which lifts the order cap of 2. Only the continuous Real connections
+(the interface's signals) are extrapolated; held connections (discrete Reals, every other type)
+keep the value the exchange at the step's start set, in every scheme below:
 
 - Jacobi: every component steps with inputs from the order-k extrapolation of the past.
 - Gauss-Seidel: components step one after another in the given order; an input whose source

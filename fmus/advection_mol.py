@@ -8,8 +8,9 @@ is propagated exactly over each step (``physics.advection.Upwind1``); equations 
 ``fmus/physics/advection.py``. With ``equation`` 1 or 2 the fluid is inviscid or viscous
 Burgers (``physics.burgers.BurgersMOL``: conservative Godunov MOL, sub-stepped by DOP853 within
 the CFL bound; the impulse integral rides along as one more state). With ``two_way = 1``
-the body's momentum is taken out of the fluid at q (``physics.advection.TwoWay``): exactly for
-a held q, by Radau at rtol 1e-12 when ``q_der1``/``q_der2`` move q inside the step.
+the body's momentum is taken out of the fluid at q (``physics.fluid.two_way``, for every
+equation and U0): for linear advection exactly for a held q, by Radau at rtol 1e-12 when
+``q_der1``/``q_der2`` move q inside the step; for Burgers inside the same DOP853 step.
 """
 
 import importlib
@@ -76,7 +77,7 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
                                                 mu=self.mu, h=self.h, equation=self.equation, nu=self.nu,
                                                 U0=self.U0)
         self.scheme_impl = fluid.mol(self.params)
-        self.two_way_impl = advection.TwoWay(self.params) if self.params.two_way else None
+        self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
 
     def initial_state(self):
         self.field = self.params.initial_states()

@@ -12,7 +12,8 @@ model               u_q(t)                                                      
 ``pde-ode``         interpolate(nodes_with_inflow(u(t), t), dx, clamp(q)), with the    n + 1
                     MOL fluid du_i/dt = -v (u_i - u_{i-1}) / dx integrated alongside
                     (paper eq. 9; with ``equation`` 1 or 2 the Burgers MOL of
-                    ``burgers.BurgersMOL.rates`` instead)
+                    ``burgers.BurgersMOL.rates`` instead; with ``two_way = 1`` the
+                    sink ``advection.Sink`` added, for every equation)
 ``characteristics`` exact_field(clamp(q), t, v, A, omega) = U(t - clamp(q)/v)            2
 ``travelling-wave`` travelling_wave(q, t) = A sin(kappa q - omega t) (paper eq. 10)      2
 ``underwater``      as ``travelling-wave``, with added mass m_a = 1 kg and quadratic     2
@@ -283,7 +284,7 @@ def _fluid_of(values: Mapping[str, Number]) -> advection.AdvectionParams:
 def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     fluid = _fluid_of(values)
     scheme = fluid_models.mol(fluid)   # linear advection or Burgers: the FMU's own rates
-    two_way = advection.TwoWay(fluid) if fluid.two_way else None
+    the_sink = advection.Sink(fluid) if fluid.two_way else None   # the same sink for every equation
     params, body0 = _body_of(values)
     advection.clamp_position(body0[0], fluid.L, fluid.outside)  # outside = 1 refuses a q0 outside
     grid, dx = fluid.grid, fluid.dx
@@ -307,18 +308,18 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
         """The state part sigma of the interpolation weights in region r, as a function of q
         (the cell's straight line, also for a trial stage beyond it, as ``reader``)."""
         if r == 0 or r == fluid.n:
-            fixed = two_way.weights(0.0 if r == 0 else fluid.L)[1]   # type: ignore[union-attr]
+            fixed = the_sink.weights(0.0 if r == 0 else fluid.L)[1]   # type: ignore[union-attr]
             return lambda q: fixed
         i = r - 1
 
         def sigma(q: float) -> np.ndarray:
             theta = (q - float(grid[i])) / dx
-            return two_way._weights_in_cell(i, 1.0 - theta, theta)[1]   # type: ignore[union-attr]
+            return the_sink.weights_in_cell(i, 1.0 - theta, theta)[1]   # type: ignore[union-attr]
         return sigma
 
     def make_rhs(r: int) -> Callable[[float, np.ndarray], np.ndarray]:
         read = reader(r)
-        sigma = sink(r) if two_way is not None else None
+        sigma = sink(r) if the_sink is not None else None
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
             nodes = advection.nodes_with_inflow(y[:-2], t, fluid)
@@ -326,7 +327,7 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
             dy[:-2] = scheme.rates(nodes)
             u_q = read(nodes, y[-2])
             if sigma is not None:   # the body's momentum F = h u_q taken out of the fluid
-                dy[:-2] += two_way.beta * u_q * sigma(y[-2])   # type: ignore[union-attr]
+                dy[:-2] += the_sink.beta * u_q * sigma(y[-2])   # type: ignore[union-attr]
             dy[-2] = y[-1]
             dy[-1] = body.acceleration(y[-2], y[-1], u_q, params)
             return dy
@@ -343,7 +344,7 @@ def _pde_ode(values: Mapping[str, Number], start: float) -> _Problem:
     sparsity[idx[1:], idx[:-1]] = True
     sparsity[-2, -1] = True               # q' = qdot
     sparsity[-1, :] = True                # qdot' reads the field wherever q is
-    if two_way is not None:
+    if the_sink is not None:
         sparsity[:n_fluid, :-1] = True    # the sink: any node, wherever q is, and q itself
     burgers_mol = scheme if isinstance(scheme, burgers.BurgersMOL) else None
     if burgers_mol is not None:

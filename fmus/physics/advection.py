@@ -15,12 +15,13 @@ The semi-discrete system is linear and time-invariant, driven by the known inflo
 
 so it has an exact propagator over any step H (see ``Upwind1.propagate``); no CFL limit applies.
 
-Two-way coupling (``two_way = 1``, see ``TwoWay``): the body takes the momentum it receives,
-F = h u(q), out of the fluid at its position, u_t + v u_x = -(F / mu) delta(x - q). On the grid
-the delta is spread over the two nodes around q with the interpolation weights that read u(q),
-divided by dx. Node 0 is prescribed (the inflow), so the share of the weight that falls on node
-0 is not applied: it is absorbed by the boundary, and the fluid's momentum balance counts it
-(``TwoWay.momentum_rates``).
+Two-way coupling (``two_way = 1``, see ``Sink``; for every equation): the body takes the
+momentum it receives, F = h u(q), out of the fluid at its position, u_t + v u_x = -(F / mu)
+delta(x - q). On the grid the delta is spread over the two nodes around q with the
+interpolation weights that read u(q), divided by dx. Node 0 is prescribed (the inflow), so the
+share of the weight that falls on node 0 is not applied: it is absorbed by the boundary, and
+the fluid's momentum balance counts it (``Sink.momentum_terms``). ``TwoWay`` is the linear
+fluid's exact two-way step; ``burgers.BurgersMOL`` takes the same ``Sink`` into its DOP853 step.
 """
 
 from __future__ import annotations
@@ -133,10 +134,6 @@ class AdvectionParams:
         object.__setattr__(self, "equation", _member(Equation, "equation", self.equation, known))
         if self.nu < 0:
             raise ModelError(f"nu = {self.nu!r} must be >= 0 (the viscosity, m^2/s)")
-        if self.equation.is_burgers and self.two_way:
-            raise ModelError(f"two_way = 1 is not supported with Burgers (equation = {int(self.equation)})")
-        if self.two_way and self.U0 != 0.0:
-            raise ModelError(f"two_way = 1 is not supported with U0 = {self.U0!r} (only U0 = 0)")
         if self.equation.is_burgers and not self.U0 > abs(self.A):
             raise ModelError(f"U0 = {self.U0!r} must be > |A| = {abs(self.A)!r} for Burgers (equation = "
                              f"{int(self.equation)}): the flow U0 + A sin(-omega t) must enter at x = 0")
@@ -482,41 +479,39 @@ def path_pieces(q: float, q_der1: float, q_der2: float, t: float, H: float,
     return pieces
 
 
-class TwoWay:
-    """The MOL fluid with the body's momentum taken out at x (``two_way = 1``).
+class Sink:
+    """The body's momentum taken out of the fluid at x (``two_way = 1``), for every equation:
 
-    With w the interpolation weights at x (``interpolation_weights``; w_0 on node 0, the
-    inflow), sigma = w restricted to the state nodes 1..n-1 and beta = -h / (mu dx):
+        u_t + (flux)_x = -(F / mu) delta(x - q),   F = h u(q)
 
-        du/dt = M u + b U(t) + beta sigma (w . nodes) = (M + beta sigma sigma^T) u + (b + beta w_0 sigma) U(t)
+    On the grid the delta is spread over the two nodes around x with the interpolation weights
+    w that read u(x) (``interpolation_weights``; w_0 on node 0, the inflow), divided by dx. With
+    sigma = w restricted to the state nodes 1..n-1 and beta = -h / (mu dx) the states get
 
-    For a held x this is linear and time-invariant, forced by the sinusoid U: ``propagate_held``
-    appends the oscillator (U, A cos(-omega t)) to the state and takes one matrix exponential of
-    the (n + 1) x (n + 1) system (scipy.linalg.expm, exact to rounding; O(n^3) per step, as q
-    changes every step). For a moving x(s) (``propagate_path``) the step is cut where x(s)
-    crosses a grid node (the weights bend there) and each piece is integrated by scipy Radau at
-    rtol 1e-12, atol 1e-14 with the exact (sparse) Jacobian.
+        du/dt += beta (w . nodes) sigma
+
+    The share w_0 on node 0 (prescribed) is not applied: the boundary absorbs it, and the
+    fluid's momentum balance counts it (``momentum_terms``). The term's Jacobian is
+    beta sigma sigma^T, one eigenvalue beta |sigma|^2 with |sigma|^2 <= 1: its stiffness is at
+    most |beta| (1/s, ``stiffness``).
     """
 
-    RTOL = 1e-12
-    ATOL = 1e-14
-
     def __init__(self, params: AdvectionParams) -> None:
-        if params.scheme is not Scheme.UPWIND1:  # pragma: no cover - the only scheme so far
-            raise ModelError(f"scheme = {int(params.scheme)} has no two-way coupling")
         self.params = params
-        self.upwind = Upwind1(params)
-        self.M, self.b = self.upwind.matrices()
-        self.M_sparse = sparse.csc_matrix(self.M)   # bidiagonal: Radau's Newton solves stay O(n)
         self.beta = -params.h / (params.mu * params.dx)
 
-    # -- the equations ---------------------------------------------------------------------
+    @property
+    def stiffness(self) -> float:
+        """|beta| = |h| / (mu dx): the largest decay (or growth) rate of the sink term, 1/s."""
+        return abs(self.beta)
+
     def weights(self, x: float) -> tuple[float, np.ndarray]:
         """(w_0, sigma): the weight on the inflow node and the weights on the state nodes at x."""
         i, w_lo, w_hi = interpolation_weights(self.params.n, self.params.dx, x)
-        return self._weights_in_cell(i, w_lo, w_hi)
+        return self.weights_in_cell(i, w_lo, w_hi)
 
-    def _weights_in_cell(self, i: int, w_lo: float, w_hi: float) -> tuple[float, np.ndarray]:
+    def weights_in_cell(self, i: int, w_lo: float, w_hi: float) -> tuple[float, np.ndarray]:
+        """(w_0, sigma) for the weights (1 - theta, theta) on nodes i, i + 1."""
         sigma = np.zeros(self.params.n - 1)
         w0 = 0.0
         if i == 0:
@@ -531,52 +526,103 @@ class TwoWay:
         return self.params.h * interpolate(nodes, self.params.dx, x)
 
     def rates(self, nodes: np.ndarray, x: float) -> np.ndarray:
+        """The sink's part of du/dt of the states with the body at x (clamped into [0, L])."""
+        return self.beta * interpolate(nodes, self.params.dx, x) * self.weights(x)[1]
+
+    def momentum_terms(self, nodes: np.ndarray, x: float) -> dict[str, float]:
+        """The sink's terms of the fluid's momentum balance: force = F = h u(x) (leaves the
+        fluid) and boundary = w_0 F (the share on the prescribed node 0, which the fluid does
+        not give)."""
+        F = self.force(nodes, x)
+        return {"force": F, "boundary": self.weights(x)[0] * F}
+
+    def momentum(self, states: np.ndarray) -> float:
+        """The fluid's momentum P = mu dx sum(u_i) over the state nodes 1..n-1."""
+        return self.params.mu * self.params.dx * float(np.sum(states))
+
+
+class TwoWay:
+    """The linear MOL fluid with the body's momentum taken out at x (``Sink``).
+
+    With w_0, sigma and beta as in ``Sink``:
+
+        du/dt = M u + b U(t) + beta sigma (w . nodes) = (M + beta sigma sigma^T) u + (b + beta w_0 sigma) U(t)
+
+    For a held x this is linear and time-invariant, forced by U = U0 + A sin(-omega t):
+    ``propagate_held`` appends the oscillator (A sin(-omega t), A cos(-omega t)) (and, if
+    U0 != 0, the constant 1) to the state and takes one matrix exponential of the
+    (n + 2) x (n + 2) (or (n + 3) x (n + 3)) system (scipy.linalg.expm, exact to rounding;
+    O(n^3) per step, as q changes every step). For a moving x(s) (``propagate_path``) the step
+    is cut where x(s) crosses a grid node (the weights bend there) and each piece is integrated
+    by scipy Radau at rtol 1e-12, atol 1e-14 with the exact (sparse) Jacobian.
+    """
+
+    RTOL = 1e-12
+    ATOL = 1e-14
+
+    def __init__(self, params: AdvectionParams) -> None:
+        if params.scheme is not Scheme.UPWIND1:  # pragma: no cover - the only scheme so far
+            raise ModelError(f"scheme = {int(params.scheme)} has no two-way coupling")
+        self.params = params
+        self.upwind = Upwind1(params)
+        self.sink = Sink(params)
+        self.M, self.b = self.upwind.matrices()
+        self.M_sparse = sparse.csc_matrix(self.M)   # bidiagonal: Radau's Newton solves stay O(n)
+        self.beta = self.sink.beta
+
+    # -- the equations ---------------------------------------------------------------------
+    def rates(self, nodes: np.ndarray, x: float) -> np.ndarray:
         """du/dt of the states with the body at x (already clamped into [0, L])."""
-        w0, sigma = self.weights(x)
-        return self.upwind.rates(nodes) + self.beta * interpolate(nodes, self.params.dx, x) * sigma
+        return self.upwind.rates(nodes) + self.sink.rates(nodes, x)
 
     def momentum_rates(self, nodes: np.ndarray, x: float) -> dict[str, float]:
-        """The terms of the fluid's momentum balance, P = mu dx sum(states):
+        """The terms of the fluid's momentum balance, P = mu dx sum(states) (``Sink.momentum``):
 
         dP/dt = inflow - outflow - force + boundary, with inflow = mu v U, outflow = mu v u_{n-1}
-        (the upwind fluxes), force = F = h u(x), boundary = w_0 F (the share of the sink on the
-        prescribed node 0, which the fluid does not give).
+        (the upwind fluxes) and force, boundary from ``Sink.momentum_terms``.
         """
         p = self.params
-        F = self.force(nodes, x)
-        w0, _ = self.weights(x)
-        return {"inflow": p.mu * p.v * nodes[0], "outflow": p.mu * p.v * nodes[-1], "force": F,
-                "boundary": w0 * F}
+        return {"inflow": p.mu * p.v * nodes[0], "outflow": p.mu * p.v * nodes[-1],
+                **self.sink.momentum_terms(nodes, x)}
 
     def momentum(self, states: np.ndarray) -> float:
         """P = mu dx sum(u_i) over the state nodes 1..n-1."""
-        return self.params.mu * self.params.dx * float(np.sum(states))
+        return self.sink.momentum(states)
 
     # -- the steps -------------------------------------------------------------------------
     def generator(self, x: float) -> np.ndarray:
-        """G of z' = G z, z = (states, U(t), A cos(-omega t), J), for the body held at x.
+        """G of z' = G z, z = (states, A sin(-omega t), A cos(-omega t), J[, 1]), the body held at x.
 
-        J' = w0 U + sigma . u = u(x, t): J(H) is the field's integral at x over the step.
+        J' = w0 U + sigma . u = u(x, t): J(H) is the field's integral at x over the step. The
+        constant 1 carries the base flow U0 and is there only if U0 != 0 (so that U0 = 0 is the
+        base-flow-free system, bit for bit).
         """
-        w0, sigma = self.weights(x)
-        N = self.params.n - 1
-        G = np.zeros((N + 3, N + 3))
+        p = self.params
+        w0, sigma = self.sink.weights(x)
+        N = p.n - 1
+        size = N + 3 + (p.U0 != 0.0)
+        G = np.zeros((size, size))
         G[N + 2, :N] = sigma
         G[N + 2, N] = w0
         G[:N, :N] = self.M + self.beta * np.outer(sigma, sigma)
         G[:N, N] = self.b + self.beta * w0 * sigma
-        omega = self.params.omega
-        G[N, N + 1] = -omega   # U = A sin(-omega t): U' = -omega A cos(-omega t)
-        G[N + 1, N] = omega    # (A cos(-omega t))' = omega A sin(-omega t) = omega U
+        omega = p.omega
+        G[N, N + 1] = -omega   # A sin(-omega t)' = -omega A cos(-omega t)
+        G[N + 1, N] = omega    # (A cos(-omega t))' = omega A sin(-omega t)
+        if p.U0 != 0.0:        # U = U0 * 1 + A sin(-omega t): the constant enters as the sinusoid does
+            G[:N, N + 3] = p.U0 * G[:N, N]
+            G[N + 2, N + 3] = p.U0 * w0
         return G
 
     def propagate_held(self, states: np.ndarray, t: float, H: float, x: float) -> tuple[np.ndarray, float]:
         """(states at t + H, int_0^H u(x, t + s) ds) with the body held at x (clamped into
         [0, L]): one matrix exponential."""
         p = self.params
-        z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t), 0.0]])
+        N = p.n - 1
+        z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t), 0.0],
+                            [1.0] if p.U0 != 0.0 else []])
         end = linalg.expm(self.generator(x) * H) @ z
-        return end[: p.n - 1], float(end[-1])
+        return end[:N], float(end[N + 2])
 
     def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
                        q_der2: float) -> tuple[np.ndarray, float]:
@@ -594,14 +640,14 @@ class TwoWay:
         y = np.append(np.asarray(states, dtype=float), 0.0)
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
             def rhs(s: float, z: np.ndarray, piece: PathPiece = piece) -> np.ndarray:
-                w0, sigma = self._weights_in_cell(*piece.weights_at(s))
-                U = p.A * math.sin(-p.omega * (t + s))
+                w0, sigma = self.sink.weights_in_cell(*piece.weights_at(s))
+                U = p.U0 + p.A * math.sin(-p.omega * (t + s))
                 u = z[:N]
                 felt = w0 * U + sigma @ u
                 return np.append(self.M_sparse @ u + self.b * U + self.beta * felt * sigma, felt)
 
             def jac(s: float, z: np.ndarray, piece: PathPiece = piece) -> sparse.csc_matrix:
-                sigma = self._weights_in_cell(*piece.weights_at(s))[1]
+                sigma = self.sink.weights_in_cell(*piece.weights_at(s))[1]
                 idx = np.flatnonzero(sigma)   # at most two nodes: the rank-one part is a 2x2 block
                 rows, cols = np.meshgrid(idx, idx, indexing="ij")
                 block = self.beta * np.outer(sigma[idx], sigma[idx])

@@ -21,6 +21,20 @@ prescribed inflow, nodes 1..n-1 the states). Node-centred conservative form, i =
 Hence the balance of the fluid's "momentum" P = dx sum(u_i) (nodes 1..n-1), exact on the grid:
 dP/dt = G(u_0, u_1) - f(u_{n-1}) - nu (u_1 - u_0) / dx (``BurgersMOL.boundary_fluxes``).
 
+Two-way coupling (``two_way = 1``): the body's force F = h u(q) is taken out of the fluid,
+u_t + (u^2/2)_x = nu u_xx - (F / mu) delta(x - q), with the linear fluid's ``advection.Sink``
+(the weights that read u(q), divided by dx, the share on node 0 dropped):
+
+    du_i/dt = (the above) + beta (w . nodes) sigma_i,    beta = -h / (mu dx)
+
+and with P = mu dx sum(u_i) the balance becomes (``BurgersMOL.momentum_rates``)
+
+    dP/dt = mu G(u_0, u_1) - mu f(u_{n-1}) - mu nu (u_1 - u_0) / dx - F + w_0 F.
+
+The sink is drag-like (proportional to the u it removes), so it slows the flow behind the body
+but cannot push it below 0 on its own node; it can stop the flow at node 1 when the body sits
+in the first cell and h / mu is large against U (then the reversal error below).
+
 Time integration (``advance``): scipy's DOP853 driven step by step at rtol 1e-10, atol 1e-12
 (measured against 10x tighter tolerances: ~1e-11 after 10 s of doSteps, far below the
 coupling errors of 1e-4..1e-8 we measure),
@@ -53,7 +67,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import integrate, optimize
 
-from .advection import AdvectionParams, Equation, PathPiece, inflow, nodes_with_inflow, path_pieces
+from .advection import AdvectionParams, Equation, PathPiece, Sink, inflow, nodes_with_inflow, path_pieces
 from .errors import ModelError
 
 #: Safety factor C of the step bound (DOP853 is linearly stable up to C = 3; see the docstring).
@@ -88,14 +102,17 @@ def viscosity(params: AdvectionParams) -> float:
 
 
 class BurgersMOL:
-    """The conservative MOL of the module docstring for ``params`` (equation 1 or 2)."""
+    """The conservative MOL of the module docstring for ``params`` (equation 1 or 2); with a
+    ``sink`` (``advection.Sink``, two-way coupling) the body's momentum is taken out at q inside
+    ``propagate_path``."""
 
-    def __init__(self, params: AdvectionParams) -> None:
+    def __init__(self, params: AdvectionParams, sink: Sink | None = None) -> None:
         if not params.equation.is_burgers:
             raise ModelError(f"equation = {int(params.equation)} is not a Burgers equation")
         self.params = params
         self.dx = params.dx
         self.nu = viscosity(params)
+        self.sink = sink
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t)), in m/s^2."""
@@ -114,6 +131,20 @@ class BurgersMOL:
         return {"inflow": float(godunov_flux(nodes[0], nodes[1])), "outflow": float(flux(nodes[-1])),
                 "viscous": -self.nu * (nodes[1] - nodes[0]) / self.dx}
 
+    def momentum_rates(self, nodes: np.ndarray, x: float) -> dict[str, float]:
+        """The terms of the two-way fluid's momentum balance, P = mu dx sum(states) (N s):
+
+            dP/dt = inflow - outflow + viscous - force + boundary
+
+        inflow, outflow, viscous = mu times ``boundary_fluxes``; force = F = h u(x) and
+        boundary = w_0 F (the sink's share on the prescribed node 0) from ``Sink.momentum_terms``.
+        """
+        if self.sink is None:
+            raise ModelError("momentum_rates needs the two-way sink (two_way = 1)")
+        mu = self.params.mu
+        return {**{name: mu * value for name, value in self.boundary_fluxes(nodes).items()},
+                **self.sink.momentum_terms(nodes, x)}
+
     def max_step(self, states: np.ndarray, sink_rate: float = 0.0) -> float:
         """Stable internal step (s) for the current field: 1 / dt = max|u| / (C dx) + 2 nu /
         (C dx^2) + sink_rate / C, with max|u| over the states and the inflow's range U0 + |A|
@@ -129,7 +160,10 @@ class BurgersMOL:
         return min(float(inflow(t, p.A, p.omega, p.U0)), float(y[0]))
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
-        """States at t + H from states at t (``advance`` on ``rates``)."""
+        """States at t + H from states at t (``advance`` on ``rates``; without a body: the
+        two-way sink needs q, so a fluid with a sink steps by ``propagate_path`` only)."""
+        if self.sink is not None:
+            raise ModelError("the two-way Burgers fluid needs the body's position: use propagate_path")
         p = self.params
 
         def rhs(s: float, y: np.ndarray) -> np.ndarray:
@@ -144,19 +178,27 @@ class BurgersMOL:
 
         J rides along as one more state, J' = (1 - theta) u_i + theta u_{i+1}; the step is cut
         where q(s) crosses a grid node (``path_pieces``), so each piece integrates a smooth
-        right-hand side.
+        right-hand side. With the two-way ``sink`` the same weights take beta J' sigma out of
+        the states (``advection.Sink``) in the same DOP853 integration, and the step bound
+        includes the sink's stiffness |h| / (mu dx).
         """
         p = self.params
         N = p.n - 1
+        sink = self.sink
+        sink_rate = 0.0 if sink is None else sink.stiffness
         y = np.append(np.asarray(states, dtype=float), 0.0)
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
             def rhs(s: float, z: np.ndarray, piece: PathPiece = piece) -> np.ndarray:
                 nodes = nodes_with_inflow(z[:N], s, p)
                 i, w_lo, w_hi = piece.weights_at(s - t)
-                return np.append(self.rates(nodes), w_lo * nodes[i] + w_hi * nodes[i + 1])
+                felt = w_lo * nodes[i] + w_hi * nodes[i + 1]
+                du = self.rates(nodes)
+                if sink is not None:   # the body's momentum F = h felt taken out at q(s)
+                    du += sink.beta * felt * sink.weights_in_cell(i, w_lo, w_hi)[1]
+                return np.append(du, felt)
 
-            y = advance(rhs, y, t + piece.start, piece.end - piece.start, lambda z: self.max_step(z[:N]),
-                        self.inflow_margin)
+            y = advance(rhs, y, t + piece.start, piece.end - piece.start,
+                        lambda z: self.max_step(z[:N], sink_rate), self.inflow_margin)
         return y[:N], float(y[N])
 
 

@@ -406,11 +406,10 @@ BAD = [
     ({"nu": NAN}, "nu = nan"),
     ({"U0": float("inf")}, "U0 = inf"),
     ({"mu": 0.0}, "mu = 0.0 must be > 0"),
-    ({"equation": 1, "U0": 1.0, "two_way": 1}, "two_way = 1 is not supported with Burgers"),
-    ({"U0": 0.2, "two_way": 1}, "two_way = 1 is not supported with U0 = 0.2"),
+    ({"equation": 1, "U0": 0.5, "two_way": 1}, "U0 = 0.5 must be > |A| = 0.5"),   # two-way: the same rule
 ]
 BAD_IDS = ["U0-zero", "U0-equals-A", "U0-below-negative-A", "equation-3", "equation-1.5", "nu-negative",
-           "nu-nan", "U0-inf", "mu-zero", "two-way", "two-way-U0"]
+           "nu-nan", "U0-inf", "mu-zero", "two-way-U0-equals-A"]
 
 
 @pytest.mark.parametrize("params, message", BAD, ids=BAD_IDS)

@@ -1,4 +1,5 @@
-"""The paper's future work, done: two-way coupling and the Burgers fluid (``orchestrator paper``).
+"""The paper's future work, done: two-way coupling, the Burgers fluid and the two together
+(``orchestrator paper``).
 
 Each extension is advection-msd with some fluid (and body) parameters set, co-simulated from
 our FMUs and solved monolithically by ``pde-ode`` with the same values
@@ -59,6 +60,14 @@ EXTENSIONS = (
     Extension("viscous-burgers", "viscous Burgers, nu = 0.01, U0 = 0.6",
               (("fluid.equation", 2), ("fluid.nu", 0.01), ("fluid.U0", 0.6), ("body.q_rest", -0.1)),
               "u_t + (u^2/2)_x = nu u_xx: viscosity turns the shocks into fronts about nu / A wide."),
+    Extension("two-way-burgers", "two-way coupling with inviscid Burgers, U0 = 1",
+              (("fluid.two_way", 1), ("fluid.mu", 1.0), ("fluid.equation", 1), ("fluid.U0", 1.0),
+               ("body.q_rest", 0.0)),
+              "The pair: the body takes its momentum F = h u(q) out of a Burgers flow on the base flow U0 = 1. "
+              "The sink holds a shock at the body (the flow behind it slows to about 0.3), so the body "
+              "reads u at a front one cell wide. With the sink, u(q) averages about 0.5 instead of U0: "
+              "q_rest = 0 keeps the body in [0.24, 0.75] (q_rest = 0.5 - U0 = -0.5, the one-way choice, "
+              "would push it out through x = 0). See docs/two-way-burgers.md."),
 )
 
 

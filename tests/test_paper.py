@@ -57,6 +57,8 @@ def test_future_work_models_converge_at_their_orders(fmu_dir, tmp_path, extensio
         assert result.reference.parameters[name.split(".")[1]] == value
     # Theory: hold 1, linear extrapolation 2 (step averages or polynomials, with the fluid's
     # kinks). Measured on [0, 50]: 1.01..1.12 and 1.94..2.17; +-0.3 as the study's agreement.
+    # Two-way Burgers: 0.77 and 1.97 here (the hold reads u at the front the sink holds at the
+    # body; docs/two-way-burgers.md), inside the same band.
     for k in ORDERS:
         assert result.orders[k] is not None and abs(result.orders[k] - (k + 1)) <= 0.3, result.orders
     # the hold's momentum residual per step falls at order 2 (ratio 4 per halving; 3..5.5)

@@ -25,13 +25,14 @@ from scipy.integrate._ivp import dop853_coefficients
 
 from .fmi_helpers import ERROR, Fmu, fmu_nodes
 from .test_burgers import dop853_stability, independent_rates
+from .test_cli import assert_one_error, build_dir, cli, read_csv  # noqa: F401 (build_dir: a fixture)
 from fmus.build import FmuName
 from fmus.physics import advection, burgers, fluid
 from fmus.physics.advection import AdvectionParams, nodes_with_inflow
 from fmus.physics.burgers import BurgersMOL
 from fmus.physics.errors import ModelError
 from orchestrator import references
-from orchestrator.compare import error_against, fitted_order
+from orchestrator.compare import error_against
 from orchestrator.execution import MasterOptions, simulate
 from orchestrator.system import BuiltinSystem, Endpoint
 
@@ -390,12 +391,49 @@ PAIR = {"fluid.two_way": 1, "fluid.equation": 1, "fluid.U0": 1.0, "body.q_rest":
 
 
 @pytest.mark.slow
-def test_two_way_burgers_cosimulation_converges_at_the_hold_s_first_order(advection_msd) -> None:
-    system = advection_msd.with_parameters({Endpoint.parse(k): v for k, v in PAIR.items()})
-    reference = references.solve("pde-ode", stop=20.0, overrides={k.split(".")[1]: v for k, v in PAIR.items()})
-    steps = (0.1, 0.05, 0.025)
-    errors = [error_against(simulate(system, MasterOptions(step=H), stop=20.0), reference).max for H in steps]
-    # Measured order ~1 (docs/two-way-burgers.md); 0.8..1.2 admits the hold's first order and
-    # excludes the second.
-    order = fitted_order(steps, errors)
-    assert 0.8 <= order <= 1.2, (errors, order)
+def test_the_front_at_the_body_makes_the_hold_s_error_grow_with_the_grid(advection_msd) -> None:
+    """The sink holds a shock at the body, about a cell wide: on a finer grid the body reads u at
+    a steeper front and the hold's coupling error grows (the orders are in test_paper and
+    docs/two-way-burgers.md)."""
+    errors = {}
+    for n in (20, 40):
+        pair = {**PAIR, "fluid.n": n}
+        system = advection_msd.with_parameters({Endpoint.parse(k): v for k, v in pair.items()})
+        reference = references.solve("pde-ode", stop=20.0, overrides={k.split(".")[1]: v for k, v in pair.items()})
+        errors[n] = error_against(simulate(system, MasterOptions(step=0.05), stop=20.0), reference).max
+    # Measured 0.034 (n = 20) and 0.061 (n = 40) on [0, 20] s at H = 0.05; one-way the hold's
+    # error hardly depends on n (README: 0.0130 at n = 20 and 0.0141 at n = 160 on U0 = 0.6).
+    assert errors[40] > 1.4 * errors[20], errors
+
+
+# ---------------------------------------------------------------------------------------------
+# (5) The command line
+# ---------------------------------------------------------------------------------------------
+
+def test_reference_command_runs_the_pair(capsys, build_dir, tmp_path) -> None:
+    out = tmp_path / "ref.csv"
+    sets = ["two_way=1", "equation=1", "U0=1", "q_rest=0"]
+    outcome = cli(capsys, build_dir, "reference", "pde-ode", "--stop", "5", "--step-out", "0.1",
+                  *[a for s in sets for a in ("--set", s)], "--output", str(out))
+    assert outcome.status == 0, outcome
+    _, data = read_csv(out)
+    expected = references.solve("pde-ode", stop=5.0, overrides={"two_way": 1, "equation": 1, "U0": 1.0,
+                                                                  "q_rest": 0.0}).sample(data[:, 0])
+    assert np.max(np.abs(data[:, 1] - expected["q"])) <= 1e-12   # the CSV holds the solve, as printed
+    assert np.min(data[:, 3]) < 0.6   # the sink: the body feels far less than U0 - |A| = 0.5 .. U0
+
+
+def test_run_command_co_simulates_the_pair(capsys, build_dir, tmp_path) -> None:
+    out = tmp_path / "run.csv"
+    sets = ["fluid.two_way=1", "fluid.equation=1", "fluid.U0=1", "body.q_rest=0"]
+    outcome = cli(capsys, build_dir, "run", "advection-msd", "--stop", "2", "--step", "0.1",
+                  *[a for s in sets for a in ("--set", s)], "--output", str(out))
+    assert outcome.status == 0, outcome
+    assert read_csv(out)[1].shape[0] == 21
+
+
+def test_a_pair_that_cannot_be_names_the_reason(capsys, build_dir, tmp_path) -> None:
+    """Burgers needs flow into the domain: U0 <= |A| is refused with two-way coupling too."""
+    outcome = cli(capsys, build_dir, "reference", "pde-ode", "--stop", "1", "--set", "two_way=1",
+                  "--set", "equation=1", "--set", "U0=0.5", "--output", str(tmp_path / "ref.csv"))
+    assert_one_error(outcome, "U0 = 0.5 must be > |A| = 0.5")

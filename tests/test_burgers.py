@@ -353,13 +353,9 @@ def test_step_bound_is_inside_the_stability_region_of_dop853() -> None:
     assert worst(3.5) > 1.5           # the bound is not vacuous: beyond it DOP853 blows up
 
 
-def test_one_long_step_is_stable_and_matches_many_short_ones(monkeypatch: pytest.MonkeyPatch) -> None:
-    # n = 200, H = 5 s: 1000x the CFL limit dx/max|u| = 0.0045 s. The internal steps must each
-    # respect the bound computed from the field at their start (recorded by wrapping DOP853).
-    p = AdvectionParams(n=200, **SHOCKED)
-    mol = BurgersMOL(p)
-    rng = np.random.default_rng(5)
-    start = p.U0 + 0.3 * rng.uniform(-1, 1, p.n - 1)       # rough: every wavenumber present
+def record_dop853_steps(monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, float]]:
+    """From now on (until ``monkeypatch.undo()``) every internal step of the Burgers fluid's
+    DOP853 appends (its size, the bound it was given) to the returned list."""
     steps: list[tuple[float, float]] = []
 
     class Recording(integrate.DOP853):
@@ -370,6 +366,17 @@ def test_one_long_step_is_stable_and_matches_many_short_ones(monkeypatch: pytest
             return result
 
     monkeypatch.setattr(burgers.integrate, "DOP853", Recording)
+    return steps
+
+
+def test_one_long_step_is_stable_and_matches_many_short_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    # n = 200, H = 5 s: 1000x the CFL limit dx/max|u| = 0.0045 s. The internal steps must each
+    # respect the bound computed from the field at their start (recorded by wrapping DOP853).
+    p = AdvectionParams(n=200, **SHOCKED)
+    mol = BurgersMOL(p)
+    rng = np.random.default_rng(5)
+    start = p.U0 + 0.3 * rng.uniform(-1, 1, p.n - 1)       # rough: every wavenumber present
+    steps = record_dop853_steps(monkeypatch)
     long = mol.propagate(start, 0.0, 5.0)
     monkeypatch.undo()
     assert steps and all(h <= bound * (1 + 1e-12) for h, bound in steps)

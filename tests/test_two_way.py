@@ -25,6 +25,7 @@ from scipy import integrate
 from .fmi_helpers import DISCARD, ERROR, Fmu, fmu_nodes
 from fmus.build import FmuName
 from fmus.physics import advection
+from fmus.physics import fluid as fluid_models
 from fmus.physics.errors import ModelError
 from orchestrator import references
 from orchestrator.algorithms import Algorithm
@@ -171,12 +172,15 @@ def test_fmu_two_way_step_follows_the_in_step_position(open_fmu: OpenFmu) -> Non
     assert np.max(np.abs(held - expected)) > 1e-4
 
 
-def test_fmu_two_way_matches_the_physics_core_exactly(open_fmu: OpenFmu) -> None:
+@pytest.mark.parametrize("extra", [{}, {"U0": 0.4}, {"equation": 1, "U0": 1.0},
+                                   {"equation": 2, "U0": 0.7, "nu": 0.02}],
+                         ids=["linear", "linear-U0", "inviscid-burgers", "viscous-burgers"])
+def test_fmu_two_way_matches_the_physics_core_exactly(open_fmu: OpenFmu, extra: dict[str, float]) -> None:
     fluid = open_fmu(FLUID)
-    fluid.initialise(PARAMS)
+    fluid.initialise({**PARAMS, **extra})
     params = advection.AdvectionParams(**{k: PARAMS[k] for k in ("n", "L", "v", "A", "omega", "mu",
-                                                               "h", "two_way")})
-    tw = advection.TwoWay(params)
+                                                               "h", "two_way")}, **extra)
+    tw = fluid_models.two_way(params)
     states = params.initial_states()
     for k in range(8):
         q = 0.1 + 0.15 * k

@@ -21,10 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import integrate
-from scipy.integrate._ivp import dop853_coefficients
 
 from .fmi_helpers import ERROR, Fmu, fmu_nodes
-from .test_burgers import dop853_stability, independent_rates
+from .test_burgers import dop853_stability, independent_rates, record_dop853_steps
 from .test_cli import assert_one_error, build_dir, cli, read_csv  # noqa: F401 (build_dir: a fixture)
 from fmus.build import FmuName
 from fmus.physics import advection, burgers, fluid
@@ -156,23 +155,6 @@ def test_fmu_step_follows_the_in_step_position(open_fmu: OpenFmu, case: str) -> 
     held = integrate.solve_ivp(with_sink(p, lambda s: q), (t, t + H), np.append(start, 0.0),
                                method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
     assert np.max(np.abs(held - expected)) > 1e-4   # the path mattered (measured ~1e-2)
-
-
-@pytest.mark.parametrize("case", list(CASES))
-def test_fmu_runs_the_physics_core(open_fmu: OpenFmu, case: str) -> None:
-    p = params_of(case)
-    fmu = open_fmu(FLUID)
-    fmu.initialise(p)
-    params = AdvectionParams(**p)
-    core = fluid.two_way(params)
-    states = params.initial_states()
-    for k in range(6):
-        q = 0.1 + 0.2 * k
-        fmu.set("q", q)
-        fmu.do_step(0.3 * k, 0.3)
-        states = core.propagate_path(states, 0.3 * k, 0.3, q, 0.0, 0.0)[0]
-        nodes = nodes_with_inflow(states, 0.3 * k + 0.3, params)
-        assert fmu.get("u_q") == advection.interpolate(nodes, params.dx, min(q, params.L))
 
 
 def test_burgers_with_a_sink_steps_only_along_a_path() -> None:
@@ -312,7 +294,6 @@ def test_step_bound_with_the_sink_is_inside_the_stability_region_of_dop853() -> 
         eig = np.linalg.eigvals(jac * dt)
         assert np.max(dop853_stability(eig)) <= 1.0 + 1e-9, (mu, nu)
         assert np.min(eig.real) < -0.5   # the bound binds: dt is not vacuously small
-    assert dop853_coefficients.N_STAGES == 12
 
 
 def test_one_long_two_way_step_is_stable_and_matches_many_short_ones(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -322,16 +303,7 @@ def test_one_long_two_way_step_is_stable_and_matches_many_short_ones(monkeypatch
     mol = fluid.two_way(params)
     rng = np.random.default_rng(18)
     start = params.U0 + 0.3 * rng.uniform(-1, 1, params.n - 1)
-    steps: list[tuple[float, float]] = []
-
-    class Recording(integrate.DOP853):
-        def _step_impl(self):   # type: ignore[no-untyped-def]
-            bound, t_old = self.max_step, self.t
-            result = super()._step_impl()
-            steps.append((self.t - t_old, bound))
-            return result
-
-    monkeypatch.setattr(burgers.integrate, "DOP853", Recording)
+    steps = record_dop853_steps(monkeypatch)
     long, _ = mol.propagate_path(start, 0.0, 3.0, 0.5, 0.0, 0.0)
     monkeypatch.undo()
     assert steps and all(h <= bound * (1 + 1e-12) for h, bound in steps)
@@ -402,7 +374,7 @@ def test_the_front_at_the_body_makes_the_hold_s_error_grow_with_the_grid(advecti
         reference = references.solve("pde-ode", stop=20.0, overrides={k.split(".")[1]: v for k, v in pair.items()})
         errors[n] = error_against(simulate(system, MasterOptions(step=0.05), stop=20.0), reference).max
     # Measured 0.034 (n = 20) and 0.061 (n = 40) on [0, 20] s at H = 0.05; one-way the hold's
-    # error hardly depends on n (README: 0.0130 at n = 20 and 0.0141 at n = 160 on U0 = 0.6).
+    # error hardly depends on n (README: 0.0127 at n = 20 and 0.0141 at n = 160, U0 = 0.6).
     assert errors[40] > 1.4 * errors[20], errors
 
 

@@ -31,9 +31,10 @@ and with P = mu dx sum(u_i) the balance becomes (``BurgersMOL.momentum_rates``)
 
     dP/dt = mu G(u_0, u_1) - mu f(u_{n-1}) - mu nu (u_1 - u_0) / dx - F + w_0 F.
 
-The sink is drag-like (proportional to the u it removes), so it slows the flow behind the body
-but cannot push it below 0 on its own node; it can stop the flow at node 1 when the body sits
-in the first cell and h / mu is large against U (then the reversal error below).
+The sink is drag-like (proportional to the u it reads) and slows the flow behind the body. A
+strong one (h / mu large against u) can drive the nodes next to it below 0 (each node's share
+is fed by the other node's value too), and stop the flow at node 1 when the body sits in the
+first cell (then the reversal error below). Its stiffness |h| / (mu dx) enters the step bound.
 
 Time integration (``advance``): scipy's DOP853 driven step by step at rtol 1e-10, atol 1e-12
 (measured against 10x tighter tolerances: ~1e-11 after 10 s of doSteps, far below the

@@ -208,15 +208,16 @@ def balance_over_run(sol: references.ReferenceSolution) -> tuple[float, dict[str
     {"equation": 1, "U0": 1.0, "q_rest": 0.0},                         # the docs' case
     {"equation": 2, "nu": 0.01, "U0": 0.7, "mu": 0.6, "q_rest": 0.0},   # shocks inside [0, L]
     {"equation": 1, "U0": 1.0, "q_rest": -0.5},                        # leaves through x = 0
-], ids=["inviscid", "viscous-shocked", "first-cell"])
+    {"equation": 0, "U0": 0.4, "q_rest": 0.1},                         # linear on a base flow
+], ids=["inviscid", "viscous-shocked", "first-cell", "linear-U0"])
 def test_monolithic_two_way_burgers_conserves_momentum(overrides: dict[str, float]) -> None:
     sol = references.solve("pde-ode", stop=30.0, overrides={"two_way": 1, **overrides})
     change, total = balance_over_run(sol)
-    balance = total["inflow"] - total["outflow"] + total["viscous"] - total["force"] + total["boundary"]
-    # Measured residual 2.5e-12 .. 5e-11 (DOP853, rtol 1e-10, atol 1e-12): the states' own error.
-    # 1e-9 is 10x rtol on momentum terms of 5 .. 20 N s.
+    balance = total["inflow"] - total["outflow"] + total.get("viscous", 0.0) - total["force"] + total["boundary"]
+    # Measured residual 1.3e-12 .. 5e-11 (DOP853, rtol 1e-10, atol 1e-12): the states' own error.
+    # 1e-9 is 10x rtol on momentum terms of 4.5 .. 20 N s.
     assert abs(change - balance) <= 1e-9, (change, balance, total)
-    assert total["force"] > 5.0   # the body really took momentum (~0.5 N for 30 s)
+    assert total["force"] > 3.0   # the body really took momentum (measured 4.5 .. 19 N s)
     if overrides["q_rest"] == -0.5:
         assert abs(total["boundary"]) > 1e-3 and sol.time_outside > 1.0   # node 0's share, x < 0
 

@@ -1,11 +1,16 @@
-"""Coupling-step studies: every (scheme, step) run against a monolithic reference.
+"""Coupling-step studies: every (scheme, step) run against a reference.
 
 A study co-simulates one system with each combination of algorithm, extrapolation order and
-exchange at each macro step, measures the error of ``body.q`` against the reference at the
-communication points (max and RMS), fits convergence orders over the asymptotic range, and for
+exchange at each macro step, measures the error of each compared output (``body.q`` by
+default) against the reference at the communication points (max and RMS), fits convergence
+orders over the asymptotic range, and for
 the MOL system adds an error budget: the coupling error (co-simulation against ``pde-ode`` of
 the same n) beside the spatial discretisation error (``pde-ode`` against ``characteristics``)
 for n = 20, 40, 80, 160. Runs are tasks for a ``runners.Runner`` (local processes or Dask).
+
+The reference (``reference_choice``) is a monolithic model, solved once; the co-simulation's
+own limit (``self``: ``SELF_SCHEME`` refined beyond the finest step and Richardson-extrapolated,
+``self_reference``); or a table from a CSV file (``tabulated``).
 """
 
 from __future__ import annotations
@@ -25,18 +30,15 @@ from .algorithms import Algorithm
 from .errors import ConfigurationError
 from .exchange import ExchangeMode, InputPolynomial
 from .adaptive import Estimator, SmoothEstimate, StepControl
-from .compare import error_of
+from .compare import Error, error_of
 from .execution import MasterOptions, RunResult, simulate, step_count
+from .reference_choice import ReferenceSource, label_of, monolithic_variable
 from .references import ReferenceModel
 from .runners import Runner, TaskFailure
+from .self_reference import Level, SelfReference, SelfRefinement, refinement_steps, self_reference
+from .tabulated import Trajectory
 from .system import Component, Endpoint, System
 
-#: The reference each built-in system is compared with by default (by system name).
-DEFAULT_REFERENCE: dict[str, ReferenceModel] = {
-    "advection-msd": ReferenceModel.PDE_ODE,
-    "wave-msd": ReferenceModel.TRAVELLING_WAVE,
-    "wave-underwater-msd": ReferenceModel.UNDERWATER,
-}
 #: Grid (s) on which the budget compares the two references with each other.
 BUDGET_GRID = 0.01
 #: A local order this far from the mean of the range so far ends the asymptotic range.
@@ -68,15 +70,21 @@ class Scheme:
 # -- tasks -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CosimOutcome:
-    """What a co-simulation task returns: body.q at the communication points, its cost and
-    the FMUs' warnings (kept for the report instead of flooding the terminal)."""
+    """What a co-simulation task returns: the task's outputs at the communication points, its
+    cost and the FMUs' warnings (kept for the report instead of flooding the terminal)."""
 
-    q: np.ndarray
+    values: Mapping[str, np.ndarray]
     wall_s: float
     do_steps: int
     warnings: tuple[str, ...] = ()
     polynomial: bool = False  #: inputs were set as in-step polynomials (some FMU accepts them)
     balance: BalanceSummary | None = None  #: the system's first balance, if it declares one
+    times: np.ndarray | None = None  #: the communication points (kept for the self reference's levels)
+
+    @property
+    def q(self) -> np.ndarray:
+        """body.q (the error budget's output)."""
+        return self.values["body.q"]
 
 
 @dataclass(frozen=True)
@@ -106,6 +114,8 @@ class CosimTask:
     stop: float
     order: tuple[str, ...] | None = None
     n: int | None = None
+    outputs: tuple[str, ...] = ("body.q",)  #: what the outcome keeps
+    keep_times: bool = False
 
     def run(self) -> CosimOutcome:
         system = self.system
@@ -113,8 +123,9 @@ class CosimTask:
             system = system.with_parameters({Endpoint("fluid", "n"): self.n})
         with captured_warnings() as warnings:
             result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop)
-        return CosimOutcome(result.recorder.column("body.q").copy(), result.wall_s, result.stats.do_steps,
-                            tuple(warnings), result.polynomial, BalanceSummary.of(result))
+        values = {name: result.recorder.column(name).copy() for name in self.outputs}
+        return CosimOutcome(values, result.wall_s, result.stats.do_steps, tuple(warnings), result.polynomial,
+                            BalanceSummary.of(result), result.recorder.times.copy() if self.keep_times else None)
 
     def fmu_paths(self) -> list[Path]:
         return [c.fmu for c in self.system.components]
@@ -131,6 +142,7 @@ class ReferenceOutcome:
     wall_s: float
     q_max: float
     picture: ModelPicture | None = None
+    values: dict[float, dict[str, np.ndarray]] = field(default_factory=dict)  #: compared outputs per grid
 
 
 @dataclass(frozen=True)
@@ -159,18 +171,21 @@ class ReferenceTask:
     grids: tuple[float, ...]
     overrides: tuple[tuple[str, float | int], ...] = ()
     picture: bool = False
+    compare: tuple[tuple[str, str], ...] = ()  #: (output, model variable) to sample on each grid
 
     def run(self) -> ReferenceOutcome:
         began = time.perf_counter()
         solution = references.solve(self.model, stop=self.stop, start=self.start, overrides=dict(self.overrides))
-        q = {h: solution.sample(grid(self.start, self.stop, h))["q"] for h in self.grids}
+        samples = {h: solution.sample(grid(self.start, self.stop, h)) for h in self.grids}
+        q = {h: sample["q"] for h, sample in samples.items()}
+        values = {h: {output: sample[variable] for output, variable in self.compare} for h, sample in samples.items()}
         picture = None
         if self.picture:
             times = np.arange(self.start, self.stop + 1e-9, PICTURE_STEP)
             body = solution.sample(times)
             x, field = solution.field(times) if self.model is ReferenceModel.PDE_ODE else (None, None)
             picture = ModelPicture(times, body["q"], body["qdot"], x, field)
-        return ReferenceOutcome(q, time.perf_counter() - began, solution.q_max, picture)
+        return ReferenceOutcome(q, time.perf_counter() - began, solution.q_max, picture, values)
 
     def fmu_paths(self) -> list[Path]:
         return []
@@ -224,6 +239,7 @@ class AdaptiveTask:
     estimator: Estimator = Estimator.INTERFACE
     ripple_time: float = 0.0
     smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
+    output: str = "body.q"  #: the output whose error is measured
 
     def run(self) -> AdaptiveOutcome:
         control = StepControl(self.tolerance, estimator=self.estimator, ripple_time=self.ripple_time,
@@ -232,7 +248,7 @@ class AdaptiveTask:
             result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
                               control=control)
         assert result.adaptive is not None
-        return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column("body.q").copy(), result.wall_s,
+        return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column(self.output).copy(), result.wall_s,
                                result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected)
 
     fmu_paths = CosimTask.fmu_paths
@@ -309,7 +325,7 @@ class StudyConfig:
     system: System
     steps: tuple[float, ...]
     schemes: tuple[Scheme, ...]
-    reference: ReferenceModel
+    reference: ReferenceSource
     start: float = 0.0
     stop: float = 50.0
     order: tuple[str, ...] | None = None
@@ -318,10 +334,21 @@ class StudyConfig:
     adaptive_estimators: tuple[Estimator, ...] = (Estimator.INTERFACE,)
     adaptive_ripple_times: tuple[float, ...] = (0.0,)
     adaptive_smooth_estimates: tuple[SmoothEstimate, ...] = (SmoothEstimate.AUTO,)
+    #: the outputs whose error is measured (the first is errors.csv's error_max and error_rms)
+    compare: tuple[str, ...] = ("body.q",)
+    #: what differs between the system and a forced monolithic reference (empty: not forced)
+    forced: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.steps or not self.schemes:
             raise ConfigurationError("a study needs at least one step and one scheme")
+        if not self.compare:
+            raise ConfigurationError("a study needs at least one output to compare")
+        if isinstance(self.reference, ReferenceModel):
+            for output in self.compare:
+                monolithic_variable(self.reference, output)
+        if isinstance(self.reference, Trajectory):
+            self.reference.check_covers(self.start, self.stop, min(self.steps))
         if Estimator.BALANCE in self.adaptive_estimators and self.adaptive_tolerances and not self.system.balances:
             raise ConfigurationError(f"--adaptive-estimators balance: system {self.system.name!r} declares no balance")
         if not self.adaptive_ripple_times:
@@ -336,10 +363,17 @@ class StudyConfig:
         for n in self.budget_ns:
             if n < 2:
                 raise ConfigurationError(f"--budget-n {n!r}: n must be >= 2")
+        if self.budget_ns and self.reference is not ReferenceModel.PDE_ODE:
+            raise ConfigurationError("--budget-n: the error budget needs the pde-ode reference (give --budget-n '')")
         equation = fluid_equation(self.system) if self.budget_ns else 0
         if equation != 0:
             raise ConfigurationError(f"--budget-n: the error budget compares with the exact field of linear "
                                      f"advection (characteristics), not equation = {equation} (give --budget-n '')")
+
+    @property
+    def reference_label(self) -> str:
+        """The reference's name: a model's, ``self`` or ``file NAME``."""
+        return label_of(self.reference)
 
 
 @dataclass(frozen=True)
@@ -356,6 +390,11 @@ class RunRow:
     warnings: tuple[str, ...] = ()
     polynomial: bool = False
     balance: BalanceSummary | None = None
+    errors: tuple[tuple[str, Error], ...] = ()  #: per compared output (the first: error_max, error_rms)
+
+    def error(self, output: str) -> Error:
+        """The error of one compared output (NaN if the run failed)."""
+        return dict(self.errors).get(output, Error(math.nan, math.nan))
 
 
 @dataclass(frozen=True)
@@ -366,6 +405,7 @@ class OrderFit:
     order: float | None
     steps_used: tuple[float, ...]
     local_orders: tuple[float, ...]
+    output: str = "body.q"
 
 
 @dataclass(frozen=True)
@@ -403,6 +443,13 @@ class StudyResult:
     reference_failure: str | None = None
     adaptive: list[AdaptiveRow] = field(default_factory=list)
     picture: ModelPicture | None = None  #: the monolithic model, for the report's figures
+    self_reference: SelfReference | None = None  #: with ``--reference self``: the limit and its checks
+
+    @property
+    def orders_sound(self) -> bool:
+        """Whether the fitted orders rest on a sound reference: not one whose refinement is
+        outside the asymptotic range."""
+        return self.self_reference is None or self.self_reference.asymptotic
 
 
 def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[float | None, tuple[float, ...], tuple[float, ...]]:
@@ -426,13 +473,55 @@ def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[flo
     return slope, tuple(p[0] for p in points[used]), tuple(float(x) for x in local)
 
 
+#: The scheme the self reference refines: Gauss-Seidel, extrapolation order 2, ordered exchange,
+#: polynomial inputs where the FMUs take them. Measured best (2026-12-15, [0, 50] s, h_0 = 0.05 s
+#: and three to four halvings): on advection-msd its levels are 3 to 40 times closer to pde-ode
+#: than Jacobi's with k = 1 or 2 (2.2e-7 m at h_0 / 8), as close as Jacobi k = 2 iterated to
+#: 1e-12 at a third of the cost; on wave-msd it converges at order 3 (ratios 8.5, 8.1) and its
+#: Richardson limit is within 3e-10 m of travelling-wave, where Jacobi's are at order 2.
+SELF_SCHEME = Scheme(Algorithm.GAUSS_SEIDEL, 2, ExchangeMode.ORDERED)
+
+
+def reference_tasks(c: StudyConfig) -> list[object]:
+    """The tasks that make the study's reference: one monolithic solve, the self reference's
+    refinement runs (h_0 the finest step first), or none for a table."""
+    if isinstance(c.reference, ReferenceModel):
+        return [ReferenceTask(c.reference, c.start, c.stop, c.steps, reference_overrides(c.system, c.reference),
+                              picture=True, compare=tuple((o, monolithic_variable(c.reference, o)) for o in c.compare))]
+    if isinstance(c.reference, SelfRefinement):
+        return [CosimTask(c.system, SELF_SCHEME, h, c.start, c.stop, c.order, outputs=c.compare, keep_times=True)
+                for h in refinement_steps(min(c.steps), c.reference.halvings)]
+    return []
+
+
+def reference_values(c: StudyConfig, tasks: Sequence[object], results: Mapping[int, object]
+                     ) -> tuple[Mapping[float, Mapping[str, np.ndarray]] | str, SelfReference | None, object]:
+    """The reference's compared outputs on each step's grid (or why it failed), the self
+    reference if any, and the monolithic outcome (or None)."""
+    outcomes = [results[id(t)] for t in tasks]
+    for task, outcome in zip(tasks, outcomes):
+        if isinstance(outcome, TaskFailure):
+            where = "" if isinstance(task, ReferenceTask) else f"the self reference's run at H = {task.step:g}: "  # type: ignore[attr-defined]
+            return f"{where}{outcome.message}", None, outcome
+    if isinstance(c.reference, ReferenceModel):
+        return outcomes[0].values, None, outcomes[0]  # type: ignore[attr-defined]
+    limit = None
+    if isinstance(c.reference, SelfRefinement):
+        levels = [Level(t.step, o.times, o.values) for t, o in zip(tasks, outcomes)]  # type: ignore[attr-defined]
+        limit = self_reference(levels, c.compare, SELF_SCHEME.label)
+        table = limit.trajectory
+    else:
+        table = c.reference
+    return ({h: {o: table.sample(o, grid(c.start, c.stop, h)) for o in c.compare} for h in c.steps}, limit, None)
+
+
 def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     """Run every task of the study on ``runner`` and compute errors, orders and budget."""
     began = time.perf_counter()
     c = config
-    tasks: list[object] = [ReferenceTask(c.reference, c.start, c.stop, c.steps,
-                                         reference_overrides(c.system, c.reference), picture=True)]
-    cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order) for s in c.schemes for h in c.steps]
+    tasks: list[object] = reference_tasks(c)
+    own_reference = list(tasks)
+    cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order, outputs=c.compare) for s in c.schemes for h in c.steps]
     tasks += cosims
     budget_schemes = [s for s in c.schemes if s.exchange is ExchangeMode.ORDERED
                       and s.algorithm is c.schemes[0].algorithm]
@@ -447,22 +536,21 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                    for n in c.budget_ns for s in budget_schemes for h in c.steps]
     if c.budget_ns:
         tasks += [exact_field, *budget_refs.values(), *budget_runs]
-    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator, ripple, smooth)
+    adaptive_runs = [AdaptiveTask(c.system, s, tol, c.start, c.stop, c.order, estimator, ripple, smooth, c.compare[0])
                      for estimator in c.adaptive_estimators for smooth in c.adaptive_smooth_estimates
                      for ripple in c.adaptive_ripple_times for s in budget_schemes for tol in c.adaptive_tolerances]
     tasks += adaptive_runs
     results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
 
-    reference = results[id(tasks[0])]
-    reference_failure = reference.message if isinstance(reference, TaskFailure) else None
-    rows = []
-    for task in cosims:
-        rows.append(_row(task, results[id(task)], reference))
+    values, limit, reference = reference_values(c, own_reference, results)
+    reference_failure = values if isinstance(values, str) else None
+    rows = [_row(task, results[id(task)], values) for task in cosims]
     orders = []
-    for s in c.schemes:
-        mine = [r for r in rows if r.scheme == s]
-        order, used, local = asymptotic_fit([r.step for r in mine], [r.error_max for r in mine])
-        orders.append(OrderFit(s, order, used, local))
+    for output in c.compare:
+        for s in c.schemes:
+            mine = [r for r in rows if r.scheme == s]
+            order, used, local = asymptotic_fit([r.step for r in mine], [r.error(output).max for r in mine])
+            orders.append(OrderFit(s, order, used, local, output))
 
     budget, discretisation = [], {}
     if c.budget_ns:
@@ -483,47 +571,62 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                 else:
                     budget.append(BudgetRow(n, task.scheme, task.step, error_of(out.q, ref.q[task.step]).max,
                                             discretisation[n], error_of(out.q, exact.q[task.step]).max))
-    adaptive = _adaptive_rows(c, adaptive_runs, results) if adaptive_runs else []
-    ok = not isinstance(reference, TaskFailure)
-    return StudyResult(c, rows, orders, budget, reference.wall_s if ok else math.nan,
-                       reference.q_max if ok else math.nan, discretisation, time.perf_counter() - began,
-                       reference_failure, adaptive, reference.picture if ok else None)
+    adaptive = _adaptive_rows(c, adaptive_runs, results, limit) if adaptive_runs and reference_failure is None else \
+        [replace(_adaptive_row(t), failure=f"reference failed: {reference_failure}") for t in adaptive_runs]
+    solved = isinstance(reference, ReferenceOutcome)
+    wall = (reference.wall_s if solved else  # type: ignore[union-attr]
+            sum(results[id(t)].wall_s for t in own_reference) if limit is not None else math.nan)
+    return StudyResult(c, rows, orders, budget, wall, reference.q_max if solved else math.nan,  # type: ignore[union-attr]
+                       discretisation, time.perf_counter() - began, reference_failure, adaptive,
+                       reference.picture if solved else None, limit)  # type: ignore[union-attr]
 
 
-def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object]) -> list[AdaptiveRow]:
-    """Errors of the adaptive runs at their own (variable) communication points."""
-    def row(task: AdaptiveTask) -> AdaptiveRow:
-        return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time,
-                           smooth_estimate=task.smooth_estimate)
+def _adaptive_row(task: AdaptiveTask) -> AdaptiveRow:
+    return AdaptiveRow(task.scheme, task.tolerance, estimator=task.estimator, ripple_time=task.ripple_time,
+                       smooth_estimate=task.smooth_estimate)
 
-    try:
-        reference = references.solve(c.reference, stop=c.stop, start=c.start,
-                                     overrides=dict(reference_overrides(c.system, c.reference)))
-    except Exception as error:  # reported per row like any failed run
-        return [replace(row(t), failure=f"reference failed: {error}") for t in tasks]
+
+def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mapping[int, object],
+                   limit: SelfReference | None) -> list[AdaptiveRow]:
+    """Errors of the adaptive runs at their own (variable) communication points (a table
+    reference is read there by its spline)."""
+    output = c.compare[0]
+    if isinstance(c.reference, ReferenceModel):
+        variable = monolithic_variable(c.reference, output)
+        try:
+            solution = references.solve(c.reference, stop=c.stop, start=c.start,
+                                        overrides=dict(reference_overrides(c.system, c.reference)))
+        except Exception as error:  # reported per row like any failed run
+            return [replace(_adaptive_row(t), failure=f"reference failed: {error}") for t in tasks]
+        sample = lambda times: solution.sample(times)[variable]  # noqa: E731
+    else:
+        table = limit.trajectory if limit is not None else c.reference
+        sample = lambda times: table.sample(output, times)  # type: ignore[union-attr]  # noqa: E731
     rows = []
     for task in tasks:
         out = results[id(task)]
         if isinstance(out, TaskFailure):
-            rows.append(replace(row(task), failure=f"{out.kind}: {out.message}"))
+            rows.append(replace(_adaptive_row(task), failure=f"{out.kind}: {out.message}"))
             continue
         assert isinstance(out, AdaptiveOutcome)
-        err = error_of(out.q, reference.sample(out.times)["q"])
-        rows.append(replace(row(task), error_max=err.max, error_rms=err.rms, wall_s=out.wall_s,
+        err = error_of(out.q, sample(out.times))
+        rows.append(replace(_adaptive_row(task), error_max=err.max, error_rms=err.rms, wall_s=out.wall_s,
                             do_steps=out.do_steps, accepted=out.accepted, rejected=out.rejected))
     return rows
 
 
-def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:
+def _row(task: CosimTask, outcome: object, reference: Mapping[float, Mapping[str, np.ndarray]] | str) -> RunRow:
+    """The run's errors against the reference's values on its grid (``reference``: why it failed)."""
     if isinstance(outcome, TaskFailure):
         return RunRow(task.scheme, task.step, failure=f"{outcome.kind}: {outcome.message}")
     assert isinstance(outcome, CosimOutcome)
-    if isinstance(reference, TaskFailure):
+    if isinstance(reference, str):
         return RunRow(task.scheme, task.step, wall_s=outcome.wall_s, do_steps=outcome.do_steps,
-                      failure=f"reference failed: {reference.message}", warnings=outcome.warnings)
-    err = error_of(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
-    return RunRow(task.scheme, task.step, err.max, err.rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
-                  polynomial=outcome.polynomial, balance=outcome.balance)
+                      failure=f"reference failed: {reference}", warnings=outcome.warnings)
+    errors = tuple((o, error_of(outcome.values[o], reference[task.step][o])) for o in task.outputs)
+    first = errors[0][1]
+    return RunRow(task.scheme, task.step, first.max, first.rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
+                  polynomial=outcome.polynomial, balance=outcome.balance, errors=errors)
 
 
 def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int], exchanges: Sequence[ExchangeMode],

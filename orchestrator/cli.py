@@ -153,9 +153,28 @@ def command_run(args: argparse.Namespace) -> int:
     system = resolve_system(args.system, Path(args.build_dir))
     overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
     system = system.with_parameters(overrides)
+    choice = _run_reference_choice(args, system)
     result = simulate(system, options, start=args.start, stop=args.stop, control=control, times=times)
     rec = result.recorder
     header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
+    errors_text = ""
+    if choice is not None:
+        from .run_reference import reference_at
+
+        if choice.forced:
+            log.warning("reference forced: %s is not this system's model: %s", choice.label, "; ".join(choice.forced))
+        finest = float(np.min(np.diff(rec.times)))
+        values, limit = reference_at(choice, system, rec.times, finest, options.order)
+        parts = []
+        for output in choice.compare:
+            difference = rec.column(output) - values[output]
+            header += [f"reference[{output}]", f"error[{output}]"]
+            columns += [values[output], difference]
+            parts.append(f"{output} max {np.max(np.abs(difference)):.3g}, rms {np.sqrt(np.mean(difference ** 2)):.3g}")
+        errors_text = f"; error against {choice.label}: " + "; ".join(parts)
+        if limit is not None:
+            errors_text += " (self reference: " + "; ".join(f"{o} {r.verdict}, estimated error {r.error_estimate:.2g}"
+                                                            for o, r in limit.refinements.items()) + ")"
     if result.adaptive is not None:
         step_text = f"adaptive, TOL = {control.tolerance:g}"  # type: ignore[union-attr]
     elif times is not None:
@@ -176,8 +195,22 @@ def command_run(args: argparse.Namespace) -> int:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
                         f"{system.name}: {options.algorithm.value}, {step_text}, "
                         f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
-    print(summary(result, Path(args.output), residuals))
+    print(summary(result, Path(args.output), residuals) + errors_text)
     return 0
+
+
+def _run_reference_choice(args: argparse.Namespace, system: System):  # type: ignore[no-untyped-def]
+    """The reference of ``run --reference`` (None without it; its companions need it)."""
+    from .reference_choice import choose
+
+    if args.reference is None:
+        given = [name for name, on in (("--compare", args.compare is not None),
+                                       ("--force-reference", args.force_reference),
+                                       ("--self-halvings", args.self_halvings is not None)) if on]
+        if given:
+            raise ConfigurationError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} --reference")
+        return None
+    return choose(system, args.reference, args.compare, args.force_reference, args.self_halvings)
 
 
 def summary(result: RunResult, output: Path, residuals: Mapping[str, np.ndarray]) -> str:
@@ -229,14 +262,14 @@ def parse_list(text: str, option: str, parse: Callable[[str], T]) -> list[T]:
 
 def command_study(args: argparse.Namespace) -> int:
     from .runners import DaskRunner, LocalRunner
-    from .study import DEFAULT_REFERENCE, StudyConfig, run_study, schemes
+    from .reference_choice import choose
+    from .study import StudyConfig, run_study, schemes
     from .study_report import write_study
 
     system = resolve_system(args.system, Path(args.build_dir))
     system = system.with_parameters({Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()})
-    reference = references.as_model(args.reference) if args.reference else DEFAULT_REFERENCE.get(system.name)
-    if reference is None:
-        raise ConfigurationError(f"system {system.name!r} has no default reference: give --reference")
+    choice = choose(system, args.reference, args.compare, args.force_reference, args.self_halvings)
+    reference = choice.source
     steps = parse_list(args.steps, "--steps", lambda x: float(parse_number(x, "--steps")))
     config = StudyConfig(
         system=system, steps=tuple(steps),
@@ -244,7 +277,7 @@ def command_study(args: argparse.Namespace) -> int:
                         parse_list(args.extrapolation, "--extrapolation", _extrapolation_order),
                         parse_list(args.exchange, "--exchange", ExchangeMode),
                         parse_list(args.input_polynomial, "--input-polynomial", InputPolynomial)),
-        reference=reference, start=args.start, stop=args.stop,
+        reference=reference, compare=choice.compare, forced=choice.forced, start=args.start, stop=args.stop,
         order=tuple(n.strip() for n in args.order.split(",")) if args.order else None,
         budget_ns=_budget_ns(args.budget_n, system, reference),
         adaptive_tolerances=tuple(parse_list(args.adaptive_tolerances, "--adaptive-tolerances",
@@ -265,7 +298,7 @@ def command_study(args: argparse.Namespace) -> int:
     return 0 if result.reference_failure is None else 1
 
 
-def _budget_ns(text: str | None, system: System, reference: references.ReferenceModel) -> tuple[int, ...]:
+def _budget_ns(text: str | None, system: System, reference: object) -> tuple[int, ...]:
     """The budget's grid sizes: as given, or by default 20, 40, 80, 160 where the budget applies
     (the pde-ode reference of linear advection; skipped with a log line for Burgers)."""
     from .study import fluid_equation
@@ -292,6 +325,23 @@ def command_paper(args: argparse.Namespace) -> int:
     from .paper import run_paper
 
     return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step)
+
+
+def _reference_options(p: argparse.ArgumentParser, run: bool = False) -> None:
+    """--reference, --compare, --force-reference, --self-halvings (``study``; ``run`` too)."""
+    p.add_argument("--reference", metavar="self|MODEL|FILE.csv", default=None,
+                   help=("add reference and error columns: " if run else "")
+                   + "self (the co-simulation's own converged limit, Richardson-extrapolated), a monolithic "
+                     "model (" + ", ".join(m.value for m in references.ReferenceModel) + "; only for the system "
+                     "it is) or a CSV file with a time column and component.variable columns"
+                   + ("" if run else " (default: the model the system is, else self)"))
+    p.add_argument("--compare", metavar="COMPONENT.VARIABLE[,...]", default=None,
+                   help="outputs whose error is measured (default: body.q for a system a model describes, "
+                        "else every connected continuous Real output)")
+    p.add_argument("--force-reference", action="store_true",
+                   help="use --reference MODEL on a system that is not the model's (the report says so)")
+    p.add_argument("--self-halvings", type=int, default=None,
+                   help="--reference self: halvings of the finest step (default 3, at least 3)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -351,6 +401,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
     r.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
                    help="set a parameter (repeatable)")
+    _reference_options(r, run=True)
     r.add_argument("--output", required=True, help="CSV file to write")
     r.add_argument("--plot", help="PNG of q and qdot to write")
     r.set_defaults(func=command_run)
@@ -375,8 +426,7 @@ def parser() -> argparse.ArgumentParser:
                     help="comma-separated: auto (polynomial inputs where the FMUs have them), off (step "
                          "averages), on; e.g. auto,off compares the two")
     st.add_argument("--order", help="Gauss-Seidel component order (default: system order)")
-    st.add_argument("--reference", help="reference model (default: pde-ode for advection-msd, "
-                                        "travelling-wave / underwater for the wave systems)")
+    _reference_options(st)
     st.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
                     help="set a parameter of the system (repeatable); the reference gets the same value "
                          "under the same name, e.g. --set fluid.equation=1 --set fluid.U0=1")

@@ -16,12 +16,13 @@ reference is the Richardson extrapolation on the points of h_{J-1}
 
     y_ref = y_J + (y_J - y_{J-1}) / (2^p - 1)
 
-and its estimated error the GCI of the finest level, Fs |y_J - y_{J-1}| / (2^p - 1) with
-Fs = 1.25 (max over the points; it bounds the finest level's error, and the extrapolation's
-is smaller). Outside the asymptotic range no extrapolation is trusted: the reference is the
-finest level itself and its estimated error d_J, the last change (an error that halves or
-better per halving is at most that). Levels that do not change at all (d_J = 0) are the
-limit itself.
+and its estimated error the largest change of that extrapolation from the same extrapolation
+one level coarser (y_{J-1} + (y_{J-1} - y_{J-2}) / (2^p - 1), on the points of h_{J-2}): a
+limit that is right changes no more. Roache's GCI of the finest level, Fs |y_J - y_{J-1}| /
+(2^p - 1) with Fs = 1.25, is reported beside it: it bounds the finest level's own error.
+Outside the asymptotic range no extrapolation is trusted: the reference is the finest level
+itself and its estimated error d_J, the last change (an error that halves or better per
+halving is at most that). Levels that do not change at all (d_J = 0) are the limit itself.
 """
 
 from __future__ import annotations
@@ -63,19 +64,19 @@ class Refinement:
     asymptotic: bool
     extrapolated: bool  #: the reference is the Richardson limit (else the finest level)
     error_estimate: float  #: of the reference, same unit as the output
+    gci: float | None = None  #: Roache's GCI of the finest level (asymptotic range only)
 
     @property
     def verdict(self) -> str:
         """One phrase: in the asymptotic range or not, and why."""
         if self.order is None and self.changes and self.changes[-1] == 0.0:
             return "exact: the finest levels do not change"
+        ratios = ", ".join(f"{r:.3g}" for r in self.ratios)
         if self.asymptotic:
-            return (f"in the asymptotic range: ratios {', '.join(f'{r:.3g}' for r in self.ratios)} match "
-                    f"2^p = {2 ** self.order:.3g} within {RATIO_MATCH:.0%}")  # type: ignore[operator]
+            return f"in the asymptotic range (ratios {ratios} agree within {RATIO_MATCH:.0%}; p = {self.order:.3g})"
         if self.order is None:
-            return "not converging: the change does not fall with the step"
-        return (f"NOT in the asymptotic range: ratios {', '.join(f'{r:.3g}' for r in self.ratios)} do not "
-                f"match 2^p = {2 ** self.order:.3g} within {RATIO_MATCH:.0%}")
+            return f"NOT converging (ratios {ratios}: the change does not fall with the step)"
+        return f"NOT in the asymptotic range (ratios {ratios} differ by more than {RATIO_MATCH:.0%})"
 
 
 @dataclass(frozen=True)
@@ -120,11 +121,16 @@ def refine(output: str, levels: Sequence[Level]) -> tuple[Refinement, np.ndarray
     if not asymptotic:
         return (Refinement(output, changes, ratios, order, False, False, changes[-1]), finest.times,
                 np.asarray(finest.values[output]))
-    y_fine = np.asarray(finest.values[output])[::2]
-    y_second = np.asarray(second.values[output])
-    correction = (y_fine - y_second) / (2**order - 1)
-    estimate = SAFETY_FACTOR * float(np.max(np.abs(correction)))
-    return Refinement(output, changes, ratios, order, True, True, estimate), second.times, y_fine + correction
+    def extrapolated(j: int) -> np.ndarray:
+        """Richardson from levels j - 1 and j, on the points of h_{j-1}."""
+        fine, coarse = np.asarray(levels[j].values[output])[::2], np.asarray(levels[j - 1].values[output])
+        return fine + (fine - coarse) / (2**order - 1)
+
+    limit = extrapolated(J)
+    estimate = float(np.max(np.abs(limit[::2] - extrapolated(J - 1))))
+    gci = SAFETY_FACTOR * float(np.max(np.abs(np.asarray(finest.values[output])[::2]
+                                              - np.asarray(second.values[output])))) / (2**order - 1)
+    return Refinement(output, changes, ratios, order, True, True, estimate, gci), second.times, limit
 
 
 def self_reference(levels: Sequence[Level], outputs: Sequence[str], scheme: str) -> SelfReference:

@@ -19,13 +19,14 @@ from .algorithms import Algorithm
 from .exchange import ExchangeMode
 from .results import atomic_paths, plot_motion, plot_space_time, pyplot, save_figure
 from .adaptive import SmoothEstimate
+from .self_reference import RATIO_MATCH, SAFETY_FACTOR
 from .study import BUDGET_GRID, PICTURE_STEP, BudgetRow, RunRow, Scheme, StudyResult, asymptotic_fit
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
                  "do_steps", "status", "message", "input_polynomial", "balance", "balance_residual_max",
-                 "balance_residual_sum"]
+                 "balance_residual_sum", "reference"]
 ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
-                 "input_polynomial"]
+                 "input_polynomial", "output", "sound"]
 ADAPTIVE_HEADER = ["algorithm", "extrapolation", "exchange", "tolerance", "error_max", "error_rms", "wall_s",
                    "do_steps", "accepted", "rejected", "status", "message", "estimator", "ripple_time",
                    "smooth_estimate"]
@@ -65,11 +66,18 @@ def _csv_text(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     return buffer.getvalue()
 
 
-def errors_rows(rows: Sequence[RunRow]) -> list[list[object]]:
+def errors_header(compare: Sequence[str]) -> list[str]:
+    """errors.csv's columns: the fixed ones (error_max, error_rms of the first compared output),
+    the reference, then error_max[OUTPUT] and error_rms[OUTPUT] for every compared output."""
+    return ERRORS_HEADER + [f"{kind}[{o}]" for o in compare for kind in ("error_max", "error_rms")]
+
+
+def errors_rows(rows: Sequence[RunRow], compare: Sequence[str], reference: str) -> list[list[object]]:
     return [[r.scheme.algorithm.value, r.scheme.extrapolation, r.scheme.exchange.value, repr(r.step),
              repr(r.error_max), repr(r.error_rms), f"{r.wall_s:.4f}", r.do_steps,
              "failed" if r.failure else "ok", r.failure or "", _polynomial_label(r.scheme, r.polynomial),
-             *((r.balance.name, repr(r.balance.largest), repr(r.balance.total)) if r.balance else ("", "", ""))]
+             *((r.balance.name, repr(r.balance.largest), repr(r.balance.total)) if r.balance else ("", "", "")),
+             reference, *(repr(x) for o in compare for x in (r.error(o).max, r.error(o).rms))]
             for r in rows]
 
 
@@ -90,12 +98,15 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
     paths = [out_dir / n for n in names]
     with atomic_paths(*paths) as temps:
         tmp = dict(zip(names, temps))
-        tmp["errors.csv"].write_text(_csv_text(ERRORS_HEADER, errors_rows(result.rows)))
+        c = result.config
+        tmp["errors.csv"].write_text(_csv_text(errors_header(c.compare),
+                                               errors_rows(result.rows, c.compare, c.reference_label)))
         tmp["orders.csv"].write_text(_csv_text(ORDERS_HEADER, [
             [o.scheme.algorithm.value, o.scheme.extrapolation, o.scheme.exchange.value, _fmt(o.order, 4),
              theory_order(o.scheme, _polynomial(result, o.scheme)), ";".join(repr(h) for h in o.steps_used),
              ";".join(f"{x:.3f}" for x in o.local_orders),
-             _polynomial_label(o.scheme, _polynomial(result, o.scheme))] for o in result.orders]))
+             _polynomial_label(o.scheme, _polynomial(result, o.scheme)), o.output,
+             "yes" if result.orders_sound else "no"] for o in result.orders]))
         if result.budget:
             tmp["budget.csv"].write_text(_csv_text(BUDGET_HEADER, [
                 [b.n, b.scheme.algorithm.value, b.scheme.extrapolation, b.scheme.exchange.value, repr(b.step),
@@ -111,10 +122,10 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
         if result.picture is not None:
             picture, name = result.picture, result.config.system.name
             plot_motion(tmp["model_motion.png"], picture.times, picture.q, picture.qdot,
-                        f"{name}: the body, monolithic {result.config.reference.value}")
+                        f"{name}: the body, monolithic {result.config.reference_label}")
             if picture.field is not None:
                 plot_space_time(tmp["model_field.png"], picture.x, picture.times, picture.field, picture.q,
-                                f"{name}: the field u(x, t), monolithic {result.config.reference.value} "
+                                f"{name}: the field u(x, t), monolithic {result.config.reference_label} "
                                 f"(n = {len(picture.x)})")
         plot_error_vs_step(result, tmp["error_vs_step.png"])
         plot_error_vs_cost(result, tmp["error_vs_cost.png"])
@@ -123,33 +134,40 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
 
 
 # -- plots ------------------------------------------------------------------------------------
-def _series(result: StudyResult) -> dict[Scheme, list[RunRow]]:
+def _series(result: StudyResult, output: str | None = None) -> dict[Scheme, list[RunRow]]:
+    """Per scheme, the finished runs with a positive error of ``output`` (default: the first)."""
     series: dict[Scheme, list[RunRow]] = {}
     for r in result.rows:
-        if not r.failure and r.error_max > 0:
+        if not r.failure and (r.error_max if output is None else r.error(output).max) > 0:
             series.setdefault(r.scheme, []).append(r)
     return series
 
 
 def plot_error_vs_step(result: StudyResult, path: Path) -> None:
-    """Log-log max error of body.q against H, one line per scheme, with slopes 1 and 2."""
+    """Log-log max error against H, one panel per compared output and one line per scheme,
+    with slopes 1 and 2."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8.5, 6))
-    series = _series(result)
-    for scheme, rows in series.items():
-        style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
-        ax.loglog([r.step for r in rows], [r.error_max for r in rows], style, marker="o", ms=4, label=scheme.label)
+    compare = result.config.compare
+    fig, axes = plt.subplots(1, len(compare), figsize=(8.5 * len(compare), 6), squeeze=False)
     steps = sorted(result.config.steps)
-    if series:
-        errors = [r.error_max for rows in series.values() for r in rows]
-        anchor = math.exp(sum(math.log(e) for e in errors) / len(errors))
-        mid = math.sqrt(steps[0] * steps[-1])
-        for p in (1, 2):
-            ax.loglog(steps, [anchor * (h / mid) ** p for h in steps], ":", color="grey", lw=1)
-            ax.annotate(f"slope {p}", (steps[-1], anchor * (steps[-1] / mid) ** p), fontsize=8, color="grey")
-    ax.set_xlabel("macro step H (s)")
-    ax.set_ylabel(f"max |q - q_ref| (m), reference {result.config.reference.value}")
-    ax.set_title(f"{result.config.system.name}: coupling error against the macro step")
+    for ax, output in zip(axes[0], compare):
+        series = _series(result, output)
+        for scheme, rows in series.items():
+            style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
+            ax.loglog([r.step for r in rows], [r.error(output).max for r in rows], style, marker="o", ms=4,
+                      label=scheme.label)
+        if series:
+            errors = [r.error(output).max for rows in series.values() for r in rows]
+            anchor = math.exp(sum(math.log(e) for e in errors) / len(errors))
+            mid = math.sqrt(steps[0] * steps[-1])
+            for p in (1, 2):
+                ax.loglog(steps, [anchor * (h / mid) ** p for h in steps], ":", color="grey", lw=1)
+                ax.annotate(f"slope {p}", (steps[-1], anchor * (steps[-1] / mid) ** p), fontsize=8, color="grey")
+        ax.set_xlabel("macro step H (s)")
+        ax.set_ylabel(f"max |{output} - reference|, reference {result.config.reference_label}"
+                      if output != "body.q" else f"max |q - q_ref| (m), reference {result.config.reference_label}")
+        ax.set_title(f"{result.config.system.name}: coupling error against the macro step"
+                     + (f" ({output})" if len(compare) > 1 else ""))
     save_figure(fig, path)
 
 
@@ -236,7 +254,12 @@ def report_markdown(result: StudyResult) -> str:
     """The study's report: what was run, the tables and plots, and what they show."""
     c = result.config
     failed = [r for r in result.rows if r.failure]
-    out = [f"# Coupling-step study: {c.system.name}", ""]
+    out = []
+    if c.forced:
+        out += [f"**Reference forced** (`--force-reference`): `{c.reference_label}` is not this system's model: "
+                + "; ".join(c.forced) + ". The errors below include that difference, not only the coupling error.",
+                ""]
+    out += [f"# Coupling-step study: {c.system.name}", ""]
     out += [f"Run on {date.today().isoformat()}, {platform.node()} ({os.cpu_count()} cores), "
             f"{result.wall_s:.1f} s in all.", ""]
     out += ["## What was run", "",
@@ -244,18 +267,18 @@ def report_markdown(result: StudyResult) -> str:
             f"- Interval [{c.start:g}, {c.stop:g}] s; macro steps H = " + ", ".join(f"{h:g}" for h in c.steps) + " s.",
             "- Schemes: " + ", ".join(f"`{s.label}`" for s in c.schemes)
             + (f"; Gauss-Seidel order {','.join(c.order)}" if c.order else "; Gauss-Seidel in system order") + ".",
-            f"- Error: max and RMS over the communication points of |body.q - q| against the monolithic "
-            f"`{c.reference.value}` reference (scipy solve_ivp, rtol 1e-10; solved in {_fmt(result.reference_wall_s)} s). "
-            f"The body reaches q = {_fmt(result.reference_q_max, 4)} m.",
+            _error_line(result),
             "- Parameters (the .ssp's values and `--set`; the reference gets those it has): "
             + "; ".join(f"`{x.name}`: " + (", ".join(f"{k} = {v:g}" for k, v in sorted(x.parameters.items())) or "defaults")
                         for x in c.system.components) + ".",
             f"- {len(result.rows)} runs, {len(failed)} failed.", *_warnings_lines(result.rows), ""]
     if result.reference_failure:
         out += [f"**The reference failed**: {result.reference_failure}. No errors could be computed.", ""]
+    if result.self_reference is not None:
+        out += self_reference_section(result)
     if result.picture is not None:
         out += ["## The model", "",
-                f"The monolithic `{c.reference.value}` solution the runs are compared with: the body's position "
+                f"The monolithic `{c.reference_label}` solution the runs are compared with: the body's position "
                 f"and velocity" + (", and the field u(x, t) with the body's path" if result.picture.field is not None
                                    else "") + f" (every {PICTURE_STEP:g} s).", "",
                 "![the body](model_motion.png)", ""]
@@ -265,9 +288,13 @@ def report_markdown(result: StudyResult) -> str:
             "![error against cost](error_vs_cost.png)", ""]
     steps = sorted(c.steps, reverse=True)
     err = {(r.scheme, r.step): r for r in result.rows}
-    out += [_table(["scheme", *[f"H = {h:g}" for h in steps]],
-                   [[s.label, *[("FAILED" if err[(s, h)].failure else _fmt(err[(s, h)].error_max))
-                                for h in steps]] for s in c.schemes]), ""]
+    for output in c.compare:
+        if len(c.compare) > 1:
+            out += [f"Max error of `{output}`:", ""]
+        out += [_table(["scheme", *[f"H = {h:g}" for h in steps]],
+                       [[s.label, *[("FAILED" if err[(s, h)].failure else _fmt(err[(s, h)].error(output).max))
+                                    for h in steps]] for s in c.schemes]), ""]
+    out += _unresolved_lines(result)
     out += ["## Convergence orders", "",
             "Least-squares slope of log(max error) on log(H) over the asymptotic range (from the "
             "smallest steps up, while the local orders stay within 0.3 of their mean). Theory with "
@@ -277,15 +304,27 @@ def report_markdown(result: StudyResult) -> str:
             "that off); with the naive exchange under Jacobi the feedthrough output lags one step, "
             "so 1 (Gauss-Seidel: see below). For k = 2 with polynomials on the MOL system the kinks "
             "of u(q(t)) where q crosses a grid node (linear interpolation) keep the order below 3.", ""]
-    rows, agree = [], 0
-    for o in result.orders:
-        theory = theory_order(o.scheme, _polynomial(result, o.scheme))
-        verdict = "-" if o.order is None else ("agrees" if abs(o.order - theory) <= ORDER_AGREEMENT else "differs")
-        agree += verdict == "agrees"
-        rows.append([o.scheme.label, _fmt(o.order, 3), str(theory), verdict,
-                     ", ".join(f"{h:g}" for h in o.steps_used)])
-    out += [_table(["scheme", "measured", "theory", "", "steps used"], rows), "",
-            f"{agree} of {len(result.orders)} fitted orders agree with the theory within {ORDER_AGREEMENT}.", ""]
+    if not result.orders_sound:
+        out += ["**These orders are not sound**: the self reference's finest levels are not in the asymptotic "
+                "range (see \"The self reference\"), so its error is not known well enough to trust slopes "
+                "measured against it. They are shown for inspection only; refine further (`--self-halvings`) "
+                "or compare with a reference of known accuracy.", ""]
+    for output in c.compare:
+        rows, agree = [], 0
+        mine = [o for o in result.orders if o.output == output]
+        for o in mine:
+            theory = theory_order(o.scheme, _polynomial(result, o.scheme))
+            verdict = "-" if o.order is None else ("agrees" if abs(o.order - theory) <= ORDER_AGREEMENT else "differs")
+            if not result.orders_sound and o.order is not None:
+                verdict = "not sound"
+            agree += verdict == "agrees"
+            rows.append([o.scheme.label, _fmt(o.order, 3), str(theory), verdict,
+                         ", ".join(f"{h:g}" for h in o.steps_used)])
+        if len(c.compare) > 1:
+            out += [f"Orders of `{output}`:", ""]
+        out += [_table(["scheme", "measured", "theory", "", "steps used"], rows), ""]
+        if result.orders_sound:
+            out += [f"{agree} of {len(mine)} fitted orders agree with the theory within {ORDER_AGREEMENT}.", ""]
     exchange_lines = _comparisons(result, "exchange", ExchangeMode.ORDERED, ExchangeMode.NAIVE)
     if exchange_lines:
         out += ["## Exchange: ordered against naive", "",
@@ -311,13 +350,78 @@ def report_markdown(result: StudyResult) -> str:
     if failed:
         out += ["## Failed runs", "", _table(["scheme", "H", "why"],
                                              [[r.scheme.label, f"{r.step:g}", r.failure or ""] for r in failed]), ""]
-    out += ["## Files", "", "- `errors.csv`: one row per run (`status`, `message` say why a run failed).",
-            "- `orders.csv`: fitted order per scheme, with the theory, the steps used and the local orders."]
+    out += ["## Files", "", "- `errors.csv`: one row per run (`status`, `message` say why a run failed; `reference` "
+            "names the reference; `error_max[OUTPUT]`, `error_rms[OUTPUT]` per compared output).",
+            "- `orders.csv`: fitted order per scheme and compared output, with the theory, the steps used, the local "
+            "orders and whether the reference makes them sound."]
     if result.budget:
         out += ["- `budget.csv`: coupling and discretisation error per n, scheme and step."]
     if result.adaptive:
         out += ["- `adaptive.csv`: one row per adaptive run (tolerance, errors, cost, accepted and rejected steps)."]
     return "\n".join(out) + "\n"
+
+
+def _error_line(result: StudyResult) -> str:
+    """What the error is measured against."""
+    c = result.config
+    outputs = ", ".join(f"`{o}`" for o in c.compare)
+    head = f"- Error: max and RMS over the communication points of |output - reference| for {outputs}"
+    if c.compare == ("body.q",) and result.self_reference is None and not c.reference_label.startswith("file"):
+        head = "- Error: max and RMS over the communication points of |body.q - q|"
+    if result.self_reference is not None:
+        limit = result.self_reference
+        return (f"{head} against the co-simulation's own limit (`self`): `{limit.scheme}` at H = "
+                + ", ".join(f"{h:g}" for h in limit.steps) + f" s, Richardson-extrapolated (runs: "
+                f"{_fmt(result.reference_wall_s)} s in all; see \"The self reference\").")
+    if c.reference_label.startswith("file"):
+        return f"{head} against the table `{c.reference_label[5:]}` (`--reference`), read by a cubic spline."
+    return (f"{head} against the monolithic `{c.reference_label}` reference (scipy solve_ivp, rtol 1e-10; solved in "
+            f"{_fmt(result.reference_wall_s)} s). The body reaches q = {_fmt(result.reference_q_max, 4)} m.")
+
+
+def self_reference_section(result: StudyResult) -> list[str]:
+    """The refinement behind ``--reference self``: changes, ratios, order, verdict, error."""
+    limit = result.self_reference
+    assert limit is not None
+    out = ["## The self reference", "",
+           f"The reference is the co-simulation's own limit as H -> 0: `{limit.scheme}` run at h_0 = "
+           f"{limit.steps[0]:g} s (the finest step of the sweep) and {len(limit.steps) - 1} halvings down to "
+           f"{limit.steps[-1]:g} s. Per output, d_j is the largest change between levels j-1 and j at the "
+           "communication points of h_0, R_j = d_(j-1) / d_j the successive ratios and p = log2 of the last "
+           "ratio the observed order. The finest levels are in the asymptotic range (Roache's grid convergence "
+           f"index check) when the earlier ratios match 2^p within {RATIO_MATCH:.0%}; then the reference is the "
+           "Richardson extrapolation y_J + (y_J - y_(J-1)) / (2^p - 1) of the two finest levels, its estimated "
+           "error the largest change of that extrapolation from the one a level coarser, and GCI_fine = "
+           f"{SAFETY_FACTOR:g} max|y_J - y_(J-1)| / (2^p - 1) bounds the finest level's own error. Outside the "
+           "range the reference is the finest level unextrapolated, its estimated error the last change d_J.", ""]
+    rows = []
+    for output, r in limit.refinements.items():
+        rows.append([f"`{output}`", ", ".join(_fmt(d) for d in r.changes), ", ".join(_fmt(x) for x in r.ratios),
+                     _fmt(r.order, 3), _fmt(r.error_estimate), _fmt(r.gci), r.verdict])
+    out += [_table(["output", "changes d_j", "ratios R_j", "observed p", "estimated error", "GCI_fine", "verdict"],
+                   rows), ""]
+    if limit.asymptotic:
+        out += ["Every compared output's finest levels are in the asymptotic range: the errors below are "
+                "measured against an extrapolated limit whose own error is the estimate above.", ""]
+    else:
+        out += ["**Not in the asymptotic range** for " + ", ".join(f"`{o}`" for o, r in limit.refinements.items()
+                                                                  if not r.asymptotic)
+                + ": the refinement does not converge regularly at its finest levels (kinks in the signals, an "
+                "FMU's internal tolerance, or steps still too coarse), so the estimated error is only the last "
+                "change and the fitted orders below are not sound.", ""]
+    return out
+
+
+def _unresolved_lines(result: StudyResult) -> list[str]:
+    """Runs whose error is within ten times the self reference's estimated error."""
+    if result.self_reference is None:
+        return []
+    close = [(r, o) for r in result.rows if not r.failure for o, ref in result.self_reference.refinements.items()
+             if r.error(o).max < 10 * ref.error_estimate]
+    if not close:
+        return ["Every error is at least ten times the self reference's estimated error.", ""]
+    return [f"{len(close)} errors are below ten times the self reference's estimated error and are not resolved "
+            "by it, e.g. `" + close[0][0].scheme.label + f"` at H = {close[0][0].step:g} ({close[0][1]}).", ""]
 
 
 def _warnings_lines(rows: Sequence[RunRow]) -> list[str]:

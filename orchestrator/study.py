@@ -475,10 +475,11 @@ def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[flo
 
 #: The scheme the self reference refines: Gauss-Seidel, extrapolation order 2, ordered exchange,
 #: polynomial inputs where the FMUs take them. Measured best (2026-12-15, [0, 50] s, h_0 = 0.05 s
-#: and three to four halvings): on advection-msd its levels are 3 to 40 times closer to pde-ode
-#: than Jacobi's with k = 1 or 2 (2.2e-7 m at h_0 / 8), as close as Jacobi k = 2 iterated to
-#: 1e-12 at a third of the cost; on wave-msd it converges at order 3 (ratios 8.5, 8.1) and its
-#: Richardson limit is within 3e-10 m of travelling-wave, where Jacobi's are at order 2.
+#: and three to four halvings): on advection-msd its runs are closer to pde-ode than Jacobi's
+#: with k = 1 or 2 at every step (1.4 to 40 times; 2.2e-7 m at h_0 / 8), and about as close as
+#: Jacobi k = 2 iterated to 1e-12 at a third of the cost; on wave-msd it converges at order 3
+#: (ratios 8.5, 8.1) and its Richardson limit is within 3e-10 m of travelling-wave, where
+#: Jacobi's converge at order 2.
 SELF_SCHEME = Scheme(Algorithm.GAUSS_SEIDEL, 2, ExchangeMode.ORDERED)
 
 

@@ -363,8 +363,6 @@ class StudyConfig:
         for n in self.budget_ns:
             if n < 2:
                 raise ConfigurationError(f"--budget-n {n!r}: n must be >= 2")
-        if self.budget_ns and self.reference is not ReferenceModel.PDE_ODE:
-            raise ConfigurationError("--budget-n: the error budget needs the pde-ode reference (give --budget-n '')")
         equation = fluid_equation(self.system) if self.budget_ns else 0
         if equation != 0:
             raise ConfigurationError(f"--budget-n: the error budget compares with the exact field of linear "

@@ -101,7 +101,7 @@ def test_builtin_systems_are_recognised_by_what_they_are(build_dir, tmp_path):
 def test_a_model_on_another_system_is_refused_unless_forced(build_dir, tmp_path, capsys):
     args = ["--build-dir", str(build_dir), "study", "advection-msd", "--reference", "travelling-wave",
             "--steps", "0.2,0.1", "--algorithms", "jacobi", "--extrapolation", "0", "--exchange", "ordered",
-            "--stop", "2", "--budget-n", "", "--output-dir", str(tmp_path / "refused")]
+            "--stop", "2", "--budget-n", "", "--jobs", "1", "--output-dir", str(tmp_path / "refused")]
     assert main(args) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("orchestrator: error: --reference travelling-wave: system 'advection-msd' is not the "
@@ -187,7 +187,7 @@ def test_the_worked_example_ssp_studied_against_itself(fmu_dir, tmp_path):
     cfg = StudyConfig(system=system, steps=(0.2, 0.1), schemes=schemes([Algorithm.JACOBI], [0, 1],
                                                                          [ExchangeMode.ORDERED]),
                       reference=choice.source, compare=choice.compare, stop=10.0)
-    result = run_study(cfg, LocalRunner(jobs=2))
+    result = run_study(cfg, LocalRunner(jobs=1))
     assert result.self_reference is not None and result.self_reference.asymptotic
     orders = {(o.output, o.scheme.extrapolation): o.order for o in result.orders}
     # the hold and linear extrapolation: orders 1 and 2 for both bodies (measured 0.99..2.02 on
@@ -228,7 +228,7 @@ def rows_of(path: Path) -> list[dict[str, str]]:
 
 
 QUICK = ["--steps", "0.2,0.1", "--algorithms", "jacobi", "--extrapolation", "0", "--exchange", "ordered",
-         "--stop", "5"]
+         "--stop", "5", "--jobs", "1"]  # in this process: no pool to start for a few short runs
 
 
 def test_cli_study_of_a_transformed_copy_uses_self(build_dir, tmp_path, capsys):

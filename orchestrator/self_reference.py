@@ -115,7 +115,8 @@ def refine(output: str, levels: Sequence[Level]) -> tuple[Refinement, np.ndarray
     ratios = tuple(a / b if b > 0 else math.inf for a, b in zip(changes, changes[1:]))
     finest, second = levels[J], levels[J - 1]
     if changes[-1] == 0.0:
-        return Refinement(output, changes, ratios, None, True, False, 0.0), finest.times, np.asarray(finest.values[output])
+        exact = Refinement(output, changes, ratios, None, True, False, 0.0)
+        return exact, finest.times, np.asarray(finest.values[output])
     order = math.log2(ratios[-1]) if math.isfinite(ratios[-1]) and ratios[-1] > 1.0 else None
     asymptotic = order is not None and all(abs(r / 2**order - 1) <= RATIO_MATCH for r in ratios[:-1])
     if not asymptotic:

@@ -493,17 +493,27 @@ def reference_tasks(c: StudyConfig) -> list[object]:
     return []
 
 
-def reference_values(c: StudyConfig, tasks: Sequence[object], results: Mapping[int, object]
-                     ) -> tuple[Mapping[float, Mapping[str, np.ndarray]] | str, SelfReference | None, object]:
-    """The reference's compared outputs on each step's grid (or why it failed), the self
-    reference if any, and the monolithic outcome (or None)."""
+@dataclass(frozen=True)
+class StudyReference:
+    """The reference as the study uses it: the compared outputs on each step's grid."""
+
+    values: Mapping[float, Mapping[str, np.ndarray]]
+    failure: str | None = None  #: why the reference could not be made
+    solved: ReferenceOutcome | None = None  #: the monolithic solve
+    limit: SelfReference | None = None  #: the self reference
+    wall_s: float = math.nan  #: cost of the reference's tasks
+
+
+def study_reference(c: StudyConfig, tasks: Sequence[object], results: Mapping[int, object]) -> StudyReference:
+    """The study's reference from the outcomes of its ``reference_tasks``."""
     outcomes = [results[id(t)] for t in tasks]
     for task, outcome in zip(tasks, outcomes):
         if isinstance(outcome, TaskFailure):
             where = "" if isinstance(task, ReferenceTask) else f"the self reference's run at H = {task.step:g}: "  # type: ignore[attr-defined]
-            return f"{where}{outcome.message}", None, outcome
+            return StudyReference({}, f"{where}{outcome.message}")
+    wall = sum(o.wall_s for o in outcomes) if outcomes else math.nan  # type: ignore[attr-defined]
     if isinstance(c.reference, ReferenceModel):
-        return outcomes[0].values, None, outcomes[0]  # type: ignore[attr-defined]
+        return StudyReference(outcomes[0].values, solved=outcomes[0], wall_s=wall)  # type: ignore[attr-defined]
     limit = None
     if isinstance(c.reference, SelfRefinement):
         levels = [Level(t.step, o.times, o.values) for t, o in zip(tasks, outcomes)]  # type: ignore[attr-defined]
@@ -511,7 +521,8 @@ def reference_values(c: StudyConfig, tasks: Sequence[object], results: Mapping[i
         table = limit.trajectory
     else:
         table = c.reference
-    return ({h: {o: table.sample(o, grid(c.start, c.stop, h)) for o in c.compare} for h in c.steps}, limit, None)
+    values = {h: {o: table.sample(o, grid(c.start, c.stop, h)) for o in c.compare} for h in c.steps}
+    return StudyReference(values, limit=limit, wall_s=wall)
 
 
 def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
@@ -520,7 +531,8 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     c = config
     tasks: list[object] = reference_tasks(c)
     own_reference = list(tasks)
-    cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order, outputs=c.compare) for s in c.schemes for h in c.steps]
+    cosims = [CosimTask(c.system, s, h, c.start, c.stop, c.order, outputs=c.compare)
+              for s in c.schemes for h in c.steps]
     tasks += cosims
     budget_schemes = [s for s in c.schemes if s.exchange is ExchangeMode.ORDERED
                       and s.algorithm is c.schemes[0].algorithm]
@@ -541,9 +553,8 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
     tasks += adaptive_runs
     results = dict(zip(map(id, tasks), runner.map(tasks, "study")))
 
-    values, limit, reference = reference_values(c, own_reference, results)
-    reference_failure = values if isinstance(values, str) else None
-    rows = [_row(task, results[id(task)], values) for task in cosims]
+    reference = study_reference(c, own_reference, results)
+    rows = [_row(task, results[id(task)], reference) for task in cosims]
     orders = []
     for output in c.compare:
         for s in c.schemes:
@@ -570,14 +581,14 @@ def run_study(config: StudyConfig, runner: Runner) -> StudyResult:
                 else:
                     budget.append(BudgetRow(n, task.scheme, task.step, error_of(out.q, ref.q[task.step]).max,
                                             discretisation[n], error_of(out.q, exact.q[task.step]).max))
-    adaptive = _adaptive_rows(c, adaptive_runs, results, limit) if adaptive_runs and reference_failure is None else \
-        [replace(_adaptive_row(t), failure=f"reference failed: {reference_failure}") for t in adaptive_runs]
-    solved = isinstance(reference, ReferenceOutcome)
-    wall = (reference.wall_s if solved else  # type: ignore[union-attr]
-            sum(results[id(t)].wall_s for t in own_reference) if limit is not None else math.nan)
-    return StudyResult(c, rows, orders, budget, wall, reference.q_max if solved else math.nan,  # type: ignore[union-attr]
-                       discretisation, time.perf_counter() - began, reference_failure, adaptive,
-                       reference.picture if solved else None, limit)  # type: ignore[union-attr]
+    if reference.failure is None:
+        adaptive = _adaptive_rows(c, adaptive_runs, results, reference.limit)
+    else:
+        adaptive = [replace(_adaptive_row(t), failure=f"reference failed: {reference.failure}") for t in adaptive_runs]
+    solved = reference.solved
+    return StudyResult(c, rows, orders, budget, reference.wall_s, solved.q_max if solved else math.nan,
+                       discretisation, time.perf_counter() - began, reference.failure, adaptive,
+                       solved.picture if solved else None, reference.limit)
 
 
 def _adaptive_row(task: AdaptiveTask) -> AdaptiveRow:
@@ -614,18 +625,18 @@ def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mappi
     return rows
 
 
-def _row(task: CosimTask, outcome: object, reference: Mapping[float, Mapping[str, np.ndarray]] | str) -> RunRow:
-    """The run's errors against the reference's values on its grid (``reference``: why it failed)."""
+def _row(task: CosimTask, outcome: object, reference: StudyReference) -> RunRow:
+    """The run's errors against the reference's values on its grid."""
     if isinstance(outcome, TaskFailure):
         return RunRow(task.scheme, task.step, failure=f"{outcome.kind}: {outcome.message}")
     assert isinstance(outcome, CosimOutcome)
-    if isinstance(reference, str):
+    if reference.failure is not None:
         return RunRow(task.scheme, task.step, wall_s=outcome.wall_s, do_steps=outcome.do_steps,
-                      failure=f"reference failed: {reference}", warnings=outcome.warnings)
-    errors = tuple((o, error_of(outcome.values[o], reference[task.step][o])) for o in task.outputs)
+                      failure=f"reference failed: {reference.failure}", warnings=outcome.warnings)
+    errors = tuple((o, error_of(outcome.values[o], reference.values[task.step][o])) for o in task.outputs)
     first = errors[0][1]
-    return RunRow(task.scheme, task.step, first.max, first.rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
-                  polynomial=outcome.polynomial, balance=outcome.balance, errors=errors)
+    return RunRow(task.scheme, task.step, first.max, first.rms, outcome.wall_s, outcome.do_steps,
+                  warnings=outcome.warnings, polynomial=outcome.polynomial, balance=outcome.balance, errors=errors)
 
 
 def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int], exchanges: Sequence[ExchangeMode],

@@ -60,8 +60,10 @@ class Trajectory:
         if first > start + slack or last < stop - slack:
             raise ConfigurationError(f"the reference {self.label} covers [{first:g}, {last:g}] s, not the run's "
                                      f"[{start:g}, {stop:g}] s")
-        inside = self.times[(self.times >= start - slack) & (self.times <= stop + slack)]
-        widest = float(np.max(np.diff(inside))) if inside.size > 1 else math.inf
+        low = max(int(np.searchsorted(self.times, start + slack, side="right")) - 1, 0)
+        high = min(int(np.searchsorted(self.times, stop - slack, side="left")), self.times.size - 1)
+        spanning = self.times[low:high + 1]  # from the last point at or before start to the first at or after stop
+        widest = float(np.max(np.diff(spanning))) if spanning.size > 1 else math.inf
         if widest > finest * (1 + TIME_SLACK) + slack:
             raise ConfigurationError(f"the reference {self.label} is sampled coarser ({widest:g} s between "
                                      f"points) than the finest macro step, {finest:g} s: it cannot resolve "

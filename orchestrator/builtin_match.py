@@ -12,7 +12,8 @@ with no transformation. A system is that model's when
 - its connections are exactly those two, factor 1 and offset 0;
 - every parameter value it runs with that the model does not take is the FMU's own default,
   and every parameter the model takes but the system leaves unset has the model's default
-  as the FMU's default (the model gets the values the system sets).
+  as the FMU's default (the model gets the values the system sets). ``characteristics``, the
+  exact field, describes the MOL fluid at any grid (``n``, ``scheme``).
 
 ``differences(system, model)`` lists in words what differs ([] if the system is the model's);
 ``builtin_reference(system)`` is the model a system is, or None for a system of one's own.
@@ -39,6 +40,9 @@ FIELD_FMU = {
     ReferenceModel.TRAVELLING_WAVE: "TravellingWave",
     ReferenceModel.UNDERWATER: "TravellingWave",
 }
+#: Parameters of the system a model solves exactly instead: ``characteristics`` is the limit of
+#: the MOL fluid's grid (any n, any spatial scheme), so it describes the fluid at every n.
+DISCRETISATION = {ReferenceModel.CHARACTERISTICS: ("n", "scheme")}
 #: The variables each FMU must have, with their causality, for the models to describe it.
 INTERFACE = {
     BODY_FMU: {"u": "input", "q": "output", "qdot": "output"},
@@ -126,6 +130,7 @@ def differences(system: System, model: ReferenceModel) -> list[str]:
 def _parameter_problems(system: System, model: ReferenceModel) -> list[str]:
     """Parameters the system runs with that the model would not reproduce."""
     takes = references.parameters(model)
+    exact = DISCRETISATION.get(model, ())
     problems, taken_from = [], {}
     for c in system.components:
         ident = identity(c.fmu)
@@ -136,7 +141,7 @@ def _parameter_problems(system: System, model: ReferenceModel) -> list[str]:
                     problems.append(f"{other}.{pname} = {first:g} and {c.name}.{pname} = {value:g} differ: "
                                     f"{model.value} has one {pname}")
                 taken_from.setdefault(pname, (c.name, value))
-            elif pname in ident.start and ident.start[pname] != value:
+            elif pname in ident.start and ident.start[pname] != value and pname not in exact:
                 problems.append(f"{c.name}.{pname} = {value:g} (the FMU's default is {ident.start[pname]:g}): "
                                 f"{model.value} has no parameter {pname}")
     for c in system.components:

@@ -96,6 +96,12 @@ def test_builtin_systems_are_recognised_by_what_they_are(build_dir, tmp_path):
                                                                                ReferenceModel.TRAVELLING_WAVE)[0]
     heavier = advection.with_parameters({Endpoint("fluid", "h"): 2.0})
     assert differences(heavier, ReferenceModel.PDE_ODE) == ["fluid.h = 2 and body.h = 1 differ: pde-ode has one h"]
+    # the exact field describes the MOL fluid at any grid, but only linear advection
+    assert differences(advection.with_parameters({Endpoint("fluid", "n"): 40}), ReferenceModel.CHARACTERISTICS) == []
+    burgers = advection.with_parameters({Endpoint("fluid", "equation"): 1})
+    assert differences(burgers, ReferenceModel.CHARACTERISTICS) == [
+        "fluid.equation = 1 (the FMU's default is 0): characteristics has no parameter equation"]
+    assert builtin_reference(burgers) is ReferenceModel.PDE_ODE
 
 
 def test_a_model_on_another_system_is_refused_unless_forced(build_dir, tmp_path, capsys):

@@ -64,7 +64,7 @@ EXTENSIONS = (
               (("fluid.two_way", 1), ("fluid.mu", 1.0), ("fluid.equation", 1), ("fluid.U0", 1.0),
                ("body.q_rest", 0.0)),
               "The pair: the body takes its momentum F = h u(q) out of a Burgers flow on the base flow U0 = 1. "
-              "The sink holds a shock at the body (the flow behind it slows to 0.1 .. 0.4), so the body "
+              "The sink holds a shock at the body (the flow behind it slows to 0.1 .. 0.6), so the body "
               "reads u at a front one cell wide. With the sink, u(q) averages about 0.5 instead of U0: "
               "q_rest = 0 keeps the body in [0.24, 0.75] (q_rest = 0.5 - U0 = -0.5, the one-way choice, "
               "would push it out through x = 0). See docs/two-way-burgers.md."),

@@ -141,13 +141,7 @@ class Slave(ABC):
     # -- helpers shared by all slaves ------------------------------------------------
     def variable(self, name: str, causality: Causality | None = None) -> Variable:
         """The variable ``name`` (ConfigurationError naming component and variable if absent)."""
-        var = self.variables.get(name)
-        if var is None or (causality is not None and var.causality is not causality):
-            what = f"{causality.value} " if causality else ""
-            known = ", ".join(v.name for v in self.variables.values()
-                              if causality is None or v.causality is causality)
-            raise ConfigurationError(f"component {self.name!r} has no {what}variable {name!r} (known: {known})")
-        return var
+        return find_variable(self.name, self.variables, name, causality)
 
     def names(self, causality: Causality) -> list[str]:
         """Names of the variables of one causality, in declaration order."""
@@ -168,7 +162,30 @@ class Slave(ABC):
         return table[ref]
 
 
-def check_parameter(slave: Slave, name: str, value: ParameterInput) -> tuple[Variable, Any]:
+def find_variable(component: str, variables: Mapping[str, Variable], name: str,
+                  causality: Causality | None = None) -> Variable:
+    """The variable ``name`` of a component (ConfigurationError naming component and variable if absent)."""
+    var = variables.get(name)
+    if var is None or (causality is not None and var.causality is not causality):
+        what = f"{causality.value} " if causality else ""
+        known = ", ".join(v.name for v in variables.values() if causality is None or v.causality is causality)
+        raise ConfigurationError(f"component {component!r} has no {what}variable {name!r} (known: {known})")
+    return var
+
+
+@dataclass(frozen=True)
+class Description:
+    """A component's variables read from its FMU's model description, without an instance
+    (``describe``): enough to check and convert parameter values (``check_parameter``)."""
+
+    name: str
+    variables: Mapping[str, Variable]
+
+    def variable(self, name: str, causality: Causality | None = None) -> Variable:
+        return find_variable(self.name, self.variables, name, causality)
+
+
+def check_parameter(slave: Slave | Description, name: str, value: ParameterInput) -> tuple[Variable, Any]:
     """The parameter variable ``name`` and ``value`` as its type takes it (a number, or text
     parsed for the type: ``true``/``false`` for a Boolean, the text itself for a String)."""
     var = slave.variable(name, Causality.PARAMETER)
@@ -255,6 +272,11 @@ def unsupported_variables(md: Any) -> str | None:
         return None
     return (f"{', '.join(names)}: Clock and clocked variables are not supported (they need Event Mode, "
             "which the master never enters)")
+
+
+def describe(name: str, fmu: Path) -> Description:
+    """The variables of component ``name``'s FMU (``read_description``'s errors for a bad one)."""
+    return Description(name, variables_of(read_description(name, Path(fmu))))
 
 
 def open_fmu(name: str, fmu: Path) -> FmuSlave:

@@ -21,8 +21,9 @@ from .compare import error_against
 from .exchange import InputPolynomial
 from .execution import MasterOptions, RunResult, simulate
 from .references import ReferenceModel, ReferenceSolution
-from .results import plot_space_time, pyplot, save_figure
+from .results import POSITION, VELOCITY, Curve, plot_comparison, plot_space_time
 from .study import asymptotic_fit, captured_warnings, reference_overrides
+from .styles import series_colour
 from .system import Endpoint, System
 
 #: Interval (s) of the extensions' runs, and the macro steps of their order fits.
@@ -46,17 +47,17 @@ class Extension:
 
 
 EXTENSIONS = (
-    Extension("two-way", "two-way coupling (mu = 1)", (("fluid.two_way", 1), ("fluid.mu", 1.0)),
+    Extension("two-way", "two-way coupling (μ = 1 kg/m)", (("fluid.two_way", 1), ("fluid.mu", 1.0)),
               "The body's momentum F = h u(q) is taken out of the fluid at q (issue 8): the fluid's "
               "state now depends on q, so the exchange changes the field itself. Inputs as step averages: "
               "a moving q (in-step polynomial) makes the two-way fluid integrate each step by Radau, about "
               "100x the cost of the held q's matrix exponential (19 ms against 0.2 ms a step at n = 20).", InputPolynomial.OFF),
-    Extension("inviscid-burgers", "inviscid Burgers, U0 = 0.6", (("fluid.equation", 1), ("fluid.U0", 0.6),
+    Extension("inviscid-burgers", "inviscid Burgers, U0 = 0.6 m/s", (("fluid.equation", 1), ("fluid.U0", 0.6),
                                                                   ("body.q_rest", -0.1)),
               "u_t + (u^2/2)_x = 0 on the base flow U0 = 0.6 (A = 0.5): a shock forms inside [0, L] once "
               "per period (first at x = 0.099 m, t = 2.68 s). q_rest = 0.5 - U0 keeps the body about 0.5 m "
               "against the base flow's mean force h U0."),
-    Extension("viscous-burgers", "viscous Burgers, nu = 0.01, U0 = 0.6",
+    Extension("viscous-burgers", "viscous Burgers, ν = 0.01 m²/s, U0 = 0.6 m/s",
               (("fluid.equation", 2), ("fluid.nu", 0.01), ("fluid.U0", 0.6), ("body.q_rest", -0.1)),
               "u_t + (u^2/2)_x = nu u_xx: viscosity turns the shocks into fronts about nu / A wide."),
 )
@@ -107,17 +108,10 @@ def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
     ref, run = result.reference, result.shown
     times = run.recorder.times
     mono = ref.sample(times)
-    plt = pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    for ax, var, column, unit in ((axes[0], "q", "body.q", "position q (m)"),
-                                  (axes[1], "qdot", "body.qdot", "velocity qdot (m/s)")):
-        ax.plot(times, mono[var], lw=1.6, label="monolithic pde-ode")
-        ax.plot(times, run.recorder.column(column), lw=0.9, ls="--",
-                label=f"co-simulation, H = {step:g} s, Jacobi, linear extrapolation")
-        ax.set_ylabel(unit)
-    axes[1].set_xlabel("time (s)")
-    fig.suptitle(f"{result.extension.label}: the body")
-    save_figure(fig, paths[0])
+    panels = [(quantity, [Curve(result.extension.label, mono[var], series_colour(0), run.recorder.column(f"body.{var}"))])
+              for var, quantity in (("q", POSITION), ("qdot", VELOCITY))]
+    plot_comparison(paths[0], times, panels, f"{result.extension.label}: the body",
+                    f"H = {step:g} s, Jacobi, linear extrapolation")
 
     t = np.arange(0.0, ref.t1 + 1e-9, PICTURE_STEP)
     x, field = ref.field(t)

@@ -12,9 +12,10 @@ from __future__ import annotations
 import logging
 import math
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import date
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -23,7 +24,8 @@ from .compare import error_of
 from .execution import MasterOptions, simulate
 from .fmu_store import fmu_dir
 from .references import ReferenceModel
-from .results import atomic_paths, pyplot, save_figure
+from .results import FIELD, POSITION, VELOCITY, Curve, Quantity, atomic_paths, plot_comparison
+from .styles import series_colour
 from .study import captured_warnings, grid
 from .system import BuiltinSystem, Endpoint
 
@@ -48,9 +50,9 @@ class PaperModel:
 MODELS = (
     PaperModel("pde-ode", "coupled PDE-ODE (MOL, n = 20)", ReferenceModel.PDE_ODE, BuiltinSystem.ADVECTION_MSD),
     PaperModel("sine", "sine-forced MSD (eq. 10)", ReferenceModel.TRAVELLING_WAVE, BuiltinSystem.WAVE_MSD),
-    PaperModel("underwater", "underwater MSD, no drag (m_a = 1)", ReferenceModel.UNDERWATER,
+    PaperModel("underwater", "underwater MSD, no drag (m_a = 1 kg)", ReferenceModel.UNDERWATER,
                BuiltinSystem.WAVE_UNDERWATER_MSD, (("gamma", 0.0),), (("body.gamma", 0.0),)),
-    PaperModel("drag", "underwater MSD with drag (gamma = 0.2)", ReferenceModel.UNDERWATER,
+    PaperModel("drag", "underwater MSD with drag (γ = 0.2 kg/m)", ReferenceModel.UNDERWATER,
                BuiltinSystem.WAVE_UNDERWATER_MSD),
 )
 
@@ -109,40 +111,45 @@ FIGURES = {
 }
 
 
-def _figure(path: Path, title: str, ylabel: str, window: tuple[float, float], times: np.ndarray,
-            curves: list[tuple[str, np.ndarray, np.ndarray]]) -> None:
-    sel = (times >= window[0]) & (times <= window[1])
-    fig, ax = pyplot().subplots(figsize=(9, 4.8))
-    for i, (label, mono, cosim) in enumerate(curves):
-        color = f"C{i}"
-        ax.plot(times[sel], mono[sel], color=color, lw=1.6, label=f"{label}, monolithic")
-        if cosim is not None:
-            ax.plot(times[sel], cosim[sel], color=color, lw=0.9, ls="--", label=f"{label}, co-simulation")
-    ax.set_title(title)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(ylabel)
-    save_figure(fig, path)
+def _curves(solved: dict[str, Solved], keys: Sequence[str], var: str, window: np.ndarray) -> list[Curve]:
+    """The models' monolithic and co-simulated ``var`` on the window, each in its model's colour."""
+    return [Curve(solved[k].model.label, solved[k].mono[var][window], _colour(k), solved[k].cosim[var][window])
+            for k in keys]
+
+
+def _colour(key: str) -> str:
+    return series_colour([m.key for m in MODELS].index(key))
 
 
 def draw_figures(times: np.ndarray, solved: dict[str, Solved], paths: dict[str, Path], step: float) -> None:
-    """Write the seven figures to ``paths`` (name -> temporary path)."""
+    """Write the seven figures to ``paths`` (name -> temporary path): each quantity over the
+    co-simulation's difference from the monolithic model; Figs. 10-11 also drag's own effect."""
     lumped = ("pde-ode", "sine", "underwater")
-    note = f" (co-simulation: H = {step:g} s, Jacobi, linear extrapolation)"
-    inflow = 0.5 * np.sin(-OMEGA * times)
-    _figure(paths["fig05_input.png"], FIGURES["fig05_input.png"], "u", (0.0, 50.0), times,
-            [("inflow U(t) = A sin(-omega t)", inflow, None)]
-            + [(f"felt by the body: {solved[k].model.label}", solved[k].mono["u_q"], solved[k].cosim["u_q"])
-               for k in ("pde-ode", "sine")])
-    for name, var, window, keys, unit in (
-        ("fig06_position_transient.png", "q", TRANSIENT, lumped, "position q (m)"),
-        ("fig07_velocity_transient.png", "qdot", TRANSIENT, lumped, "velocity qdot (m/s)"),
-        ("fig08_position_steady.png", "q", STEADY, lumped, "position q (m)"),
-        ("fig09_velocity_steady.png", "qdot", STEADY, lumped, "velocity qdot (m/s)"),
-        ("fig10_position_drag.png", "q", (0.0, STOP), ("underwater", "drag"), "position q (m)"),
-        ("fig11_velocity_drag.png", "qdot", (0.0, STOP), ("underwater", "drag"), "velocity qdot (m/s)"),
+    cosim = f"H = {step:g} s, Jacobi, linear extrapolation"
+    window = _window(times, (0.0, 50.0))
+    inflow = Curve("inflow U(t) = A sin(-ωt)", 0.5 * np.sin(-OMEGA * times[window]), "black")
+    felt = [replace(c, label=f"felt by the body: {c.label}") for c in _curves(solved, ("pde-ode", "sine"), "u_q", window)]
+    plot_comparison(paths["fig05_input.png"], times[window], [(FIELD, [inflow, *felt])],
+                    FIGURES["fig05_input.png"], cosim)
+    for name, var, interval, keys, quantity in (
+        ("fig06_position_transient.png", "q", TRANSIENT, lumped, POSITION),
+        ("fig07_velocity_transient.png", "qdot", TRANSIENT, lumped, VELOCITY),
+        ("fig08_position_steady.png", "q", STEADY, lumped, POSITION),
+        ("fig09_velocity_steady.png", "qdot", STEADY, lumped, VELOCITY),
+        ("fig10_position_drag.png", "q", (0.0, STOP), ("underwater", "drag"), POSITION),
+        ("fig11_velocity_drag.png", "qdot", (0.0, STOP), ("underwater", "drag"), VELOCITY),
     ):
-        _figure(paths[name], FIGURES[name] + note, unit, window, times,
-                [(solved[k].model.label, solved[k].mono[var], solved[k].cosim[var]) for k in keys])
+        window = _window(times, interval)
+        panels = [(quantity, _curves(solved, keys, var, window))]
+        if "drag" in keys:  # drag's own effect, which the overlaid curves hide
+            effect = solved["drag"].mono[var][window] - solved["underwater"].mono[var][window]
+            panels.append((Quantity("drag − no drag:", quantity.symbol, quantity.unit),
+                           [Curve("drag's effect: with drag − without drag (monolithic)", effect, "black")]))
+        plot_comparison(paths[name], times[window], panels, FIGURES[name], cosim)
+
+
+def _window(times: np.ndarray, interval: tuple[float, float]) -> np.ndarray:
+    return (times >= interval[0]) & (times <= interval[1])
 
 
 # -- report --------------------------------------------------------------------------------------

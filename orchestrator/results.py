@@ -6,12 +6,14 @@ import contextlib
 import csv
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
 from .errors import ConfigurationError
+from .styles import COSIMULATION, COSIMULATION_MARKERS, FIELD_UNIT, MONOLITHIC, Style, series_colour
 
 
 @contextlib.contextmanager
@@ -98,37 +100,121 @@ def pyplot() -> Any:
     return plt
 
 
-def save_figure(fig: Any, path: Path, legend_size: int = 7) -> None:
-    """Grid and legend on every axis that has labelled lines, then write the PNG and close."""
+def new_figure(nrows: int = 1, ncols: int = 1, **kwargs: Any) -> tuple[Any, Any]:
+    """``pyplot.subplots`` with constrained layout: no clipped labels, room for ``save_figure``'s
+    legend outside the axes."""
+    return pyplot().subplots(nrows, ncols, layout="constrained", **kwargs)
+
+
+#: Where ``save_figure`` puts the figure's legend: outside the axes, right of them or below.
+LEGEND_PLACES = {"right": "outside right upper", "below": "outside lower center"}
+
+
+def save_figure(fig: Any, path: Path, legend_size: int = 8, legend: str = "right", legend_columns: int = 1) -> None:
+    """Grid on every axis, one legend for the figure outside the axes (each label once, in the
+    order drawn), then write the PNG with nothing clipped and close. ``fig``: from ``new_figure``."""
+    entries: dict[str, Any] = {}
     for ax in fig.axes:
+        if hasattr(ax, "_colorbar"):
+            continue
         ax.grid(alpha=0.3, which="both")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=legend_size)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            entries.setdefault(label, handle)
+    if entries:
+        fig.legend(list(entries.values()), list(entries), loc=LEGEND_PLACES[legend], fontsize=legend_size,
+                   ncols=legend_columns, frameon=False)
+    fig.savefig(path, dpi=110, format="png", bbox_inches="tight", pad_inches=0.1)
     pyplot().close(fig)
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """What a plot's axis shows, e.g. ``Quantity("position", "q", "m")``."""
+
+    name: str
+    symbol: str
+    unit: str
+
+    @property
+    def label(self) -> str:
+        """The axis label: name, symbol and unit."""
+        return f"{self.name} {self.symbol} ({self.unit})"
+
+
+POSITION = Quantity("position", "q", "m")
+VELOCITY = Quantity("velocity", "qdot", "m/s")
+FIELD = Quantity("field", "u", FIELD_UNIT)
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One series of a comparison: the monolithic model's values and, if given, the
+    co-simulation's, drawn over them and as a difference in the panel below."""
+
+    label: str
+    values: np.ndarray
+    color: str
+    cosimulation: np.ndarray | None = None
+
+
+def plot_comparison(path: Path, times: np.ndarray, panels: Sequence[tuple[Quantity, Sequence[Curve]]],
+                    title: str, cosimulation: str = "") -> None:
+    """One panel per quantity (monolithic solid, co-simulation dashed with sparse markers), each
+    followed by a panel of the co-simulation's difference from the monolithic model where it
+    has one (``cosimulation``: how the co-simulation was run, for the title)."""
+    rows: list[tuple[Quantity, Sequence[Curve], bool]] = []
+    for quantity, curves in panels:
+        rows.append((quantity, curves, False))
+        if any(c.cosimulation is not None for c in curves):
+            rows.append((quantity, curves, True))
+    fig, axes = new_figure(len(rows), 1, sharex=True, squeeze=False, figsize=(10, 1.8 + 1.9 * len(rows)),
+                           height_ratios=[1 if diff else 2 for _, _, diff in rows])
+    every = max(1, len(times) // COSIMULATION_MARKERS)
+    for ax, (quantity, curves, diff) in zip(axes[:, 0], rows):
+        for c in curves:
+            if diff and c.cosimulation is not None:
+                ax.plot(times, c.cosimulation - c.values, color=c.color, lw=1.2)
+            elif not diff and c.cosimulation is None:
+                ax.plot(times, c.values, color=c.color, lw=1.6, label=c.label)
+            elif not diff:
+                ax.plot(times, c.values, color=c.color, label=f"{c.label}, monolithic", **MONOLITHIC)
+                ax.plot(times, c.cosimulation, color=c.color, markevery=every, label=f"{c.label}, co-simulation",
+                        **COSIMULATION)
+        if diff:
+            ax.set_ylabel(f"{quantity.symbol}: co-simulation\n− monolithic ({quantity.unit})")
+            ax.axhline(0.0, color="black", lw=0.6)
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+        else:
+            ax.set_ylabel(quantity.label)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title + (f"\nco-simulation: {cosimulation}" if cosimulation else ""))
+    save_figure(fig, path, legend="below", legend_columns=2)
 
 
 def plot_motion(path: Path, times: np.ndarray, q: np.ndarray, qdot: np.ndarray, title: str) -> None:
     """Two panels: position q (m) and velocity qdot (m/s) against time (s), as a PNG at ``path``."""
-    fig, (ax_q, ax_v) = pyplot().subplots(2, 1, sharex=True, figsize=(8, 5.5))
-    ax_q.plot(times, q, lw=1.2)
-    ax_q.set_ylabel("position q (m)")
+    fig, (ax_q, ax_v) = new_figure(2, 1, sharex=True, figsize=(8, 5.5))
+    ax_q.plot(times, q, **Style(series_colour(0)).kwargs())
+    ax_q.set_ylabel(POSITION.label)
     ax_q.set_title(title)
-    ax_v.plot(times, qdot, lw=1.2, color="tab:orange")
-    ax_v.set_ylabel("velocity qdot (m/s)")
+    ax_v.plot(times, qdot, **Style(series_colour(1)).kwargs())
+    ax_v.set_ylabel(VELOCITY.label)
     ax_v.set_xlabel("time (s)")
     save_figure(fig, path)
 
 
 def plot_space_time(path: Path, x: np.ndarray, times: np.ndarray, field: np.ndarray, q: np.ndarray,
                     title: str) -> None:
-    """The field u(x, t) as a picture (x across, time up) with the body's path q(t) on it."""
-    fig, ax = pyplot().subplots(figsize=(9, 5))
+    """The field u(x, t) as a picture (x across, time up) with the body's path q(t) on it
+    (white with a black edge: visible on the picture and in the legend)."""
+    from matplotlib import patheffects
+
+    fig, ax = new_figure(figsize=(9, 5.5))
     image = ax.pcolormesh(x, times, field, shading="nearest", cmap="viridis")
-    fig.colorbar(image, ax=ax, label="u (field value)")
-    ax.plot(np.clip(q, x[0], x[-1]), times, color="white", lw=1.0, label="body q(t), clamped to [0, L]")
+    fig.colorbar(image, ax=ax, label=FIELD.label)
+    ax.plot(np.clip(q, x[0], x[-1]), times, color="white", lw=1.4, label="body q(t), clamped to [0, L]",
+            path_effects=[patheffects.Stroke(linewidth=3.0, foreground="black"), patheffects.Normal()])
     ax.set_xlabel("x (m)")
     ax.set_ylabel("time (s)")
     ax.set_title(title)
-    save_figure(fig, path)
+    save_figure(fig, path, legend="below")

@@ -16,7 +16,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterator, Mapping, Sequence
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -66,6 +66,44 @@ class Scheme:
 
 
 # -- tasks -----------------------------------------------------------------------------------
+#: The share of a run's first macro steps that ``StepClock`` leaves out as warm-up.
+WARM_UP_FRACTION = 0.1
+
+
+class StepClock:
+    """An observer that times the macro steps of a run (between communication points) by the
+    CPU time of the thread stepping the FMUs, for the cost of the stepping in a warm process on
+    an idle machine.
+
+    ``warm_seconds``: the CPU time of the steps after the first ``WARM_UP_FRACTION`` of them
+    (first calls, imports, caches), scaled to all steps. A run's wall time (``wall_s``) also
+    holds loading the FMUs, a fresh worker's first calls and the time the shared machine gave
+    to other processes and threads (on a loaded machine most of it); the thread's CPU time
+    counts none of these and equals the steps' wall time when the machine is idle (the FMUs
+    step in the caller's thread, numpy's BLAS single-threaded: ``OPENBLAS_NUM_THREADS=1``).
+    Each step is timed: the estimate rests on thousands of repeated timings (rejected
+    adaptive steps included) at no extra run.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.thread_time) -> None:
+        self.clock = clock
+        self.stamps: list[float] = []
+
+    def start(self, columns: Sequence[str], n_points: int | None) -> None:
+        self.stamps = []
+
+    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+        self.stamps.append(self.clock())
+
+    def warm_seconds(self) -> float:
+        """The steady window's time scaled to every step timed; NaN if no step was timed."""
+        steps = len(self.stamps) - 1
+        first = int(steps * WARM_UP_FRACTION)
+        if steps < 1:
+            return math.nan
+        return (self.stamps[-1] - self.stamps[first]) * steps / (steps - first)
+
+
 @dataclass(frozen=True)
 class CosimOutcome:
     """What a co-simulation task returns: body.q at the communication points, its cost and
@@ -77,6 +115,7 @@ class CosimOutcome:
     warnings: tuple[str, ...] = ()
     polynomial: bool = False  #: inputs were set as in-step polynomials (some FMU accepts them)
     balance: BalanceSummary | None = None  #: the system's first balance, if it declares one
+    warm_step_s: float = math.nan  #: ``StepClock.warm_seconds``: the stepping's cost, warm
 
 
 @dataclass(frozen=True)
@@ -111,10 +150,12 @@ class CosimTask:
         system = self.system
         if self.n is not None:
             system = system.with_parameters({Endpoint("fluid", "n"): self.n})
+        clock = StepClock()
         with captured_warnings() as warnings:
-            result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop)
+            result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop,
+                              observers=[clock])
         return CosimOutcome(result.recorder.column("body.q").copy(), result.wall_s, result.stats.do_steps,
-                            tuple(warnings), result.polynomial, BalanceSummary.of(result))
+                            tuple(warnings), result.polynomial, BalanceSummary.of(result), clock.warm_seconds())
 
     def fmu_paths(self) -> list[Path]:
         return [c.fmu for c in self.system.components]
@@ -209,6 +250,7 @@ class AdaptiveOutcome:
     do_steps: int
     accepted: int
     rejected: int
+    warm_step_s: float = math.nan  #: ``StepClock.warm_seconds`` of every step tried
 
 
 @dataclass(frozen=True)
@@ -228,12 +270,14 @@ class AdaptiveTask:
     def run(self) -> AdaptiveOutcome:
         control = StepControl(self.tolerance, estimator=self.estimator, ripple_time=self.ripple_time,
                               smooth_estimate=self.smooth_estimate)
+        clock = StepClock()
         with captured_warnings():
             result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
-                              control=control)
+                              control=control, observers=[clock])
         assert result.adaptive is not None
         return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column("body.q").copy(), result.wall_s,
-                               result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected)
+                               result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected,
+                               clock.warm_seconds())
 
     fmu_paths = CosimTask.fmu_paths
 
@@ -257,6 +301,7 @@ class AdaptiveRow:
     estimator: Estimator = Estimator.INTERFACE
     ripple_time: float = 0.0  #: s; 0 = the raw estimate
     smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
+    warm_step_s: float = math.nan  #: warm stepping cost (``StepClock``), s
 
     @property
     def series(self) -> str:
@@ -356,6 +401,7 @@ class RunRow:
     warnings: tuple[str, ...] = ()
     polynomial: bool = False
     balance: BalanceSummary | None = None
+    warm_step_s: float = math.nan  #: warm stepping cost (``StepClock``), s
 
 
 @dataclass(frozen=True)
@@ -510,7 +556,8 @@ def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mappi
         assert isinstance(out, AdaptiveOutcome)
         err = error_of(out.q, reference.sample(out.times)["q"])
         rows.append(replace(row(task), error_max=err.max, error_rms=err.rms, wall_s=out.wall_s,
-                            do_steps=out.do_steps, accepted=out.accepted, rejected=out.rejected))
+                            do_steps=out.do_steps, accepted=out.accepted, rejected=out.rejected,
+                            warm_step_s=out.warm_step_s))
     return rows
 
 
@@ -523,7 +570,7 @@ def _row(task: CosimTask, outcome: object, reference: object) -> RunRow:
                       failure=f"reference failed: {reference.message}", warnings=outcome.warnings)
     err = error_of(outcome.q, reference.q[task.step])  # type: ignore[attr-defined]
     return RunRow(task.scheme, task.step, err.max, err.rms, outcome.wall_s, outcome.do_steps, warnings=outcome.warnings,
-                  polynomial=outcome.polynomial, balance=outcome.balance)
+                  polynomial=outcome.polynomial, balance=outcome.balance, warm_step_s=outcome.warm_step_s)
 
 
 def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int], exchanges: Sequence[ExchangeMode],

@@ -11,24 +11,27 @@ import io
 import math
 import os
 import platform
+from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from .algorithms import Algorithm
 from .exchange import ExchangeMode
-from .results import atomic_paths, plot_motion, plot_space_time, pyplot, save_figure
+from .results import atomic_paths, new_figure, plot_motion, plot_space_time, save_figure
 from .adaptive import SmoothEstimate
-from .study import BUDGET_GRID, PICTURE_STEP, BudgetRow, RunRow, Scheme, StudyResult, asymptotic_fit
+from .study import (BUDGET_GRID, PICTURE_STEP, AdaptiveRow, BudgetRow, RunRow, Scheme, StudyResult,
+                    asymptotic_fit)
+from .styles import Style, adaptive_style, scheme_style
 
 ERRORS_HEADER = ["algorithm", "extrapolation", "exchange", "step", "error_max", "error_rms", "wall_s",
                  "do_steps", "status", "message", "input_polynomial", "balance", "balance_residual_max",
-                 "balance_residual_sum"]
+                 "balance_residual_sum", "warm_step_s"]
 ORDERS_HEADER = ["algorithm", "extrapolation", "exchange", "order", "theory", "steps_used", "local_orders",
                  "input_polynomial"]
 ADAPTIVE_HEADER = ["algorithm", "extrapolation", "exchange", "tolerance", "error_max", "error_rms", "wall_s",
                    "do_steps", "accepted", "rejected", "status", "message", "estimator", "ripple_time",
-                   "smooth_estimate"]
+                   "smooth_estimate", "warm_step_s"]
 BUDGET_HEADER = ["n", "algorithm", "extrapolation", "exchange", "step", "coupling_error",
                  "discretisation_error", "total_error", "dominant"]
 #: A measured order this close to the theory's counts as agreeing.
@@ -69,8 +72,14 @@ def errors_rows(rows: Sequence[RunRow]) -> list[list[object]]:
     return [[r.scheme.algorithm.value, r.scheme.extrapolation, r.scheme.exchange.value, repr(r.step),
              repr(r.error_max), repr(r.error_rms), f"{r.wall_s:.4f}", r.do_steps,
              "failed" if r.failure else "ok", r.failure or "", _polynomial_label(r.scheme, r.polynomial),
-             *((r.balance.name, repr(r.balance.largest), repr(r.balance.total)) if r.balance else ("", "", ""))]
+             *((r.balance.name, repr(r.balance.largest), repr(r.balance.total)) if r.balance else ("", "", "")),
+             _seconds(r.warm_step_s)]
             for r in rows]
+
+
+def _seconds(x: float) -> str:
+    """A time in s to 0.1 ms ('' if not measured)."""
+    return "" if math.isnan(x) else f"{x:.4f}"
 
 
 def _polynomial_label(scheme: Scheme, used: bool) -> str:
@@ -106,7 +115,7 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
                 [a.scheme.algorithm.value, a.scheme.extrapolation, a.scheme.exchange.value, repr(a.tolerance),
                  repr(a.error_max), repr(a.error_rms), f"{a.wall_s:.4f}", a.do_steps, a.accepted, a.rejected,
                  "failed" if a.failure else "ok", a.failure or "", a.estimator.value, repr(a.ripple_time),
-                 a.smooth_estimate.value]
+                 a.smooth_estimate.value, _seconds(a.warm_step_s)]
                 for a in result.adaptive]))
         if result.picture is not None:
             picture, name = result.picture, result.config.system.name
@@ -123,73 +132,110 @@ def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
 
 
 # -- plots ------------------------------------------------------------------------------------
-def _series(result: StudyResult) -> dict[Scheme, list[RunRow]]:
+@dataclass(frozen=True)
+class ErrorMeasure:
+    """What the error plots show of each run: its name, unit and value (fixed-step and adaptive rows)."""
+
+    name: str
+    unit: str
+    of: Callable[[RunRow | AdaptiveRow], float]
+
+    @property
+    def label(self) -> str:
+        return f"{self.name} ({self.unit})"
+
+
+#: The study's error: max |body.q - q_ref| over the communication points.
+Q_ERROR = ErrorMeasure("max |q - q_ref|", "m", lambda r: r.error_max)
+
+
+def _series(result: StudyResult, measure: ErrorMeasure = Q_ERROR) -> dict[Scheme, list[RunRow]]:
     series: dict[Scheme, list[RunRow]] = {}
     for r in result.rows:
-        if not r.failure and r.error_max > 0:
+        if not r.failure and measure.of(r) > 0:
             series.setdefault(r.scheme, []).append(r)
     return series
 
 
-def plot_error_vs_step(result: StudyResult, path: Path) -> None:
-    """Log-log max error of body.q against H, one line per scheme, with slopes 1 and 2."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8.5, 6))
-    series = _series(result)
+def _adaptive_series(result: StudyResult, measure: ErrorMeasure) -> dict[tuple[Scheme, str], list[AdaptiveRow]]:
+    """The finished adaptive runs by scheme and way of control, each sorted by cost."""
+    series: dict[tuple[Scheme, str], list[AdaptiveRow]] = {}
+    for a in result.adaptive:
+        if not a.failure and measure.of(a) > 0:
+            series.setdefault((a.scheme, a.series), []).append(a)
+    return {key: sorted(rows, key=lambda a: a.do_steps) for key, rows in series.items()}
+
+
+def series_styles(result: StudyResult, measure: ErrorMeasure = Q_ERROR) -> dict[str, Style]:
+    """The style of every series the error plots draw, by its legend label."""
+    styles = {scheme.label: scheme_style(scheme) for scheme in _series(result, measure)}
+    index: dict[Scheme, int] = {}
+    for scheme, series in _adaptive_series(result, measure):
+        styles[f"{scheme.label}, adaptive ({series})"] = adaptive_style(scheme_style(scheme), index.get(scheme, 0))
+        index[scheme] = index.get(scheme, 0) + 1
+    return styles
+
+
+def plot_error_vs_step(result: StudyResult, path: Path, measure: ErrorMeasure = Q_ERROR) -> None:
+    """Log-log error against H, one line per scheme, with reference slopes 1 and 2."""
+    fig, ax = new_figure(figsize=(10, 6))
+    series, styles = _series(result, measure), series_styles(result, measure)
     for scheme, rows in series.items():
-        style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
-        ax.loglog([r.step for r in rows], [r.error_max for r in rows], style, marker="o", ms=4, label=scheme.label)
+        ax.loglog([r.step for r in rows], [measure.of(r) for r in rows], label=scheme.label,
+                  **styles[scheme.label].kwargs())
     steps = sorted(result.config.steps)
-    if series:
-        errors = [r.error_max for rows in series.values() for r in rows]
+    if series and len(steps) > 1:
+        errors = [measure.of(r) for rows in series.values() for r in rows]
         anchor = math.exp(sum(math.log(e) for e in errors) / len(errors))
         mid = math.sqrt(steps[0] * steps[-1])
-        for p in (1, 2):
-            ax.loglog(steps, [anchor * (h / mid) ** p for h in steps], ":", color="grey", lw=1)
-            ax.annotate(f"slope {p}", (steps[-1], anchor * (steps[-1] / mid) ** p), fontsize=8, color="grey")
+        for p, ls in ((1, (0, (1, 2))), (2, (0, (4, 2, 1, 2)))):
+            ax.loglog(steps, [anchor * (h / mid) ** p for h in steps], ls=ls, color="grey", lw=1)
+            ax.annotate(f"slope {p}", (steps[0], anchor * (steps[0] / mid) ** p), xytext=(4, 4),
+                        textcoords="offset points", fontsize=8, color="dimgrey")  # at the left end: inside
     ax.set_xlabel("macro step H (s)")
-    ax.set_ylabel(f"max |q - q_ref| (m), reference {result.config.reference.value}")
+    ax.set_ylabel(f"{measure.label}, reference {result.config.reference.value}")
     ax.set_title(f"{result.config.system.name}: coupling error against the macro step")
     save_figure(fig, path)
 
 
-def plot_error_vs_cost(result: StudyResult, path: Path) -> None:
-    """Max error against cost per run, in doSteps and in wall time; adaptive runs beside fixed."""
-    plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), sharey=True)
-    adaptive = [a for a in result.adaptive if not a.failure and a.error_max > 0]
-    for ax, cost in zip(axes, ("do_steps", "wall_s")):
-        for scheme, rows in _series(result).items():
-            style = "-" if scheme.exchange is ExchangeMode.ORDERED else "--"
+def plot_error_vs_cost(result: StudyResult, path: Path, measure: ErrorMeasure = Q_ERROR) -> None:
+    """Error against cost per run: the FMU doSteps (main panel) and, beside it, the stepping's
+    time in a warm process (``warm_step_s``, ``StepClock``); adaptive runs beside the fixed steps."""
+    fig, axes = new_figure(1, 2, figsize=(14, 6), sharey=True, width_ratios=[3, 2])
+    styles = series_styles(result, measure)
+    drawn = [(scheme.label, rows) for scheme, rows in _series(result, measure).items()]
+    drawn += [(f"{scheme.label}, adaptive ({series})", rows)
+              for (scheme, series), rows in _adaptive_series(result, measure).items()]
+    for ax, cost in zip(axes, ("do_steps", "warm_step_s")):
+        for label, rows in drawn:
             rows = sorted(rows, key=lambda r: getattr(r, cost))
-            ax.loglog([getattr(r, cost) for r in rows], [r.error_max for r in rows], style, marker="o", ms=4,
-                      label=scheme.label)
-        for scheme, series in dict.fromkeys((a.scheme, a.series) for a in adaptive):
-            mine = sorted((a for a in adaptive if (a.scheme, a.series) == (scheme, series)),
-                          key=lambda a: a.do_steps)
-            ax.loglog([getattr(a, cost) for a in mine], [a.error_max for a in mine], "-.", marker="s", ms=5,
-                      label=f"{scheme.label}, adaptive ({series})")
-        ax.set_xlabel("FMU doSteps of the run" if cost == "do_steps" else "wall time of the run (s)")
-    axes[0].set_ylabel("max |q - q_ref| (m)")
-    fig.suptitle(f"{result.config.system.name}: error against cost (fixed steps: o, adaptive: squares)")
+            ax.loglog([getattr(r, cost) for r in rows], [measure.of(r) for r in rows], label=label,
+                      **styles[label].kwargs())
+    axes[0].set_xlabel("cost: FMU doSteps of the run")
+    axes[0].set_title("against doSteps")
+    axes[1].set_xlabel("warm stepping time of the run (s): CPU time of the steps after the first 10 %,\n"
+                       "scaled to all steps (wall time on an idle machine)")
+    axes[1].set_title(f"against time ({platform.node()}, {os.cpu_count()} cores)")
+    axes[0].set_ylabel(measure.label)
+    fig.suptitle(f"{result.config.system.name}: error against cost (fixed steps: circles and triangles; "
+                 "adaptive: squares, diamonds)")
     save_figure(fig, path)
 
 
 def plot_budget(budget: Sequence[BudgetRow], path: Path) -> None:
     """Coupling error against H for each n and scheme, with each n's discretisation error."""
-    plt = pyplot()
     ns = sorted({b.n for b in budget})
-    fig, axes = plt.subplots(1, len(ns), figsize=(4 * len(ns), 4.5), sharey=True, squeeze=False)
+    fig, axes = new_figure(1, len(ns), figsize=(4 * len(ns) + 2, 4.5), sharey=True, squeeze=False)
     for ax, n in zip(axes[0], ns):
         mine = [b for b in budget if b.n == n and not b.failure]
         for scheme in dict.fromkeys(b.scheme for b in mine):
             rows = sorted((b for b in mine if b.scheme == scheme), key=lambda b: b.step)
-            ax.loglog([b.step for b in rows], [b.coupling for b in rows], marker="o", ms=4,
-                      label=f"coupling, k={scheme.extrapolation}")
+            ax.loglog([b.step for b in rows], [b.coupling for b in rows], label=f"coupling, {scheme.label}",
+                      **scheme_style(scheme).kwargs())
         if mine:
-            ax.axhline(mine[0].discretisation, color="black", ls="--", label="discretisation (MOL)")
+            ax.axhline(mine[0].discretisation, color="black", ls=(0, (6, 3)), label="discretisation (MOL)")
         ax.set_title(f"n = {n}")
-        ax.set_xlabel("H (s)")
+        ax.set_xlabel("macro step H (s)")
     axes[0][0].set_ylabel("max error in q (m)")
     save_figure(fig, path)
 
@@ -311,7 +357,10 @@ def report_markdown(result: StudyResult) -> str:
     if failed:
         out += ["## Failed runs", "", _table(["scheme", "H", "why"],
                                              [[r.scheme.label, f"{r.step:g}", r.failure or ""] for r in failed]), ""]
-    out += ["## Files", "", "- `errors.csv`: one row per run (`status`, `message` say why a run failed).",
+    out += ["## Files", "", "- `errors.csv`: one row per run (`status`, `message` say why a run failed; `wall_s`: the "
+            "whole run, loading the FMUs and the time the machine gave to other work included; `warm_step_s`: "
+            "the cost of the macro steps in a warm process, the CPU time of the steps after the first 10 %, "
+            "scaled to all steps, which is their wall time on an idle machine).",
             "- `orders.csv`: fitted order per scheme, with the theory, the steps used and the local orders."]
     if result.budget:
         out += ["- `budget.csv`: coupling and discretisation error per n, scheme and step."]

@@ -1,0 +1,86 @@
+"""Plots a reader can read: one style per series, and the warm stepping time of the cost plot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from orchestrator.adaptive import Estimator
+from orchestrator.algorithms import Algorithm
+from orchestrator.exchange import ExchangeMode, InputPolynomial
+from orchestrator.references import ReferenceModel
+from orchestrator.study import AdaptiveRow, RunRow, StepClock, StudyConfig, StudyResult, schemes
+from orchestrator.study_report import series_styles
+from orchestrator.styles import scheme_style
+from orchestrator.system import BuiltinSystem
+
+DEMO_STEPS = (0.2, 0.1, 0.05)
+
+
+def _look(style):
+    return style.color, str(style.linestyle), style.marker, style.filled
+
+
+def demo_result(fmu_dir, adaptive_series=((Estimator.INTERFACE, 0.0),)) -> StudyResult:
+    """The demo study's series (Makefile: every algorithm, k = 0, 1, 2, both exchanges, an
+    adaptive step for Jacobi ordered) with made-up errors: styles depend on the series only."""
+    config = StudyConfig(BuiltinSystem.ADVECTION_MSD.build(fmu_dir), DEMO_STEPS,
+                         schemes(list(Algorithm), [0, 1, 2], list(ExchangeMode)), ReferenceModel.PDE_ODE)
+    rows = [RunRow(s, h, error_max=h * (i + 1), do_steps=int(100 / h)) for i, s in enumerate(config.schemes)
+            for h in DEMO_STEPS]
+    adaptive = [AdaptiveRow(s, tol, error_max=tol, do_steps=1000, estimator=estimator, ripple_time=ripple)
+                for estimator, ripple in adaptive_series for s in config.schemes[:6:2] for tol in (1e-3, 1e-4)]
+    return StudyResult(config, rows, [], [], 1.0, 1.0, adaptive=adaptive)
+
+
+def test_every_series_of_the_demo_study_has_its_own_style(fmu_dir):
+    result = demo_result(fmu_dir)
+    styles = series_styles(result)
+    assert len(styles) == 12 + 3  # fixed-step schemes, adaptive series
+    looks = [_look(s) for s in styles.values()]
+    assert len(set(looks)) == len(looks)
+    # every fixed-step scheme its own colour (the bug: "jacobi k=0 ordered" and "gauss-seidel k=2
+    # ordered" were both solid blue); an adaptive series shares its scheme's colour only
+    fixed = [styles[s.label] for s in result.config.schemes]
+    assert len({s.color for s in fixed}) == len(fixed)
+    for label, style in styles.items():
+        if "adaptive" in label:
+            base = styles[label.split(", adaptive")[0]]
+            assert style.color == base.color and (style.linestyle, style.marker) != (base.linestyle, base.marker)
+
+
+def test_styles_stay_distinct_with_polynomial_variants_and_several_estimators(fmu_dir):
+    every = [scheme_style(s) for s in schemes(list(Algorithm), [0, 1, 2], list(ExchangeMode), list(InputPolynomial))]
+    assert len({_look(s) for s in every}) == len(every) == 36
+    result = demo_result(fmu_dir, [(e, r) for e in Estimator for r in (0.0, 0.1)])
+    looks = [_look(s) for s in series_styles(result).values()]
+    assert len(looks) == 12 + 3 * 4 and len(set(looks)) == len(looks)
+
+
+def test_step_clock_leaves_out_the_warm_up():
+    # 100 steps: the first three slow (a cold worker: imports, first calls), the rest 10 ms each
+    durations = [0.5, 0.2, 0.1] + [0.01] * 97
+    ticks = iter(np.concatenate([[0.0], np.cumsum(durations)]))
+    clock = StepClock(clock=lambda: float(next(ticks)))
+    clock.start([], None)
+    for i in range(101):
+        clock.observe(i, 0.1 * i, np.zeros(0))
+    assert clock.warm_seconds() == pytest.approx(100 * 0.01, rel=1e-9)  # steps 11..100, scaled to 100
+    assert sum(durations) > 1.5 * clock.warm_seconds()  # what timing the whole run would have said
+    clock = StepClock()
+    clock.start([], None)
+    clock.observe(0, 0.0, np.zeros(0))
+    assert math.isnan(clock.warm_seconds())  # no step timed
+
+
+def test_step_clock_times_every_macro_step(fmu_dir):
+    from orchestrator.study import CosimTask, Scheme
+
+    task = CosimTask(BuiltinSystem.WAVE_MSD.build(fmu_dir), Scheme(Algorithm.JACOBI, 0, ExchangeMode.ORDERED),
+                     0.1, 0.0, 5.0)
+    out = task.run()
+    # the stepping of a warm process is part of the run's wall time (which also loads the FMUs)
+    assert 0 < out.warm_step_s < out.wall_s
+    assert out.do_steps == 2 * 50  # two FMUs, 50 steps

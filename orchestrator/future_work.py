@@ -3,7 +3,7 @@
 Each extension is advection-msd with some fluid (and body) parameters set, co-simulated from
 our FMUs and solved monolithically by ``pde-ode`` with the same values
 (``study.reference_overrides``). For each: positions and velocities (monolithic and
-co-simulated), the monolithic field as a space-time picture with the body's path on it, and
+co-simulated, with their difference), the monolithic field as a space-time picture with the body's path on it, and
 the coupling error's order in H for the hold and linear extrapolation; for two-way coupling
 also the momentum the coupling creates or destroys (``orchestrator.balance``).
 """
@@ -124,8 +124,9 @@ def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]
     out = ["## The paper's future work: two-way coupling and the Burgers fluid", "",
            f"advection-msd with the parameters below, co-simulated from our FMUs (Jacobi, ordered "
            f"exchange) against the monolithic `pde-ode` with the same values, on [0, {results[0].reference.t1:g}] s. "
-           f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation) and the "
-           f"monolithic field u(x, t) with the body's path.", ""]
+           f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation, each "
+           f"over the co-simulation's difference from the monolithic model) and the monolithic field u(x, t) "
+           f"with the body's path.", ""]
     for r in results:
         e = r.extension
         steps = sorted({H for _, H in r.errors}, reverse=True)

@@ -2,8 +2,8 @@
 
 Each of the paper's models is solved monolithically (the references, rtol 1e-10) and
 co-simulated from our FMUs (Jacobi, ordered exchange, step-averaged linear extrapolation, a
-stated macro step) on [0, 200] s with the paper's parameters. The figures overlay both; the
-report gives the parameters, the steady-state amplitudes and phases, the body's excursion
+stated macro step) on [0, 200] s with the paper's parameters. The figures overlay both, each
+over a panel of the co-simulation's difference from the monolithic model; the report gives the parameters, the steady-state amplitudes and phases, the body's excursion
 outside the PDE domain, and the computation time of each model (the paper's own criterion).
 """
 
@@ -167,7 +167,10 @@ def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float) -
            "| fluid | v = 0.5 m/s, L = 1 m, n = 20, A = 0.5, omega = 1 rad/s, inflow at x = 0, clamp outside [0, L] |",
            "| travelling wave (eq. 10) | A = 0.5, omega = 1 rad/s, kappa = 1 rad/m (the exact advection wave has omega/v = 2) |",
            "| underwater (eq. 11) | m_a = 1 kg; gamma = 0 (Figs. 6-9) or 0.2 kg/m (Figs. 10-11) |", "",
-           "## Figures", ""]
+           "## Figures", "",
+           "Each figure: the monolithic model (solid) and the co-simulation (dashed, open circles), over a "
+           "panel of the co-simulation's difference from the monolithic model (the coupling error); "
+           "Figs. 10-11 add drag's own effect, with drag minus without drag (monolithic).", ""]
     out += [f"![{title}]({name})" for name, title in FIGURES.items()] + [""]
     out += ["## Steady state (least-squares fit of c + a cos t + b sin t on t in [150, 200] s)", "",
             "| model | mean q (m) | amplitude of q (m) | phase of q (rad) | amplitude of qdot (m/s) |",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from orchestrator.algorithms import Algorithm
 from orchestrator.exchange import ExchangeMode, InputPolynomial
 from orchestrator.references import ReferenceModel
 from orchestrator.study import AdaptiveRow, RunRow, StepClock, StudyConfig, StudyResult, schemes
-from orchestrator.study_report import series_styles
+from orchestrator.results import new_figure, save_figure
+from orchestrator.study_report import ErrorMeasure, plot_error_vs_cost, plot_error_vs_step, series_styles
 from orchestrator.styles import scheme_style
 from orchestrator.system import BuiltinSystem
 
@@ -84,3 +86,28 @@ def test_step_clock_times_every_macro_step(fmu_dir):
     # the stepping of a warm process is part of the run's wall time (which also loads the FMUs)
     assert 0 < out.warm_step_s < out.wall_s
     assert out.do_steps == 2 * 50  # two FMUs, 50 steps
+
+
+def test_the_legend_is_outside_every_axes(tmp_path):
+    fig, axes = new_figure(1, 2, figsize=(8, 4))
+    for ax in axes:
+        for i in range(8):  # as many series as would cover the data of a small axes
+            ax.plot([0, 1], [i, i + 1], label=f"series {i}")  # the same labels in both: listed once
+    save_figure(fig, tmp_path / "plot.png", legend="right")
+    assert (tmp_path / "plot.png").read_bytes().startswith(b"\x89PNG")
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [f"series {i}" for i in range(8)]
+    box = legend.get_window_extent()  # as laid out when the file was written
+    for ax in axes:
+        assert ax.get_legend() is None and not box.overlaps(ax.get_window_extent())
+
+
+def test_error_plots_take_the_measure_to_show(fmu_dir, tmp_path):
+    """A plot of another error (e.g. of another output) is a call with another measure."""
+    result = demo_result(fmu_dir)
+    result.rows[:] = [replace(r, error_rms=r.error_max / 2, warm_step_s=1e-4 * r.do_steps) for r in result.rows]
+    result.adaptive[:] = [replace(a, error_rms=a.error_max / 2, warm_step_s=0.3) for a in result.adaptive]
+    rms = ErrorMeasure("rms |q - q_ref|", "m", lambda r: r.error_rms)
+    plot_error_vs_step(result, tmp_path / "step.png", rms)
+    plot_error_vs_cost(result, tmp_path / "cost.png", rms)
+    assert all((tmp_path / n).stat().st_size > 20_000 for n in ("step.png", "cost.png"))

@@ -104,11 +104,12 @@ def figure_names(extension: Extension) -> list[str]:
 
 
 def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
-    """The motion (q, qdot: monolithic and co-simulated) and the space-time field."""
+    """The motion (q, qdot: monolithic, co-simulated and their difference) and the space-time field."""
     ref, run = result.reference, result.shown
     times = run.recorder.times
     mono = ref.sample(times)
-    panels = [(quantity, [Curve(result.extension.label, mono[var], series_colour(0), run.recorder.column(f"body.{var}"))])
+    label = result.extension.label
+    panels = [(quantity, [Curve(label, mono[var], series_colour(0), run.recorder.column(f"body.{var}"))])
               for var, quantity in (("q", POSITION), ("qdot", VELOCITY))]
     plot_comparison(paths[0], times, panels, f"{result.extension.label}: the body",
                     f"H = {step:g} s, Jacobi, linear extrapolation")

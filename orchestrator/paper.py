@@ -3,8 +3,9 @@
 Each of the paper's models is solved monolithically (the references, rtol 1e-10) and
 co-simulated from our FMUs (Jacobi, ordered exchange, step-averaged linear extrapolation, a
 stated macro step) on [0, 200] s with the paper's parameters. The figures overlay both, each
-over a panel of the co-simulation's difference from the monolithic model; the report gives the parameters, the steady-state amplitudes and phases, the body's excursion
-outside the PDE domain, and the computation time of each model (the paper's own criterion).
+over a panel of the co-simulation's difference from the monolithic model; the report gives the
+parameters, the steady-state amplitudes and phases, the body's excursion outside the PDE
+domain, and the computation time of each model (the paper's own criterion).
 """
 
 from __future__ import annotations
@@ -128,7 +129,8 @@ def draw_figures(times: np.ndarray, solved: dict[str, Solved], paths: dict[str, 
     cosim = f"H = {step:g} s, Jacobi, linear extrapolation"
     window = _window(times, (0.0, 50.0))
     inflow = Curve("inflow U(t) = A sin(-ωt)", 0.5 * np.sin(-OMEGA * times[window]), "black")
-    felt = [replace(c, label=f"felt by the body: {c.label}") for c in _curves(solved, ("pde-ode", "sine"), "u_q", window)]
+    felt = [replace(c, label=f"felt by the body: {c.label}")
+            for c in _curves(solved, ("pde-ode", "sine"), "u_q", window)]
     plot_comparison(paths["fig05_input.png"], times[window], [(FIELD, [inflow, *felt])],
                     FIGURES["fig05_input.png"], cosim)
     for name, var, interval, keys, quantity in (

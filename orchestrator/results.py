@@ -171,21 +171,22 @@ def plot_comparison(path: Path, times: np.ndarray, panels: Sequence[tuple[Quanti
                            height_ratios=[1 if diff else 2 for _, _, diff in rows])
     every = max(1, len(times) // COSIMULATION_MARKERS)
     for ax, (quantity, curves, diff) in zip(axes[:, 0], rows):
+        if diff:
+            for c in curves:
+                if c.cosimulation is not None:
+                    ax.plot(times, c.cosimulation - c.values, color=c.color, lw=1.2)
+            ax.axhline(0.0, color="black", lw=0.6)
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+            ax.set_ylabel(f"{quantity.symbol}: co-simulation\n− monolithic ({quantity.unit})")
+            continue
         for c in curves:
-            if diff and c.cosimulation is not None:
-                ax.plot(times, c.cosimulation - c.values, color=c.color, lw=1.2)
-            elif not diff and c.cosimulation is None:
+            if c.cosimulation is None:
                 ax.plot(times, c.values, color=c.color, lw=1.6, label=c.label)
-            elif not diff:
+            else:
                 ax.plot(times, c.values, color=c.color, label=f"{c.label}, monolithic", **MONOLITHIC)
                 ax.plot(times, c.cosimulation, color=c.color, markevery=every, label=f"{c.label}, co-simulation",
                         **COSIMULATION)
-        if diff:
-            ax.set_ylabel(f"{quantity.symbol}: co-simulation\n− monolithic ({quantity.unit})")
-            ax.axhline(0.0, color="black", lw=0.6)
-            ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
-        else:
-            ax.set_ylabel(quantity.label)
+        ax.set_ylabel(quantity.label)
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle(title + (f"\nco-simulation: {cosimulation}" if cosimulation else ""))
     save_figure(fig, path, legend="below", legend_columns=2)

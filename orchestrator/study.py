@@ -68,6 +68,8 @@ class Scheme:
 # -- tasks -----------------------------------------------------------------------------------
 #: The share of a run's first macro steps that ``StepClock`` leaves out as warm-up.
 WARM_UP_FRACTION = 0.1
+#: Into how many consecutive blocks ``StepClock`` splits the rest, to take the median block.
+TIMING_BLOCKS = 5
 
 
 class StepClock:
@@ -75,14 +77,16 @@ class StepClock:
     CPU time of the thread stepping the FMUs, for the cost of the stepping in a warm process on
     an idle machine.
 
-    ``warm_seconds``: the CPU time of the steps after the first ``WARM_UP_FRACTION`` of them
-    (first calls, imports, caches), scaled to all steps. A run's wall time (``wall_s``) also
-    holds loading the FMUs, a fresh worker's first calls and the time the shared machine gave
-    to other processes and threads (on a loaded machine most of it); the thread's CPU time
-    counts none of these and equals the steps' wall time when the machine is idle (the FMUs
-    step in the caller's thread, numpy's BLAS single-threaded: ``OPENBLAS_NUM_THREADS=1``).
-    Each step is timed: the estimate rests on thousands of repeated timings (rejected
-    adaptive steps included) at no extra run.
+    ``warm_seconds``: the steps after the first ``WARM_UP_FRACTION`` of them (first calls,
+    imports, caches) are split into ``TIMING_BLOCKS`` consecutive blocks, repeated timings of
+    the same work; the median block's CPU time per step, times the number of steps. A run's
+    wall time (``wall_s``) also holds loading the FMUs, a fresh worker's first calls and the
+    time the shared machine gave to other processes and threads (on a loaded machine most of
+    it); the thread's CPU time counts none of these and equals the steps' wall time when the
+    machine is idle (the FMUs step in the caller's thread, numpy's BLAS single-threaded:
+    ``OPENBLAS_NUM_THREADS=1``); the median block leaves out a burst of disturbance that
+    remains (cache and core sharing), and unlike a median step it keeps the cost of the
+    occasional heavier step (and of rejected adaptive steps). No extra run is made.
     """
 
     def __init__(self, clock: Callable[[], float] = time.thread_time) -> None:
@@ -96,12 +100,15 @@ class StepClock:
         self.stamps.append(self.clock())
 
     def warm_seconds(self) -> float:
-        """The steady window's time scaled to every step timed; NaN if no step was timed."""
+        """The median block's time per step times every step timed; NaN if no step was timed."""
         steps = len(self.stamps) - 1
-        first = int(steps * WARM_UP_FRACTION)
         if steps < 1:
             return math.nan
-        return (self.stamps[-1] - self.stamps[first]) * steps / (steps - first)
+        first = int(steps * WARM_UP_FRACTION)
+        edges = np.unique(np.linspace(first, steps, min(TIMING_BLOCKS, steps - first) + 1).round().astype(int))
+        stamps = np.asarray(self.stamps)
+        per_step = np.diff(stamps[edges]) / np.diff(edges)
+        return float(np.median(per_step)) * steps
 
 
 @dataclass(frozen=True)

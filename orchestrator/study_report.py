@@ -213,8 +213,8 @@ def plot_error_vs_cost(result: StudyResult, path: Path, measure: ErrorMeasure = 
                       **styles[label].kwargs())
     axes[0].set_xlabel("cost: FMU doSteps of the run")
     axes[0].set_title("against doSteps")
-    axes[1].set_xlabel("warm stepping time of the run (s): CPU time of the steps after the first 10 %,\n"
-                       "scaled to all steps (wall time on an idle machine)")
+    axes[1].set_xlabel("warm stepping time of the run (s): after the first 10 % of the steps, the median of\n"
+                       "5 blocks' CPU time per step, times the steps (wall time on an idle machine)")
     axes[1].set_title(f"against time ({platform.node()}, {os.cpu_count()} cores)")
     axes[0].set_ylabel(measure.label)
     fig.suptitle(f"{result.config.system.name}: error against cost (fixed steps: circles and triangles; "
@@ -359,8 +359,9 @@ def report_markdown(result: StudyResult) -> str:
                                              [[r.scheme.label, f"{r.step:g}", r.failure or ""] for r in failed]), ""]
     out += ["## Files", "", "- `errors.csv`: one row per run (`status`, `message` say why a run failed; `wall_s`: the "
             "whole run, loading the FMUs and the time the machine gave to other work included; `warm_step_s`: "
-            "the cost of the macro steps in a warm process, the CPU time of the steps after the first 10 %, "
-            "scaled to all steps, which is their wall time on an idle machine).",
+            "the cost of the macro steps in a warm process: the steps after the first 10 % in 5 blocks, the "
+            "median block's CPU time per step times the number of steps, which is their wall time on an idle "
+            "machine).",
             "- `orders.csv`: fitted order per scheme, with the theory, the steps used and the local orders."]
     if result.budget:
         out += ["- `budget.csv`: coupling and discretisation error per n, scheme and step."]

@@ -61,16 +61,27 @@ def test_styles_stay_distinct_with_polynomial_variants_and_several_estimators(fm
     assert len(looks) == 12 + 3 * 4 and len(set(looks)) == len(looks)
 
 
-def test_step_clock_leaves_out_the_warm_up():
-    # 100 steps: the first three slow (a cold worker: imports, first calls), the rest 10 ms each
-    durations = [0.5, 0.2, 0.1] + [0.01] * 97
+def _clock_of(durations):
     ticks = iter(np.concatenate([[0.0], np.cumsum(durations)]))
     clock = StepClock(clock=lambda: float(next(ticks)))
     clock.start([], None)
-    for i in range(101):
+    for i in range(len(durations) + 1):
         clock.observe(i, 0.1 * i, np.zeros(0))
-    assert clock.warm_seconds() == pytest.approx(100 * 0.01, rel=1e-9)  # steps 11..100, scaled to 100
-    assert sum(durations) > 1.5 * clock.warm_seconds()  # what timing the whole run would have said
+    return clock
+
+
+def test_step_clock_leaves_out_the_warm_up_and_a_disturbed_block():
+    # 100 steps of 10 ms: the first three slow (a cold worker: imports, first calls), and a
+    # burst of disturbance in the middle (e.g. a core shared with another process)
+    durations = [0.5, 0.2, 0.1] + [0.01] * 40 + [0.03] * 15 + [0.01] * 42
+    clock = _clock_of(durations)
+    assert clock.warm_seconds() == pytest.approx(100 * 0.01, rel=1e-9)  # the median of blocks of 18 steps
+    assert sum(durations) > 1.8 * clock.warm_seconds()  # what timing the whole run would have said
+    # a heavier step every fourth (e.g. a cache refill) is part of the cost: a mean, not a median step
+    regular = _clock_of([0.01, 0.01, 0.01, 0.05] * 25)
+    # (blocks of 18 steps hold 4 or 5 heavy ones: 0.019..0.021 s per step; a median step says 0.01)
+    assert regular.warm_seconds() == pytest.approx(100 * 0.02, rel=0.1)
+    assert _clock_of([0.01]).warm_seconds() == pytest.approx(0.01)  # one step: itself
     clock = StepClock()
     clock.start([], None)
     clock.observe(0, 0.0, np.zeros(0))

@@ -61,7 +61,7 @@ EXTENSIONS = (
     Extension("viscous-burgers", "viscous Burgers, ν = 0.01 m²/s, U0 = 0.6 m/s",
               (("fluid.equation", 2), ("fluid.nu", 0.01), ("fluid.U0", 0.6), ("body.q_rest", -0.1)),
               "u_t + (u^2/2)_x = nu u_xx: viscosity turns the shocks into fronts about nu / A wide."),
-    Extension("two-way-burgers", "two-way coupling with inviscid Burgers, U0 = 1",
+    Extension("two-way-burgers", "two-way coupling (μ = 1 kg/m) with inviscid Burgers, U0 = 1 m/s",
               (("fluid.two_way", 1), ("fluid.mu", 1.0), ("fluid.equation", 1), ("fluid.U0", 1.0),
                ("body.q_rest", 0.0)),
               "The pair: the body takes its momentum F = h u(q) out of a Burgers flow on the base flow U0 = 1. "

@@ -14,7 +14,8 @@ from orchestrator.exchange import ExchangeMode, InputPolynomial
 from orchestrator.references import ReferenceModel
 from orchestrator.study import AdaptiveRow, RunRow, StepClock, StudyConfig, StudyResult, schemes
 from orchestrator.results import new_figure, save_figure
-from orchestrator.study_report import ErrorMeasure, plot_error_vs_cost, plot_error_vs_step, series_styles
+from orchestrator.study_report import (ErrorMeasure, output_measure, plot_error_vs_cost, plot_error_vs_step,
+                                       series_styles)
 from orchestrator.styles import scheme_style
 from orchestrator.system import BuiltinSystem
 
@@ -119,6 +120,6 @@ def test_error_plots_take_the_measure_to_show(fmu_dir, tmp_path):
     result.rows[:] = [replace(r, error_rms=r.error_max / 2, warm_step_s=1e-4 * r.do_steps) for r in result.rows]
     result.adaptive[:] = [replace(a, error_rms=a.error_max / 2, warm_step_s=0.3) for a in result.adaptive]
     rms = ErrorMeasure("rms |q - q_ref|", "m", lambda r: r.error_rms)
-    plot_error_vs_step(result, tmp_path / "step.png", rms)
+    plot_error_vs_step(result, tmp_path / "step.png", [rms, output_measure(result, "body.q")])  # two panels
     plot_error_vs_cost(result, tmp_path / "cost.png", rms)
     assert all((tmp_path / n).stat().st_size > 20_000 for n in ("step.png", "cost.png"))

@@ -21,7 +21,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterator, Mapping, Sequence
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -68,6 +68,51 @@ class Scheme:
 
 
 # -- tasks -----------------------------------------------------------------------------------
+#: The share of a run's first macro steps that ``StepClock`` leaves out as warm-up.
+WARM_UP_FRACTION = 0.1
+#: Into how many consecutive blocks ``StepClock`` splits the rest, to take the median block.
+TIMING_BLOCKS = 5
+
+
+class StepClock:
+    """An observer that times the macro steps of a run (between communication points) by the
+    CPU time of the thread stepping the FMUs, for the cost of the stepping in a warm process on
+    an idle machine.
+
+    ``warm_seconds``: the steps after the first ``WARM_UP_FRACTION`` of them (first calls,
+    imports, caches) are split into ``TIMING_BLOCKS`` consecutive blocks, repeated timings of
+    the same work; the median block's CPU time per step, times the number of steps. A run's
+    wall time (``wall_s``) also holds loading the FMUs, a fresh worker's first calls and the
+    time the shared machine gave to other processes and threads (on a loaded machine most of
+    it); the thread's CPU time counts none of these and equals the steps' wall time when the
+    machine is idle (the FMUs step in the caller's thread, numpy's BLAS single-threaded:
+    ``OPENBLAS_NUM_THREADS=1``); the median block leaves out a burst of disturbance that
+    remains (cache and core sharing), and unlike a median step it keeps the cost of the
+    occasional heavier step (and of rejected adaptive steps). No extra run is made.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.thread_time) -> None:
+        self.clock = clock
+        self.stamps: list[float] = []
+
+    def start(self, columns: Sequence[str], n_points: int | None) -> None:
+        self.stamps = []
+
+    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+        self.stamps.append(self.clock())
+
+    def warm_seconds(self) -> float:
+        """The median block's time per step times every step timed; NaN if no step was timed."""
+        steps = len(self.stamps) - 1
+        if steps < 1:
+            return math.nan
+        first = int(steps * WARM_UP_FRACTION)
+        edges = np.unique(np.linspace(first, steps, min(TIMING_BLOCKS, steps - first) + 1).round().astype(int))
+        stamps = np.asarray(self.stamps)
+        per_step = np.diff(stamps[edges]) / np.diff(edges)
+        return float(np.median(per_step)) * steps
+
+
 @dataclass(frozen=True)
 class CosimOutcome:
     """What a co-simulation task returns: the task's outputs at the communication points, its
@@ -80,6 +125,7 @@ class CosimOutcome:
     polynomial: bool = False  #: inputs were set as in-step polynomials (some FMU accepts them)
     balance: BalanceSummary | None = None  #: the system's first balance, if it declares one
     times: np.ndarray | None = None  #: the communication points (kept for the self reference's levels)
+    warm_step_s: float = math.nan  #: ``StepClock.warm_seconds``: the stepping's cost, warm
 
     @property
     def q(self) -> np.ndarray:
@@ -121,11 +167,14 @@ class CosimTask:
         system = self.system
         if self.n is not None:
             system = system.with_parameters({Endpoint("fluid", "n"): self.n})
+        clock = StepClock()
         with captured_warnings() as warnings:
-            result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop)
+            result = simulate(system, self.scheme.options(self.step, self.order), start=self.start, stop=self.stop,
+                              observers=[clock])
         values = {name: result.recorder.column(name).copy() for name in self.outputs}
         return CosimOutcome(values, result.wall_s, result.stats.do_steps, tuple(warnings), result.polynomial,
-                            BalanceSummary.of(result), result.recorder.times.copy() if self.keep_times else None)
+                            BalanceSummary.of(result), result.recorder.times.copy() if self.keep_times else None,
+                            clock.warm_seconds())
 
     def fmu_paths(self) -> list[Path]:
         return [c.fmu for c in self.system.components]
@@ -224,6 +273,7 @@ class AdaptiveOutcome:
     do_steps: int
     accepted: int
     rejected: int
+    warm_step_s: float = math.nan  #: ``StepClock.warm_seconds`` of every step tried
 
 
 @dataclass(frozen=True)
@@ -244,12 +294,14 @@ class AdaptiveTask:
     def run(self) -> AdaptiveOutcome:
         control = StepControl(self.tolerance, estimator=self.estimator, ripple_time=self.ripple_time,
                               smooth_estimate=self.smooth_estimate)
+        clock = StepClock()
         with captured_warnings():
             result = simulate(self.system, self.scheme.options(1.0, self.order), start=self.start, stop=self.stop,
-                              control=control)
+                              control=control, observers=[clock])
         assert result.adaptive is not None
         return AdaptiveOutcome(result.recorder.times.copy(), result.recorder.column(self.output).copy(), result.wall_s,
-                               result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected)
+                               result.stats.do_steps, result.adaptive.accepted, result.adaptive.rejected,
+                               clock.warm_seconds())
 
     fmu_paths = CosimTask.fmu_paths
 
@@ -273,6 +325,7 @@ class AdaptiveRow:
     estimator: Estimator = Estimator.INTERFACE
     ripple_time: float = 0.0  #: s; 0 = the raw estimate
     smooth_estimate: SmoothEstimate = SmoothEstimate.AUTO
+    warm_step_s: float = math.nan  #: warm stepping cost (``StepClock``), s
 
     @property
     def series(self) -> str:
@@ -388,6 +441,7 @@ class RunRow:
     warnings: tuple[str, ...] = ()
     polynomial: bool = False
     balance: BalanceSummary | None = None
+    warm_step_s: float = math.nan  #: warm stepping cost (``StepClock``), s
     errors: tuple[tuple[str, Error], ...] = ()  #: per compared output (the first: error_max, error_rms)
 
     def error(self, output: str) -> Error:
@@ -621,7 +675,8 @@ def _adaptive_rows(c: StudyConfig, tasks: Sequence[AdaptiveTask], results: Mappi
         assert isinstance(out, AdaptiveOutcome)
         err = error_of(out.q, sample(out.times))
         rows.append(replace(_adaptive_row(task), error_max=err.max, error_rms=err.rms, wall_s=out.wall_s,
-                            do_steps=out.do_steps, accepted=out.accepted, rejected=out.rejected))
+                            do_steps=out.do_steps, accepted=out.accepted, rejected=out.rejected,
+                            warm_step_s=out.warm_step_s))
     return rows
 
 
@@ -636,7 +691,8 @@ def _row(task: CosimTask, outcome: object, reference: StudyReference) -> RunRow:
     errors = tuple((o, error_of(outcome.values[o], reference.values[task.step][o])) for o in task.outputs)
     first = errors[0][1]
     return RunRow(task.scheme, task.step, first.max, first.rms, outcome.wall_s, outcome.do_steps,
-                  warnings=outcome.warnings, polynomial=outcome.polynomial, balance=outcome.balance, errors=errors)
+                  warnings=outcome.warnings, polynomial=outcome.polynomial, balance=outcome.balance,
+                  warm_step_s=outcome.warm_step_s, errors=errors)
 
 
 def schemes(algorithms: Sequence[Algorithm], extrapolations: Sequence[int], exchanges: Sequence[ExchangeMode],

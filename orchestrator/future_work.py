@@ -4,7 +4,7 @@
 Each extension is advection-msd with some fluid (and body) parameters set, co-simulated from
 our FMUs and solved monolithically by ``pde-ode`` with the same values
 (``study.reference_overrides``). For each: positions and velocities (monolithic and
-co-simulated), the monolithic field as a space-time picture with the body's path on it, and
+co-simulated, with their difference), the monolithic field as a space-time picture with the body's path on it, and
 the coupling error's order in H for the hold and linear extrapolation; for two-way coupling
 also the momentum the coupling creates or destroys (``orchestrator.balance``).
 """
@@ -22,8 +22,9 @@ from .compare import error_against
 from .exchange import InputPolynomial
 from .execution import MasterOptions, RunResult, simulate
 from .references import ReferenceModel, ReferenceSolution
-from .results import plot_space_time, pyplot, save_figure
+from .results import POSITION, VELOCITY, Curve, plot_comparison, plot_space_time
 from .study import asymptotic_fit, captured_warnings, reference_overrides
+from .styles import series_colour
 from .system import Endpoint, System
 
 #: Interval (s) of the extensions' runs, and the macro steps of their order fits.
@@ -47,20 +48,20 @@ class Extension:
 
 
 EXTENSIONS = (
-    Extension("two-way", "two-way coupling (mu = 1)", (("fluid.two_way", 1), ("fluid.mu", 1.0)),
+    Extension("two-way", "two-way coupling (μ = 1 kg/m)", (("fluid.two_way", 1), ("fluid.mu", 1.0)),
               "The body's momentum F = h u(q) is taken out of the fluid at q (issue 8): the fluid's "
               "state now depends on q, so the exchange changes the field itself. Inputs as step averages: "
               "a moving q (in-step polynomial) makes the two-way fluid integrate each step by Radau, about "
               "100x the cost of the held q's matrix exponential (19 ms against 0.2 ms a step at n = 20).", InputPolynomial.OFF),
-    Extension("inviscid-burgers", "inviscid Burgers, U0 = 0.6", (("fluid.equation", 1), ("fluid.U0", 0.6),
+    Extension("inviscid-burgers", "inviscid Burgers, U0 = 0.6 m/s", (("fluid.equation", 1), ("fluid.U0", 0.6),
                                                                   ("body.q_rest", -0.1)),
               "u_t + (u^2/2)_x = 0 on the base flow U0 = 0.6 (A = 0.5): a shock forms inside [0, L] once "
               "per period (first at x = 0.099 m, t = 2.68 s). q_rest = 0.5 - U0 keeps the body about 0.5 m "
               "against the base flow's mean force h U0."),
-    Extension("viscous-burgers", "viscous Burgers, nu = 0.01, U0 = 0.6",
+    Extension("viscous-burgers", "viscous Burgers, ν = 0.01 m²/s, U0 = 0.6 m/s",
               (("fluid.equation", 2), ("fluid.nu", 0.01), ("fluid.U0", 0.6), ("body.q_rest", -0.1)),
               "u_t + (u^2/2)_x = nu u_xx: viscosity turns the shocks into fronts about nu / A wide."),
-    Extension("two-way-burgers", "two-way coupling with inviscid Burgers, U0 = 1",
+    Extension("two-way-burgers", "two-way coupling (μ = 1 kg/m) with inviscid Burgers, U0 = 1 m/s",
               (("fluid.two_way", 1), ("fluid.mu", 1.0), ("fluid.equation", 1), ("fluid.U0", 1.0),
                ("body.q_rest", 0.0)),
               "The pair: the body takes its momentum F = h u(q) out of a Burgers flow on the base flow U0 = 1. "
@@ -112,21 +113,15 @@ def figure_names(extension: Extension) -> list[str]:
 
 
 def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
-    """The motion (q, qdot: monolithic and co-simulated) and the space-time field."""
+    """The motion (q, qdot: monolithic, co-simulated and their difference) and the space-time field."""
     ref, run = result.reference, result.shown
     times = run.recorder.times
     mono = ref.sample(times)
-    plt = pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    for ax, var, column, unit in ((axes[0], "q", "body.q", "position q (m)"),
-                                  (axes[1], "qdot", "body.qdot", "velocity qdot (m/s)")):
-        ax.plot(times, mono[var], lw=1.6, label="monolithic pde-ode")
-        ax.plot(times, run.recorder.column(column), lw=0.9, ls="--",
-                label=f"co-simulation, H = {step:g} s, Jacobi, linear extrapolation")
-        ax.set_ylabel(unit)
-    axes[1].set_xlabel("time (s)")
-    fig.suptitle(f"{result.extension.label}: the body")
-    save_figure(fig, paths[0])
+    label = result.extension.label
+    panels = [(quantity, [Curve(label, mono[var], series_colour(0), run.recorder.column(f"body.{var}"))])
+              for var, quantity in (("q", POSITION), ("qdot", VELOCITY))]
+    plot_comparison(paths[0], times, panels, f"{result.extension.label}: the body",
+                    f"H = {step:g} s, Jacobi, linear extrapolation")
 
     t = np.arange(0.0, ref.t1 + 1e-9, PICTURE_STEP)
     x, field = ref.field(t)
@@ -139,8 +134,9 @@ def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]
     out = ["## The paper's future work: two-way coupling and the Burgers fluid", "",
            f"advection-msd with the parameters below, co-simulated from our FMUs (Jacobi, ordered "
            f"exchange) against the monolithic `pde-ode` with the same values, on [0, {results[0].reference.t1:g}] s. "
-           f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation) and the "
-           f"monolithic field u(x, t) with the body's path.", ""]
+           f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation, each "
+           f"over the co-simulation's difference from the monolithic model) and the monolithic field u(x, t) "
+           f"with the body's path.", ""]
     for r in results:
         e = r.extension
         steps = sorted({H for _, H in r.errors}, reverse=True)

@@ -352,6 +352,10 @@ class Exchange:
                                      interface.held_groups(read_cols)))
         self._all_links = interface.link_groups()
         self._signal_columns = interface.signal_columns.tolist()
+        #: what ``run`` walks: per stage its readers, link groups and held groups
+        self._walk = [(stage.readers, stage.writes, stage.held) for stage in self.stages]
+        #: all outputs Real: a plain float array (numpy picks float64 from the floats read)
+        self._all_real = all(o.type.family is Family.REAL for o in interface.outputs)
         self._dtype = object if interface.objects else float
 
     def run(self) -> np.ndarray:
@@ -363,19 +367,19 @@ class Exchange:
         itf, signal_columns = self.interface, self._signal_columns
         values: list[Any] = [math.nan] * len(itf.outputs)
         ordered = self.mode is ExchangeMode.ORDERED
-        for stage in self.stages:
-            for read, cols in stage.readers:
+        for readers, writes, held in self._walk:
+            for read, cols in readers:
                 for col, value in zip(cols, read()):
                     values[col] = value
             if ordered:
-                if stage.writes:
-                    itf.set_inputs([values[c] for c in signal_columns], stage.writes)
-                if stage.held:
-                    itf.set_held(values, stage.held)
+                if writes:
+                    itf.set_inputs([values[c] for c in signal_columns], writes)
+                if held:
+                    itf.set_held(values, held)
         if not ordered:
             itf.set_inputs([values[c] for c in signal_columns], self._all_links)
             itf.set_held(values, itf.held)
-        return np.array(values, dtype=self._dtype)
+        return np.array(values) if self._all_real else np.array(values, dtype=self._dtype)
 
 
 def _levels(interface: Interface, allow_loops: bool) -> list[int]:

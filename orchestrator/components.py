@@ -155,10 +155,9 @@ class Slave(ABC):
 
     def scalar(self, ref: int) -> tuple[Variable, int]:
         """The variable holding the scalar ``ref`` and the element's index in it."""
-        table = self.__dict__.get("_scalars")
+        table = getattr(self, "_scalars", None)  # not self.__dict__: that slows every attribute read
         if table is None:
-            table = self.__dict__["_scalars"] = {v.ref + k: (v, k) for v in self.variables.values()
-                                                 for k in range(v.size)}
+            table = self._scalars = {v.ref + k: (v, k) for v in self.variables.values() for k in range(v.size)}
         return table[ref]
 
 

@@ -35,7 +35,9 @@ MARK = "BENCH-RESULT "
 # --- helpers -------------------------------------------------------------------------------------
 
 def _system(spec: dict[str, Any]) -> Any:
-    import orchestrator.components  # noqa: F401  (imports scipy before any FMU does; see there)
+    from orchestrator.components import import_scipy_first
+
+    import_scipy_first()  # before any FMU imports scipy (see there)
     from orchestrator.ssp import read_ssp
     from orchestrator.system import Endpoint
 

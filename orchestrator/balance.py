@@ -35,10 +35,12 @@ def balance_columns(balance: Balance, columns: Sequence[str]) -> tuple[int, int]
     return found[0], found[1]
 
 
-def check_shared(balance: Balance, values: Mapping[str, Mapping[str, ParameterValue | None]]) -> None:
+def check_shared(balance: Balance, values: Mapping[str, Mapping[str, ParameterValue | None]],
+                 defaults: Mapping[str, Mapping[str, ParameterValue | None]] | None = None) -> None:
     """ConfigurationError if the two sides of ``balance`` give one of its ``shared`` parameters
     different values. ``values[component][parameter]``: the value the run uses (set, else the
-    FMU's start value; None if the FMU lacks it)."""
+    FMU's start value; None if the FMU lacks it); ``defaults``: the FMUs' start values, so that
+    the suggested fix keeps the value that was set on purpose (the one that is not the default)."""
     for name in balance.shared:
         sides = [(end.component, values.get(end.component, {}).get(name))
                  for end in (balance.received, balance.given)]
@@ -47,10 +49,17 @@ def check_shared(balance: Balance, values: Mapping[str, Mapping[str, ParameterVa
                 raise ConfigurationError(f"balance {balance.name!r}: {component} has no parameter {name!r}, "
                                          "which both sides must share")
         (a, va), (b, vb) = sides
-        if va != vb:
-            raise ConfigurationError(
-                f"{a}.{name} = {va!r} and {b}.{name} = {vb!r} differ: the balance {balance.name!r} needs one "
-                f"{name} on both sides (set both, e.g. --set {a}.{name}={vb!r} --set {b}.{name}={vb!r})")
+        if va == vb:
+            continue
+        chosen = [(c, v) for c, v in sides if defaults is not None and v != defaults.get(c, {}).get(name)]
+        if len(chosen) == 1:  # keep the value that was set; give it to the other side too
+            (c, v), = chosen
+            other = b if c == a else a
+            fix = f"to use {c}.{name} = {v!r} on both sides, add --set {other}.{name}={v!r}"
+        else:
+            fix = f"set one value on both sides, e.g. --set {b}.{name}={va!r} or --set {a}.{name}={vb!r}"
+        raise ConfigurationError(f"{a}.{name} = {va!r} and {b}.{name} = {vb!r} differ: the balance "
+                                 f"{balance.name!r} needs one {name} on both sides ({fix})")
 
 
 def residuals(balance: Balance, columns: Sequence[str], values: np.ndarray) -> np.ndarray:

@@ -1,7 +1,9 @@
-"""Command line: ``orchestrator build | run | reference | study | paper`` (or ``python -m orchestrator``).
+"""Command line: orchestrator build | run | reference | study | paper | validate (or python -m orchestrator).
 
 User errors (bad option, file, variable or value; a failing FMU) end in one line on stderr
-naming the problem and exit status 1; no output file is left behind.
+naming the problem and exit status 1; no output file is left behind. Ctrl-C ends a command
+with exit status 130, also without a file. Only what a command needs is imported, and only
+when it runs (``--help`` loads neither scipy nor matplotlib nor the physics).
 """
 
 from __future__ import annotations
@@ -11,21 +13,21 @@ import logging
 import math
 import sys
 import time
+from enum import Enum
 from pathlib import Path
 from typing import Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
-from fmus.physics.errors import ModelError
-
-from . import references
+from . import interrupt
 from .adaptive import ErrorPer, Estimator, SmoothEstimate, StepControl
 from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
 from .exchange import ExchangeMode, InputPolynomial
 from .execution import MasterOptions, RunResult, check_step_times, simulate, step_count
 from .fmu_store import DEFAULT_BUILD_DIR
-from .results import atomic_paths, plot_motion, read_csv_column, write_csv
+from .reference_models import ReferenceModel, as_model
+from .results import atomic_paths, check_outputs, plot_motion, read_csv_column, write_csv
 from .system import BuiltinSystem, Endpoint, System
 
 log = logging.getLogger("orchestrator")
@@ -150,10 +152,16 @@ def command_run(args: argparse.Namespace) -> int:
     times = step_times(args)
     control = step_control(args)
     options = master_options(args, control)
+    check_outputs(output_options(args))
     system = resolve_system(args.system, Path(args.build_dir))
     overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
     system = system.with_parameters(overrides)
-    result = simulate(system, options, start=args.start, stop=args.stop, control=control, times=times)
+    clock = interrupt.Clock()
+    try:
+        result = simulate(system, options, start=args.start, stop=args.stop, control=control, times=times,
+                          observers=[clock])
+    except KeyboardInterrupt:
+        raise interrupt.Interrupted(clock.where()) from None
     rec = result.recorder
     header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
     if result.adaptive is not None:
@@ -180,6 +188,11 @@ def command_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def output_options(args: argparse.Namespace) -> dict[str, str | None]:
+    """The output files of ``run`` and ``reference`` as the user named them (``check_outputs``)."""
+    return {f"--output {args.output}": args.output, f"--plot {args.plot}": args.plot}
+
+
 def summary(result: RunResult, output: Path, residuals: Mapping[str, np.ndarray]) -> str:
     """One line about a finished run (``residuals``: its ``balance_residuals()``)."""
     text = f"{result.steps} steps, {result.stats.do_steps} doSteps, {result.wall_s:.2f} s wall"
@@ -198,11 +211,16 @@ def summary(result: RunResult, output: Path, residuals: Mapping[str, np.ndarray]
 
 
 def command_reference(args: argparse.Namespace) -> int:
-    model = references.as_model(args.model)
+    from . import references
+
+    model = as_model(args.model)
     start = args.start
     n = step_count(start, args.stop, args.step_out, "--step-out")
+    overrides = {references.parameter_name(model, name, "--set"): value
+                 for name, value in parse_assignments(args.set).items()}
+    check_outputs(output_options(args))
     began = time.perf_counter()
-    solution = references.solve(model, stop=args.stop, start=start, overrides=parse_assignments(args.set))
+    solution = references.solve(model, stop=args.stop, start=start, overrides=overrides)
     times = start + np.arange(n + 1) * args.step_out
     sample = solution.sample(times)
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
@@ -213,8 +231,11 @@ def command_reference(args: argparse.Namespace) -> int:
     return 0
 
 
-def parse_list(text: str, option: str, parse: Callable[[str], T]) -> list[T]:
-    """Comma-separated values of one option, each parsed (ConfigurationError naming the option)."""
+def parse_list(text: str, option: str, parse: Callable[[str], T], choices: Sequence[object] = ()) -> list[T]:
+    """Comma-separated values of one option, each parsed (ConfigurationError naming the option
+    and the valid ``choices``; an Enum's values are its choices)."""
+    if not choices and isinstance(parse, type) and issubclass(parse, Enum):
+        choices = [m.value for m in parse]
     items = [item.strip() for item in text.split(",") if item.strip()]
     if not items:
         raise ConfigurationError(f"{option} {text!r}: give at least one value")
@@ -222,57 +243,61 @@ def parse_list(text: str, option: str, parse: Callable[[str], T]) -> list[T]:
     for item in items:
         try:
             result.append(parse(item))
-        except (ValueError, ConfigurationError):
-            raise ConfigurationError(f"{option}: {item!r} is not valid") from None
+        except (ValueError, ConfigurationError) as error:
+            why = f"choose from {', '.join(map(str, choices))}" if choices else str(error)
+            raise ConfigurationError(f"{option}: {item!r} is not valid ({why})") from None
     return result
+
+
+def parse_numbers(text: str, option: str) -> list[float]:
+    """Comma-separated finite numbers of one option, as floats."""
+    return parse_list(text, option, lambda x: float(parse_number(x, option)))
 
 
 def command_study(args: argparse.Namespace) -> int:
     from .runners import DaskRunner, LocalRunner
     from .study import DEFAULT_REFERENCE, StudyConfig, run_study, schemes
-    from .study_report import write_study
+    from .study_report import OUTPUT_NAMES, write_study
 
     system = resolve_system(args.system, Path(args.build_dir))
     system = system.with_parameters({Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()})
-    reference = references.as_model(args.reference) if args.reference else DEFAULT_REFERENCE.get(system.name)
+    reference = as_model(args.reference) if args.reference else DEFAULT_REFERENCE.get(system.name)
     if reference is None:
         raise ConfigurationError(f"system {system.name!r} has no default reference: give --reference")
-    steps = parse_list(args.steps, "--steps", lambda x: float(parse_number(x, "--steps")))
+    steps = parse_numbers(args.steps, "--steps")
     config = StudyConfig(
         system=system, steps=tuple(steps),
         schemes=schemes(parse_list(args.algorithms, "--algorithms", Algorithm),
-                        parse_list(args.extrapolation, "--extrapolation", _extrapolation_order),
+                        parse_list(args.extrapolation, "--extrapolation", _extrapolation_order, (0, 1, 2)),
                         parse_list(args.exchange, "--exchange", ExchangeMode),
                         parse_list(args.input_polynomial, "--input-polynomial", InputPolynomial)),
         reference=reference, start=args.start, stop=args.stop,
         order=tuple(n.strip() for n in args.order.split(",")) if args.order else None,
         budget_ns=_budget_ns(args.budget_n, system, reference),
-        adaptive_tolerances=tuple(parse_list(args.adaptive_tolerances, "--adaptive-tolerances",
-                                             lambda x: float(parse_number(x, "--adaptive-tolerances"))))
+        adaptive_tolerances=tuple(parse_numbers(args.adaptive_tolerances, "--adaptive-tolerances"))
         if args.adaptive_tolerances else (),
         adaptive_estimators=tuple(parse_list(args.adaptive_estimators, "--adaptive-estimators", Estimator)),
-        adaptive_ripple_times=tuple(parse_list(args.adaptive_ripple_times, "--adaptive-ripple-times",
-                                               lambda x: float(parse_number(x, "--adaptive-ripple-times")))),
+        adaptive_ripple_times=tuple(parse_numbers(args.adaptive_ripple_times, "--adaptive-ripple-times")),
         adaptive_smooth_estimates=tuple(parse_list(args.adaptive_smooth_estimates, "--adaptive-smooth-estimates",
                                                    SmoothEstimate)),
     )
     runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.jobs)
+    out_dir = Path(args.output_dir)
+    check_outputs({f"--output-dir {out_dir}: {name}": out_dir / name for name in OUTPUT_NAMES})
     result = run_study(config, runner)
-    paths = write_study(result, Path(args.output_dir))
-    failed = sum(1 for r in result.rows if r.failure)
-    print(f"{len(result.rows)} runs ({failed} failed) in {result.wall_s:.1f} s; wrote "
-          + ", ".join(str(p) for p in paths))
+    paths = write_study(result, out_dir)
+    print(f"{result.count_text()} in {result.wall_s:.1f} s; wrote " + ", ".join(str(p) for p in paths))
     return 0 if result.reference_failure is None else 1
 
 
-def _budget_ns(text: str | None, system: System, reference: references.ReferenceModel) -> tuple[int, ...]:
+def _budget_ns(text: str | None, system: System, reference: ReferenceModel) -> tuple[int, ...]:
     """The budget's grid sizes: as given, or by default 20, 40, 80, 160 where the budget applies
     (the pde-ode reference of linear advection; skipped with a log line for Burgers)."""
     from .study import fluid_equation
 
     if text is not None:
         return tuple(parse_list(text, "--budget-n", int)) if text else ()
-    if reference is not references.ReferenceModel.PDE_ODE:
+    if reference is not ReferenceModel.PDE_ODE:
         return ()
     equation = fluid_equation(system)
     if equation != 0:
@@ -294,17 +319,43 @@ def command_paper(args: argparse.Namespace) -> int:
     return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step)
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default, unless the help already says it or there is
+    none to show (a flag, an option that is off or derived when not given)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or not action.option_strings or default is None or default is False
+                or default is argparse.SUPPRESS or default in ("", [])):
+            return text
+        return text + " (default: %(default)s)"
+
+
+def global_options(parser: argparse.ArgumentParser, top: bool) -> None:
+    """--build-dir and -v, accepted before and after the command: with their defaults at the top
+    only, so that a command's own copy does not undo what was given before the command."""
+    parser.add_argument("--build-dir", default=str(DEFAULT_BUILD_DIR) if top else argparse.SUPPRESS,
+                        help=f"folder of the built FMUs (fmus/) and systems (ssp/) (default: {DEFAULT_BUILD_DIR})")
+    parser.add_argument("-v", "--verbose", action="store_true", default=False if top else argparse.SUPPRESS,
+                        help="also show the FMUs' info messages")
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="orchestrator", description=__doc__.splitlines()[0])
-    p.add_argument("--build-dir", default=str(DEFAULT_BUILD_DIR),
-                   help="folder of the built FMUs (fmus/) (default: the project's build/)")
-    p.add_argument("-v", "--verbose", action="store_true", help="also show the FMUs' info messages")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(prog="orchestrator", description=__doc__.split("\n\n")[0].replace("\n", " "),
+                                formatter_class=HelpFormatter)
+    global_options(p, top=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    sub.add_parser("build", help="build the FMUs into BUILD_DIR/fmus and pack the systems into BUILD_DIR/ssp"
-                   ).set_defaults(func=command_build)
+    def command(name: str, help: str, func: Callable[[argparse.Namespace], int]) -> argparse.ArgumentParser:
+        parser = sub.add_parser(name, help=help, description=help, formatter_class=HelpFormatter)
+        global_options(parser, top=False)
+        parser.set_defaults(func=func, usage_error=parser.error)
+        return parser
 
-    r = sub.add_parser("run", help="co-simulate a system")
+    command("build", "build the FMUs into BUILD_DIR/fmus and pack the systems into BUILD_DIR/ssp", command_build)
+
+    r = command("run", "co-simulate a system", command_run)
     r.add_argument("system", help="built-in system (" + ", ".join(s.value for s in BuiltinSystem)
                    + ") or the path of an .ssp file")
     r.add_argument("--step", type=float, default=None,
@@ -312,19 +363,25 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--stop", type=float, default=None,
                    help="stop time in s (start + a whole number of steps, unless --adaptive; required "
                         "unless --step-times)")
-    r.add_argument("--start", type=float, default=None, help="start time in s (default 0)")
+    r.add_argument("--start", type=float, default=None, help="start time in s (default: 0, or the first of --step-times)")
     r.add_argument("--step-times", metavar="FILE", default=None,
                    help="communication points from the column 'time' of a CSV file, e.g. an adaptive run's "
                         "output, to replay its steps (instead of --step; --start and --stop, if given, must "
                         "be its first and last time)")
-    r.add_argument("--algorithm", choices=[a.value for a in Algorithm], default=Algorithm.JACOBI.value)
+    r.add_argument("--algorithm", choices=[a.value for a in Algorithm], default=Algorithm.JACOBI.value,
+                   help="master algorithm")
     r.add_argument("--order", help="Gauss-Seidel component order, e.g. body,fluid (default: system order)")
     r.add_argument("--extrapolation", type=int, choices=[0, 1, 2], default=0,
-                   help="input extrapolation order, step-averaged (0 = zero-order hold)")
-    r.add_argument("--exchange", choices=[m.value for m in ExchangeMode], default=ExchangeMode.ORDERED.value)
+                   help="order k of the polynomial through the last k+1 communication points that predicts "
+                        "each input over a step (0 = zero-order hold); see --input-polynomial for how it is set")
+    r.add_argument("--exchange", choices=[m.value for m in ExchangeMode], default=ExchangeMode.ORDERED.value,
+                   help="ordered: outputs in dependency order, so a feedthrough output sees this step's "
+                        "inputs; naive: all outputs, then all inputs")
     r.add_argument("--input-polynomial", choices=[m.value for m in InputPolynomial], default=InputPolynomial.AUTO.value,
-                   help="set the extrapolation polynomial itself on inputs with _der1/_der2 inputs (auto: "
-                        "where available; on: require them everywhere; off: step averages only)")
+                   help="how the extrapolation reaches an input: as the polynomial itself (value and _der1/_der2 "
+                        "inputs, which our FMUs have) or as its step average. auto: the polynomial where the FMU "
+                        "has the derivative inputs, else the average; on: require them everywhere; off: step "
+                        "averages only")
     r.add_argument("--iterate", action="store_true", help="iterate each step to a fixed point with rollback")
     r.add_argument("--adaptive", action="store_true",
                    help="adaptive macro step: each step's coupling-error estimate must stay within --tolerance")
@@ -347,30 +404,33 @@ def parser() -> argparse.ArgumentParser:
                         "where the FMU has one (auto, the default; the fluid's u_q_smooth) or from the "
                         "interface values themselves (off)")
     r.add_argument("--tolerance", type=float, default=None,
-                   help="iteration tolerance, or the adaptive step's error tolerance, on the interface values")
+                   help="iteration tolerance (default with --iterate: 1e-10), or the adaptive step's error "
+                        "tolerance (required with --adaptive), on the interface values")
     r.add_argument("--max-iterations", type=int, default=None, help="iterations per step at most (default 20)")
     r.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
-                   help="set a parameter (repeatable)")
-    r.add_argument("--output", required=True, help="CSV file to write")
-    r.add_argument("--plot", help="PNG of q and qdot to write")
-    r.set_defaults(func=command_run)
+                   help="set a parameter, e.g. body.m=2 (repeatable; default: the system's values)")
+    r.add_argument("--output", required=True, help="CSV file to write (a regular file; a symlink is written through)")
+    r.add_argument("--plot", help="PNG of q and qdot to write (default: none)")
 
-    f = sub.add_parser("reference", help="solve a monolithic reference model")
-    f.add_argument("model", help="one of: " + ", ".join(m.value for m in references.ReferenceModel))
+    f = command("reference", "solve a monolithic reference model", command_reference)
+    f.add_argument("model", help="one of: " + ", ".join(m.value for m in ReferenceModel))
     f.add_argument("--stop", type=float, required=True, help="stop time in s")
-    f.add_argument("--start", type=float, default=0.0, help="start time in s (default 0)")
-    f.add_argument("--step-out", type=float, default=0.01, help="output interval in s (default 0.01)")
-    f.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
-    f.add_argument("--output", required=True, help="CSV file to write")
-    f.add_argument("--plot", help="PNG of q and qdot to write")
-    f.set_defaults(func=command_reference)
+    f.add_argument("--start", type=float, default=0.0, help="start time in s")
+    f.add_argument("--step-out", type=float, default=0.01, help="output interval in s")
+    f.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
+                   help="set a parameter as in run, e.g. body.m=2 or fluid.n=40, or by its plain name, m=2 "
+                        "(repeatable; default: the model's values)")
+    f.add_argument("--output", required=True, help="CSV file to write (a regular file; a symlink is written through)")
+    f.add_argument("--plot", help="PNG of q and qdot to write (default: none)")
 
-    st = sub.add_parser("study", help="errors of every scheme and macro step against a reference")
+    st = command("study", "errors of every scheme and macro step against a reference", command_study)
     st.add_argument("system", help="built-in system name or .ssp path (see run)")
-    st.add_argument("--steps", default="0.4,0.2,0.1,0.05,0.025", help="macro steps, comma-separated")
-    st.add_argument("--algorithms", default="jacobi,gauss-seidel", help="comma-separated algorithms")
-    st.add_argument("--extrapolation", default="0,1,2", help="comma-separated extrapolation orders")
-    st.add_argument("--exchange", default="ordered,naive", help="comma-separated exchange modes")
+    st.add_argument("--steps", default="0.4,0.2,0.1,0.05,0.025", help="macro steps in s, comma-separated")
+    st.add_argument("--algorithms", default="jacobi,gauss-seidel",
+                    help="comma-separated algorithms: " + ", ".join(a.value for a in Algorithm))
+    st.add_argument("--extrapolation", default="0,1,2", help="comma-separated extrapolation orders: 0, 1, 2")
+    st.add_argument("--exchange", default="ordered,naive",
+                    help="comma-separated exchange modes: " + ", ".join(m.value for m in ExchangeMode))
     st.add_argument("--input-polynomial", default="auto",
                     help="comma-separated: auto (polynomial inputs where the FMUs have them), off (step "
                          "averages), on; e.g. auto,off compares the two")
@@ -380,8 +440,8 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
                     help="set a parameter of the system (repeatable); the reference gets the same value "
                          "under the same name, e.g. --set fluid.equation=1 --set fluid.U0=1")
-    st.add_argument("--start", type=float, default=0.0, help="start time in s (default 0)")
-    st.add_argument("--stop", type=float, default=50.0, help="stop time in s (default 50)")
+    st.add_argument("--start", type=float, default=0.0, help="start time in s")
+    st.add_argument("--stop", type=float, default=50.0, help="stop time in s")
     st.add_argument("--budget-n", default=None,
                     help="grid sizes of the error budget (default 20,40,80,160 with the pde-ode reference and "
                          "linear advection; '' for none)")
@@ -389,37 +449,34 @@ def parser() -> argparse.ArgumentParser:
                     help="add adaptive-step runs at these tolerances, e.g. 1e-2,1e-3,1e-4 (first algorithm, "
                          "ordered exchange, each extrapolation order; default none)")
     st.add_argument("--adaptive-estimators", default="interface",
-                    help="comma-separated estimators of the adaptive runs: interface, balance (default interface)")
+                    help="comma-separated estimators of the adaptive runs: interface, balance")
     st.add_argument("--adaptive-smooth-estimates", default="auto",
-                    help="comma-separated smooth-estimate settings of the adaptive runs: auto, off (default auto)")
+                    help="comma-separated smooth-estimate settings of the adaptive runs: auto, off")
     st.add_argument("--adaptive-ripple-times", default="0",
                     help="comma-separated ripple times (s) of the adaptive runs, e.g. 0,0.1 to compare the raw "
                          "estimate with the ripple filter (default 0)")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
-    st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on instead")
+    st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on (default: local processes)")
     st.add_argument("--output-dir", required=True, help="folder for errors.csv, orders.csv, plots, report.md")
-    st.set_defaults(func=command_study)
 
-    pa = sub.add_parser("paper", help="reproduce the paper's figures with our models")
+    pa = command("paper", "reproduce the paper's figures with our models", command_paper)
     pa.add_argument("--output-dir", required=True, help="folder for the figures and report.md")
-    pa.add_argument("--step", type=float, default=0.05, help="co-simulation macro step in s (default 0.05)")
-    pa.set_defaults(func=command_paper)
+    pa.add_argument("--step", type=float, default=0.05,
+                    help="co-simulation macro step in s (it must divide 50 s and 200 s into whole numbers of steps)")
 
-    v = sub.add_parser("validate", help="check an .ssp: SSP 1.0 schema, connections, parameters, inputs")
+    v = command("validate", "check an .ssp: SSP 1.0 schema, connections, parameters, inputs", command_validate)
     v.add_argument("file", help="an .ssp file (or a built-in system's name: its packed BUILD_DIR/ssp/<name>.ssp)")
-    v.set_defaults(func=command_validate)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
-    cli_parser = parser()
-    args = cli_parser.parse_args(argv)
+    args = parser().parse_args(argv)
     if args.command == "run" and args.step_times is None:
         if args.step is None and not args.adaptive:
-            cli_parser.error("the following arguments are required: --step (unless --adaptive or --step-times)")
+            args.usage_error("the following arguments are required: --step (unless --adaptive or --step-times)")
         if args.stop is None:
-            cli_parser.error("the following arguments are required: --stop (unless --step-times)")
+            args.usage_error("the following arguments are required: --stop (unless --step-times)")
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="orchestrator: %(message)s", stream=sys.stderr)
     if args.command == "run":
@@ -428,10 +485,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.iterate and args.max_iterations is None:
             args.max_iterations = 20
     try:
-        return args.func(args)
-    except (OrchestratorError, ModelError) as error:
+        with interrupt.deferred_to_master():
+            return args.func(args)
+    except Exception as error:
+        if not user_error(error):
+            raise
         print(f"orchestrator: error: {error}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("orchestrator: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as stop:
+        print(f"orchestrator: interrupted {stop}".rstrip(), file=sys.stderr)
         return 130
+
+
+def user_error(error: Exception) -> bool:
+    """An error the user caused and can act on: the orchestrator's, or the physics' ModelError
+    (a value a model cannot take). The physics is imported only by the commands that use it,
+    and a ModelError can only come from there."""
+    physics = sys.modules.get("fmus.physics.errors")
+    return isinstance(error, OrchestratorError) or (physics is not None and isinstance(error, physics.ModelError))

@@ -20,15 +20,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-# A pythonfmu FMU that is the first to import scipy in a process makes the process abort at
-# exit in 5-40 % of runs (measured here); importing the parts of scipy our FMUs use in the
-# host first avoided it in 100 of 100 runs. Harmless for FMUs that do not use scipy.
-import scipy.integrate  # noqa: F401,E402
-import scipy.linalg  # noqa: F401,E402
-import scipy.signal  # noqa: F401,E402
-import scipy.stats  # noqa: F401,E402
-
-from fmpy.fmi2 import fmi2Real, fmi2ValueReference  # noqa: E402
+from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from .errors import ConfigurationError, SlaveError
 
@@ -138,6 +130,21 @@ def check_parameter(slave: Slave, name: str, value: float | int) -> Variable:
 
 
 # ---------------------------------------------------------------------------------------
+@functools.cache
+def import_scipy_first() -> None:
+    """Import in the host the parts of scipy our FMUs use, before the first FMU is loaded.
+
+    A pythonfmu FMU that is the first to import scipy in a process makes the process abort at
+    exit in 5-40 % of runs (measured here); importing them in the host first avoided it in 100
+    of 100 runs. Harmless for FMUs that do not use scipy. Done on the first FMU, not on import,
+    so that commands which load no FMU (``--help``, ``reference``) do not pay for it.
+    """
+    import scipy.integrate  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    import scipy.signal  # noqa: F401
+    import scipy.stats  # noqa: F401
+
+
 class FmuSlave(Slave):
     """An FMI 2.0 co-simulation FMU instantiated through FMPy's ``FMU2Slave``.
 
@@ -149,6 +156,7 @@ class FmuSlave(Slave):
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
+        import_scipy_first()
         self.name = name
         self.fmu = Path(fmu)
         if not self.fmu.is_file():

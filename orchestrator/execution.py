@@ -60,10 +60,17 @@ def step_count(start: float, stop: float, step: float, step_option: str = "--ste
         raise ConfigurationError(f"--stop = {stop!r} must be greater than --start = {start!r}")
     n = round((stop - start) / step)
     if n < 1 or abs(start + n * step - stop) > WHOLE_STEPS_TOLERANCE * (stop - start):
+        n = max(n, 1)
         raise ConfigurationError(
-            f"--stop - --start = {stop - start!r} is not a whole number of steps of {step_option} = {step!r} "
-            f"(nearest: {max(n, 1)} steps, stop = {start + max(n, 1) * step!r})")
+            f"--stop - --start = {clean(stop - start)} is not a whole number of steps of {step_option} = {step!r} "
+            f"(nearest: {n} steps, stop = {clean(start + n * step)})")
     return n
+
+
+def clean(x: float) -> str:
+    """A computed number as the user would write it: its repr at 12 significant digits, so that
+    the rounding of the arithmetic does not show (49.949999999999996 -> 49.95)."""
+    return repr(float(f"{x:.12g}"))
 
 
 def fixed_step_times(start: float, stop: float, step: float) -> list[float]:
@@ -323,10 +330,10 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
     recorder = Recorder()
     began = time.perf_counter()
     with opened(system) as slaves:
-        values = {c.name: {**{n: v.start for n, v in s.variables.items()}, **c.parameters}
-                  for s, c in zip(slaves, system.components)}
+        defaults = {c.name: {n: v.start for n, v in s.variables.items()} for s, c in zip(slaves, system.components)}
+        values = {c.name: {**defaults[c.name], **c.parameters} for c in system.components}
         for balance in system.balances:
-            check_shared(balance, values)
+            check_shared(balance, values, defaults)
         companions = control is not None and control.reads_companions(options.extrapolation)
         execution = Execution(slaves, system.connections, options, system.balances, companions)
         for slave, component in zip(slaves, system.components):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from fmus.build import FmuName, build_all
 
 log = logging.getLogger("orchestrator")
 
@@ -15,6 +14,8 @@ DEFAULT_BUILD_DIR = Path(__file__).resolve().parent.parent / "build"
 
 def fmu_dir(build_dir: Path = DEFAULT_BUILD_DIR) -> Path:
     """The folder of the built FMUs, ``build_dir/fmus``; built (with a log line) if any is missing."""
+    from fmus.build import FmuName, build_all  # pythonfmu's builder: only where FMUs may be built
+
     folder = Path(build_dir) / "fmus"
     if not all((folder / f"{n.value}.fmu").is_file() for n in FmuName):
         log.warning("building the FMUs into %s (first use)", folder)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -75,24 +75,33 @@ class ExtensionResult:
     shown: RunResult  #: the co-simulation drawn in the figures (linear extrapolation, ``step``)
 
 
+def solves(steps: Sequence[float] = STEPS) -> int:
+    """How many solves ``solve_extension`` makes (the reference, each order and step, the one shown)."""
+    return 1 + len(ORDERS) * len(steps) + 1
+
+
 def solve_extension(extension: Extension, base: System, step: float, steps: Sequence[float] = STEPS,
-                    stop: float = STOP) -> ExtensionResult:
-    """Co-simulate ``base`` with the extension's settings at each step and order, against pde-ode."""
+                    stop: float = STOP, advance: Callable[[], None] = lambda: None) -> ExtensionResult:
+    """Co-simulate ``base`` with the extension's settings at each step and order, against pde-ode
+    (``advance`` is called after each of the ``solves`` solves: progress)."""
     system = base.with_parameters({Endpoint.parse(k): v for k, v in extension.settings})
     reference = references.solve(ReferenceModel.PDE_ODE, stop=stop,
                                  overrides=dict(reference_overrides(system, ReferenceModel.PDE_ODE)))
+    advance()
     errors, residual = {}, {}
     with captured_warnings():  # the body leaves [0, L] in every run: one clamp message each
         for k in ORDERS:
             for H in steps:
                 run = simulate(system, MasterOptions(step=H, extrapolation=k, input_polynomial=extension.polynomial),
                                stop=stop)
+                advance()
                 errors[(k, H)] = error_against(run, reference).max
                 if k == 0:
                     r = run.balance_residuals()["momentum_residual"]
                     residual[H] = (float(np.max(np.abs(r))), float(np.sum(r)))
         shown = simulate(system, MasterOptions(step=step, extrapolation=1, input_polynomial=extension.polynomial),
                          stop=stop)
+        advance()
     orders = {k: asymptotic_fit(list(steps), [errors[(k, H)] for H in steps])[0] for k in ORDERS}
     return ExtensionResult(extension, system, reference, errors, orders, residual, shown)
 

@@ -1,8 +1,9 @@
 """``orchestrator paper``: the paper's numerical section (figures 5-11) with our models.
 
 Each of the paper's models is solved monolithically (the references, rtol 1e-10) and
-co-simulated from our FMUs (Jacobi, ordered exchange, step-averaged linear extrapolation, a
-stated macro step) on [0, 200] s with the paper's parameters. The figures overlay both; the
+co-simulated from our FMUs (Jacobi, ordered exchange, linear extrapolation set as the in-step
+polynomial on the FMUs' inputs, the default ``--input-polynomial auto``; a stated macro step) on
+[0, 200] s with the paper's parameters. The figures overlay both; the
 report gives the parameters, the steady-state amplitudes and phases, the body's excursion
 outside the PDE domain, and the computation time of each model (the paper's own criterion).
 """
@@ -15,12 +16,14 @@ import platform
 from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from . import future_work, references
 from .compare import error_of
-from .execution import MasterOptions, simulate
+from .errors import ConfigurationError
+from .execution import MasterOptions, simulate, step_count
 from .fmu_store import fmu_dir
 from .references import ReferenceModel
 from .results import atomic_paths, pyplot, save_figure
@@ -67,25 +70,40 @@ class Solved:
     q_max: float
     time_outside: float
     warnings: int
+    polynomial: bool = True  #: the co-simulation's inputs were set as in-step polynomials
 
 
-def solve_all(step: float, build_dir: Path) -> tuple[np.ndarray, dict[str, Solved]]:
-    """Every model, monolithic and co-simulated at ``step``, sampled at 0, step, ..., STOP."""
+def solve_all(step: float, build_dir: Path, advance: Callable[[], None] = lambda: None
+              ) -> tuple[np.ndarray, dict[str, Solved]]:
+    """Every model, monolithic and co-simulated at ``step``, sampled at 0, step, ..., STOP
+    (``advance`` is called after each solve: progress)."""
     times = grid(0.0, STOP, step)
     folder = fmu_dir(build_dir)
     solved = {}
     for m in MODELS:
         ref = references.solve(m.reference, stop=STOP, overrides=dict(m.reference_overrides))
+        advance()
         system = m.system.build(folder).with_parameters(
             {Endpoint.parse(k): v for k, v in m.system_overrides})
         with captured_warnings() as warnings:
             run = simulate(system, MasterOptions(step=step, extrapolation=1), stop=STOP)
+        advance()
         rec = run.recorder
         field = "fluid.u_q" if "fluid.u_q" in rec.columns else "wave.u_q"
         solved[m.key] = Solved(m, ref.sample(times),
                                {"q": rec.column("body.q"), "qdot": rec.column("body.qdot"), "u_q": rec.column(field)},
-                               ref.wall_s, run.wall_s, ref.q_max, ref.time_outside, len(warnings))
+                               ref.wall_s, run.wall_s, ref.q_max, ref.time_outside, len(warnings), run.polynomial)
     return times, solved
+
+
+def inputs_text(solved: dict[str, Solved]) -> str:
+    """How the co-simulations' linear extrapolation reached the FMUs, as it was."""
+    used = {s.polynomial for s in solved.values()}
+    if used == {True}:
+        return "linear extrapolation set as the in-step polynomial on the FMUs' inputs (value and derivative)"
+    if used == {False}:
+        return "step-averaged linear extrapolation"
+    return "linear extrapolation (in-step polynomial where the FMU accepts it, else its step average)"
 
 
 def steady_state(times: np.ndarray, x: np.ndarray, window: tuple[float, float] = STEADY) -> tuple[float, float, float]:
@@ -152,8 +170,8 @@ def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float) -
     vfits = {k: steady_state(times, s.mono["qdot"]) for k, s in solved.items()}
     out = ["# The paper's numerical experiments, reproduced", "",
            f"Run on {date.today().isoformat()}, {platform.node()}. Monolithic: scipy solve_ivp (DOP853, "
-           f"rtol 1e-10). Co-simulation: our FMUs, Jacobi, ordered exchange, step-averaged linear "
-           f"extrapolation, H = {step:g} s. Interval [0, {STOP:g}] s.", "",
+           f"rtol 1e-10). Co-simulation: our FMUs, Jacobi, ordered exchange, {inputs_text(solved)}, "
+           f"H = {step:g} s. Interval [0, {STOP:g}] s.", "",
            "## Parameters", "",
            "| | value |", "|---|---|",
            "| body | m = 1 kg, k = 1 N/m, b = 1 kg/s, h = 1, q_rest = 0.5 m, q0 = 0.5 m, qdot0 = 0 |",
@@ -206,16 +224,50 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
+def output_names() -> list[str]:
+    """The files ``run_paper`` writes into its folder."""
+    return [*FIGURES, *(name for e in future_work.EXTENSIONS for name in future_work.figure_names(e)), "report.md"]
+
+
+def check_step(step: float) -> None:
+    """The step must divide both of the paper's intervals, [0, 200] and [0, 50] s, into whole
+    steps (ConfigurationError naming --step and a step that does)."""
+    MasterOptions(step=step)
+    for stop in (STOP, future_work.STOP):
+        try:
+            step_count(0.0, stop, step)
+        except ConfigurationError:
+            raise ConfigurationError(
+                f"--step = {step!r} does not divide the paper's intervals, [0, {STOP:g}] s and [0, "
+                f"{future_work.STOP:g}] s, into whole numbers of steps (e.g. --step {_dividing_step(step)!r})") from None
+
+
+def _dividing_step(step: float) -> float:
+    """The largest of 1, 2, 2.5, 5 times a power of ten, at most ``step``, that divides both intervals."""
+    exponent = math.floor(math.log10(step))
+    candidates = [m * 10.0 ** e for e in range(exponent + 1, exponent - 4, -1) for m in (5, 2.5, 2, 1)]
+    for h in candidates:
+        h = float(f"{h:.12g}")
+        if h <= step and all(abs(round(stop / h) * h - stop) <= 1e-9 * stop for stop in (STOP, future_work.STOP)):
+            return h
+    return 0.05
+
+
 def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
     """Solve every model, write the figures and the report into ``out_dir``."""
-    MasterOptions(step=step)  # validates the step before any work
+    from .results import check_outputs
+    from .runners import Progress
+
+    check_step(step)  # before any work, as the output files
+    names = output_names()
+    check_outputs({f"--output-dir {out_dir}: {name}": out_dir / name for name in names})
+    progress = Progress(2 * len(MODELS) + len(future_work.EXTENSIONS) * future_work.solves(), "paper")
     logging.getLogger("orchestrator").info("solving the paper's models")
-    times, solved = solve_all(step, build_dir)
+    times, solved = solve_all(step, build_dir, progress.advance)
     logging.getLogger("orchestrator").info("solving the future-work models (two-way coupling, Burgers)")
     base = BuiltinSystem.ADVECTION_MSD.build(fmu_dir(build_dir))
-    extensions = [future_work.solve_extension(e, base, step) for e in future_work.EXTENSIONS]
+    extensions = [future_work.solve_extension(e, base, step, advance=progress.advance) for e in future_work.EXTENSIONS]
     extra = [name for r in extensions for name in future_work.figure_names(r.extension)]
-    names = [*FIGURES, *extra, "report.md"]
     with atomic_paths(*(out_dir / n for n in names)) as temps:
         paths = dict(zip(names, temps))
         draw_figures(times, solved, paths, step)

@@ -55,7 +55,6 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from enum import Enum
 from types import MappingProxyType
 
 import numpy as np
@@ -65,6 +64,7 @@ from fmus.physics import advection, body, burgers, wave
 from fmus.physics import fluid as fluid_models
 from fmus.physics.errors import ModelError, require_finite
 from orchestrator.errors import ConfigurationError
+from orchestrator.reference_models import ReferenceModel, as_model
 
 __all__ = [
     "METHODS",
@@ -77,15 +77,6 @@ __all__ = [
 ]
 
 Number = float | int
-
-
-class ReferenceModel(Enum):
-    """The monolithic reference models (values are the public names)."""
-
-    PDE_ODE = "pde-ode"
-    CHARACTERISTICS = "characteristics"
-    TRAVELLING_WAVE = "travelling-wave"
-    UNDERWATER = "underwater"
 
 
 class UnknownParameter(ConfigurationError, ValueError):
@@ -142,15 +133,33 @@ _DEFAULTS: dict[ReferenceModel, Mapping[str, Number]] = {
 }
 
 
-def as_model(model: ReferenceModel | str) -> ReferenceModel:
-    """The model itself, or the one with this public name (ConfigurationError listing them)."""
-    if isinstance(model, ReferenceModel):
-        return model
-    try:
-        return ReferenceModel(model)
-    except ValueError:
-        known = ", ".join(m.value for m in ReferenceModel)
-        raise ConfigurationError(f"unknown reference model {model!r} (known: {known})") from None
+#: The names of each model's parameters by the co-simulation component that has them, so that
+#: ``--set`` takes the same ``component.variable`` form as for a system (``fluid.n``, ``body.m``).
+_COMPONENTS: dict[ReferenceModel, dict[str, tuple[str, ...]]] = {
+    ReferenceModel.PDE_ODE: {"fluid": (*_FLUID_NAMES, "h"), "body": (*_BODY_NAMES, *_INITIAL)},
+    ReferenceModel.CHARACTERISTICS: {"fluid": (*_EXACT_FIELD_NAMES, "h"), "body": (*_BODY_NAMES, *_INITIAL)},
+    ReferenceModel.TRAVELLING_WAVE: {"wave": _WAVE_NAMES, "body": (*_BODY_NAMES, *_INITIAL)},
+    ReferenceModel.UNDERWATER: {"wave": _WAVE_NAMES, "body": (*_BODY_NAMES, *_INITIAL)},
+}
+
+
+def parameter_name(model: ReferenceModel | str, text: str, option: str = "--set") -> str:
+    """The model's parameter named ``component.variable`` as in a system (``fluid.n`` -> ``n``)
+    or by its plain name (returned as it is; ``solve`` checks it). ConfigurationError naming
+    ``option`` for a component the model does not have, or a variable it lacks."""
+    component, dot, name = text.partition(".")
+    if not dot:
+        return text
+    model = as_model(model)
+    components = _COMPONENTS[model]
+    if component not in components:
+        raise ConfigurationError(f"{option} {text}: model {model.value!r} has no component {component!r} "
+                                 f"(components: {', '.join(components)})")
+    if name not in components[component] or name not in _DEFAULTS[model]:
+        valid = [n for n in components[component] if n in _DEFAULTS[model]]
+        raise ConfigurationError(f"{option} {text}: {component} of model {model.value!r} has no parameter "
+                                 f"{name!r} (valid: {', '.join(valid)})")
+    return name
 
 
 def parameters(model: ReferenceModel | str) -> dict[str, Number]:

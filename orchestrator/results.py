@@ -5,9 +5,10 @@ from __future__ import annotations
 import contextlib
 import csv
 import os
+import stat
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -18,15 +19,19 @@ from .errors import ConfigurationError
 def atomic_paths(*paths: Path | None) -> Iterator[list[Path | None]]:
     """Temporary paths beside the targets (None stays None), moved onto them only if the block succeeds.
 
-    Either every target file appears, complete, or none is touched.
+    Either every target file appears, complete, or none is touched. A target that is a symlink
+    is written through: its file is replaced and the link stays. Each target must be a
+    regular file or not exist yet (``check_outputs``), and no two may be the same file.
     """
     targets = [None if p is None else Path(p) for p in paths]
+    _check_all([(p, str(p)) for p in targets if p is not None])
+    resolved = [None if p is None else _resolved(p) for p in targets]
     temps: list[Path | None] = []
     try:
-        for path in targets:
+        for path in resolved:
             temps.append(None if path is None else _temporary_beside(path))
         yield temps
-        for tmp, path in zip(temps, targets):
+        for tmp, path in zip(temps, resolved):
             if tmp is not None and path is not None:
                 os.replace(tmp, path)
     finally:
@@ -35,18 +40,77 @@ def atomic_paths(*paths: Path | None) -> Iterator[list[Path | None]]:
                 tmp.unlink()
 
 
+def check_outputs(named: Mapping[str, Path | str | None]) -> None:
+    """Before any work: every output file can be written, so that a long run does not fail at
+    its end. ``named`` maps how the user named each file (e.g. ``--output out.csv``, the start
+    of an error message) to its path (None: not given). Each must be a regular file we may
+    replace, or not exist yet in a folder we can create files in, and no two may be the same
+    file (compared after following symlinks): ConfigurationError naming the option. Nothing is
+    created (a probe file in the folder is removed at once)."""
+    _check_all([(Path(path), label) for label, path in named.items() if path is not None])
+
+
+def _check_all(files: Sequence[tuple[Path, str]]) -> None:
+    seen: dict[Path, str] = {}
+    for path, label in files:
+        target = _resolved(path)
+        if target in seen:
+            raise ConfigurationError(f"{seen[target]} and {label} are the same file: give two different files")
+        seen[target] = label
+        _check_writable(target, label)
+
+
+def _resolved(path: Path) -> Path:
+    """The file a path names, symlinks followed (also a dangling link's target), made absolute."""
+    return Path(os.path.realpath(path))
+
+
+#: What a non-regular file is, by its stat mode.
+_KINDS = ((stat.S_ISDIR, "a folder, not a file name"), (stat.S_ISCHR, "a character device, not a regular file"),
+          (stat.S_ISBLK, "a block device, not a regular file"), (stat.S_ISFIFO, "a FIFO, not a regular file"),
+          (stat.S_ISSOCK, "a socket, not a regular file"))
+
+
+def _check_writable(target: Path, label: str) -> None:
+    try:
+        mode = os.stat(target).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as error:
+        raise ConfigurationError(f"{label}: cannot write here ({error.strerror})") from None
+    if mode is not None:
+        for test, kind in _KINDS:
+            if test(mode):
+                raise ConfigurationError(f"{label}: is {kind}")
+        if not os.access(target, os.W_OK):
+            raise ConfigurationError(f"{label}: the file is read-only, not ours to replace")
+    folder = target.parent
+    while not folder.exists():  # the nearest existing folder: the missing ones would be created there
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ConfigurationError(f"{label}: {folder} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".probe", dir=folder)
+    except OSError as error:
+        raise ConfigurationError(f"{label}: cannot write in {folder} ({error.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
 def _temporary_beside(path: Path) -> Path:
-    if path.is_dir():
-        raise ConfigurationError(f"{path}: is a folder, not a file name")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     except OSError as error:
         raise ConfigurationError(f"{path}: cannot write here ({error.strerror})") from None
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file gets the usual mode
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)  # a file we replace keeps its mode
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask  # mkstemp makes 0600; a new result file gets the usual mode
+    os.chmod(tmp, mode)
     return Path(tmp)
 
 

@@ -328,11 +328,16 @@ class StudyConfig:
             raise ConfigurationError("--adaptive-ripple-times needs at least one value (0: the raw estimate)")
         if not self.adaptive_smooth_estimates:
             raise ConfigurationError("--adaptive-smooth-estimates needs at least one value (auto, off)")
+        for option, values, low in (("--adaptive-tolerances", self.adaptive_tolerances, "> 0"),
+                                    ("--adaptive-ripple-times", self.adaptive_ripple_times, ">= 0 (s)")):
+            for value in values:
+                if not (math.isfinite(value) and (value > 0 if low == "> 0" else value >= 0)):
+                    raise ConfigurationError(f"{option}: {value!r} must be a finite number {low}")
         for tol in self.adaptive_tolerances:
             for ripple_time in self.adaptive_ripple_times:
                 StepControl(tol, ripple_time=ripple_time)  # validates
         for h in self.steps:
-            step_count(self.start, self.stop, h)
+            step_count(self.start, self.stop, h, "--steps")
         for n in self.budget_ns:
             if n < 2:
                 raise ConfigurationError(f"--budget-n {n!r}: n must be >= 2")
@@ -403,6 +408,18 @@ class StudyResult:
     reference_failure: str | None = None
     adaptive: list[AdaptiveRow] = field(default_factory=list)
     picture: ModelPicture | None = None  #: the monolithic model, for the report's figures
+
+    def count_text(self) -> str:
+        """What was run, counted: e.g. ``78 co-simulations (36 at the study's steps, 36 for the
+        error budget, 6 adaptive; 0 failed) and 6 reference solutions``."""
+        parts = [(len(self.rows), "at the study's steps"), (len(self.budget), "for the error budget"),
+                 (len(self.adaptive), "adaptive")]
+        runs = sum(n for n, _ in parts)
+        failed = sum(1 for r in (*self.rows, *self.budget, *self.adaptive) if r.failure)
+        references = 1 + (len(self.config.budget_ns) + 1 if self.config.budget_ns else 0)
+        detail = ", ".join(f"{n} {what}" for n, what in parts if n)
+        return (f"{runs} co-simulation{'s' * (runs != 1)} ({detail}; {failed} failed) and {references} "
+                f"reference solution{'s' * (references != 1)}")
 
 
 def asymptotic_fit(steps: Sequence[float], errors: Sequence[float]) -> tuple[float | None, tuple[float, ...], tuple[float, ...]]:

@@ -78,8 +78,13 @@ def _polynomial_label(scheme: Scheme, used: bool) -> str:
     return f"{scheme.input_polynomial.value} ({'used' if used else 'not used'})"
 
 
+#: Every file a study may write into its folder (which of them: ``write_study``).
+OUTPUT_NAMES = ("errors.csv", "orders.csv", "adaptive.csv", "budget.csv", "error_budget.png", "model_motion.png",
+                "model_field.png", "error_vs_step.png", "error_vs_cost.png", "report.md")
+
+
 def write_study(result: StudyResult, out_dir: Path) -> list[Path]:
-    """Write every file of the study into ``out_dir``; return their paths."""
+    """Write every file of the study into ``out_dir`` (some of ``OUTPUT_NAMES``); return their paths."""
     names = ["errors.csv", "orders.csv", "error_vs_step.png", "error_vs_cost.png", "report.md"]
     if result.picture is not None:
         names[2:2] = ["model_motion.png"] + (["model_field.png"] if result.picture.field is not None else [])
@@ -250,7 +255,7 @@ def report_markdown(result: StudyResult) -> str:
             "- Parameters (the .ssp's values and `--set`; the reference gets those it has): "
             + "; ".join(f"`{x.name}`: " + (", ".join(f"{k} = {v:g}" for k, v in sorted(x.parameters.items())) or "defaults")
                         for x in c.system.components) + ".",
-            f"- {len(result.rows)} runs, {len(failed)} failed.", *_warnings_lines(result.rows), ""]
+            f"- {result.count_text()}.", *_warnings_lines(result.rows), ""]
     if result.reference_failure:
         out += [f"**The reference failed**: {result.reference_failure}. No errors could be computed.", ""]
     if result.picture is not None:

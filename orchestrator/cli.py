@@ -367,7 +367,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--step-times", metavar="FILE", default=None,
                    help="communication points from the column 'time' of a CSV file, e.g. an adaptive run's "
                         "output, to replay its steps (instead of --step; --start and --stop, if given, must "
-                        "be its first and last time)")
+                        "be its first and last time; default: the fixed step --step)")
     r.add_argument("--algorithm", choices=[a.value for a in Algorithm], default=Algorithm.JACOBI.value,
                    help="master algorithm")
     r.add_argument("--order", help="Gauss-Seidel component order, e.g. body,fluid (default: system order)")
@@ -438,8 +438,8 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--reference", help="reference model (default: pde-ode for advection-msd, "
                                         "travelling-wave / underwater for the wave systems)")
     st.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
-                    help="set a parameter of the system (repeatable); the reference gets the same value "
-                         "under the same name, e.g. --set fluid.equation=1 --set fluid.U0=1")
+                    help="set a parameter of the system (repeatable; default: the system's values); the reference "
+                         "gets the same value under the same name, e.g. --set fluid.equation=1 --set fluid.U0=1")
     st.add_argument("--start", type=float, default=0.0, help="start time in s")
     st.add_argument("--stop", type=float, default=50.0, help="stop time in s")
     st.add_argument("--budget-n", default=None,

@@ -74,7 +74,7 @@ _KINDS = ((stat.S_ISDIR, "a folder, not a file name"), (stat.S_ISCHR, "a charact
 def _check_writable(target: Path, label: str) -> None:
     try:
         mode = os.stat(target).st_mode
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # not there yet (or a file stands where a folder should)
         mode = None
     except OSError as error:
         raise ConfigurationError(f"{label}: cannot write here ({error.strerror})") from None

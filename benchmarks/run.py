@@ -17,7 +17,11 @@ then its median taken):
    (20, 200, 2000; H = 0.01, 30 s), and the fluid FMU's doStep alone for each n, with the
    exponent of its cost in n (target: not faster than linear, exponent <= 1);
 5. a cProfile of one run (H = 0.01, 50 s) grouped into FMI calls, Python inside the FMUs, the
-   master and other, with its top entries.
+   master and other, with its top entries;
+6. whole processes, timed from outside (start-up, imports, loading, the run, writing, exit):
+   ``orchestrator run advection-msd --step 0.01 --stop 200 --output FILE`` against libcosim
+   and FMPy's ``simulate_ssp`` on the same .ssp (targets: >= 4 and > 1), and ``orchestrator
+   --help`` against ``python -c 'import fmpy.fmi2'`` (target <= 2).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import shlex
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -55,8 +60,11 @@ PROFILE_STOP = 50.0
 PROFILE_TOP = 20
 
 TARGET_OVERHEAD = 1.2  #: master / minimal loop, per step, at most
-TARGET_LIBCOSIM = 4.0  #: libcosim / ours, at least
+TARGET_LIBCOSIM = 4.0  #: libcosim / ours, at least (also for whole processes)
 TARGET_EXPONENT = 1.0  #: exponent of the fluid's doStep cost in n, at most
+TARGET_FMPY_SSP = 1.0  #: FMPy simulate_ssp / ours, whole processes, more than
+TARGET_HELP = 2.0  #: orchestrator --help / python -c 'import fmpy.fmi2', at most
+STARTUP_RUNS = 3  #: runs of each start-up command per repeat of item 6 (their median counts)
 
 
 # --- running workers -----------------------------------------------------------------------------
@@ -135,6 +143,81 @@ def measure_sweeps(ssp: Path, repeats: int, progress: Progress) -> dict[str, Any
         dostep_rows.append(worker({"kind": "dostep", "ssp": str(ssp), "step": H_MAIN, "steps": DOSTEP_STEPS,
                                    "ns": rotated(SWEEP_N, r)}))
     return {"steps": steps_rows, "n": n_rows, "dostep": dostep_rows}
+
+
+def timed(command: list[str], env: dict[str, str] | None = None) -> float:
+    """Wall time of one whole process, from outside (s)."""
+    began = time.perf_counter()
+    done = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    wall = time.perf_counter() - began
+    if done.returncode != 0:
+        raise RuntimeError(f"{shlex.join(command)} failed (exit {done.returncode}):\n{done.stderr[-3000:]}")
+    return wall
+
+
+def whole_commands(ssp: Path, build_dir: Path, output: Path) -> dict[str, tuple[list[str], dict[str, str] | None]]:
+    """Item 6's contenders: each a command and its environment (None: ours)."""
+    spec = {"ssp": str(ssp), "step": H_MAIN, "stop": STOP_MAIN}
+    return {
+        "orchestrator run": ([sys.executable, "-m", "orchestrator", "--build-dir", str(build_dir), "run", SYSTEM,
+                              "--step", str(H_MAIN), "--stop", f"{STOP_MAIN:g}", "--output", str(output)], None),
+        "libcosim": ([sys.executable, str(WORKER), json.dumps({"kind": "libcosim", **spec})], host_environment()),
+        "fmpy simulate_ssp": ([sys.executable, str(WORKER), json.dumps({"kind": "fmpy-ssp", **spec})], None),
+    }
+
+
+STARTUPS = {"orchestrator --help": [sys.executable, "-m", "orchestrator", "--help"],
+            "import fmpy.fmi2": [sys.executable, "-c", "import fmpy.fmi2"]}
+
+
+def with_bytecode_cache(env: dict[str, str] | None) -> dict[str, str]:
+    """``env`` (None: this process's environment) without PYTHONDONTWRITEBYTECODE."""
+    result = dict(os.environ if env is None else env)
+    result.pop("PYTHONDONTWRITEBYTECODE", None)
+    return result
+
+
+def measure_whole(ssp: Path, build_dir: Path, repeats: int, libcosim: bool, progress: Progress) -> list[dict[str, float]]:
+    """Item 6: per repeat, each whole process once (rotated) and each start-up STARTUP_RUNS times.
+
+    As a user runs them: with Python's bytecode cache (PYTHONDONTWRITEBYTECODE unset, so our
+    modules are not compiled anew in every process as a sandbox may make them), after one
+    untimed run of each command that writes it."""
+    rows = []
+    cached = with_bytecode_cache(None)
+    with tempfile.TemporaryDirectory() as folder:
+        commands = whole_commands(ssp, build_dir, Path(folder) / "run.csv")
+        if not libcosim:
+            del commands["libcosim"]
+        commands = {name: (command, with_bytecode_cache(env)) for name, (command, env) in commands.items()}
+        progress("whole processes: one untimed run of each")
+        for command, env in [*commands.values(), *((c, cached) for c in STARTUPS.values())]:
+            timed(command, env)
+        for r in range(repeats):
+            row: dict[str, float] = {}
+            for name in rotated(list(commands), r):
+                progress(f"whole-process repeat {r + 1}/{repeats}: {name}")
+                command, env = commands[name]
+                row[name] = timed(command, env)
+            times: dict[str, list[float]] = {name: [] for name in STARTUPS}
+            for _ in range(STARTUP_RUNS):
+                for name in rotated(list(STARTUPS), r):
+                    times[name].append(timed(STARTUPS[name], cached))
+            row.update({name: median(t) for name, t in times.items()})
+            rows.append(row)
+    return rows
+
+
+def analyse_whole(rows: list[dict[str, float]]) -> dict[str, Any]:
+    """Medians of item 6 and the ratios, each computed within a repeat."""
+    w: dict[str, Any] = {name: median([r[name] for r in rows]) for name in rows[0]} if rows else {}
+    for key, num, den in (("libcosim_ratio", "libcosim", "orchestrator run"),
+                          ("fmpy_ratio", "fmpy simulate_ssp", "orchestrator run"),
+                          ("help_ratio", "orchestrator --help", "import fmpy.fmi2")):
+        if rows and num in rows[0]:
+            w[key + "s"] = [r[num] / r[den] for r in rows]
+            w[key] = median(w[key + "s"])
+    return w
 
 
 def measure_profile(ssp: Path, progress: Progress) -> dict[str, Any]:
@@ -291,6 +374,16 @@ def targets(a: dict[str, Any]) -> list[tuple[str, str, str, str]]:
                      f"{a['libcosim_ratio']:.2f}", f">= {TARGET_LIBCOSIM}", status(a["libcosim_ratio"] >= TARGET_LIBCOSIM)))
     rows.append((f"exponent of the fluid FMU's doStep cost in n (least-squares fit over n = {', '.join(map(str, SWEEP_N))})",
                  f"{a['dostep_exponent']:.2f}", f"<= {TARGET_EXPONENT}", status(a["dostep_exponent"] <= TARGET_EXPONENT)))
+    w = a.get("whole", {})
+    if "libcosim_ratio" in w:
+        rows.append(("libcosim / ours, whole processes (`orchestrator run`, start-up and writing the CSV included)",
+                     f"{w['libcosim_ratio']:.2f}", f">= {TARGET_LIBCOSIM}", status(w["libcosim_ratio"] >= TARGET_LIBCOSIM)))
+    if "fmpy_ratio" in w:
+        rows.append(("FMPy simulate_ssp / ours, whole processes", f"{w['fmpy_ratio']:.2f}", f"> {TARGET_FMPY_SSP}",
+                     status(w["fmpy_ratio"] > TARGET_FMPY_SSP)))
+    if "help_ratio" in w:
+        rows.append(("`orchestrator --help` / `python -c 'import fmpy.fmi2'`, whole processes",
+                     f"{w['help_ratio']:.2f}", f"<= {TARGET_HELP}", status(w["help_ratio"] <= TARGET_HELP)))
     top = a["dostep_local_exponents"][-1]
     rows.append((f"the same, local exponent between the two largest n ({SWEEP_N[-2]} -> {SWEEP_N[-1]}; the "
                  "fixed cost of a call weighs least there)", f"{top:.2f}", f"<= {TARGET_EXPONENT}",
@@ -413,12 +506,16 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("")
     add(profile_section(prof))
     add("")
+    add("## 6. Whole processes")
+    add("")
+    add(whole_section(a.get("whole", {}), info["whole_rows"]))
+    add("")
     add("## Raw data")
     add("")
     add("<details><summary>every worker's result (JSON)</summary>")
     add("")
     add("```json")
-    add(json.dumps({"main": main, "sweeps": sweeps}, indent=1))
+    add(json.dumps({"main": main, "sweeps": sweeps, "whole": info["whole_rows"]}, indent=1))
     add("```")
     add("")
     add("</details>")
@@ -428,6 +525,31 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     tmp.write_text(text)
     tmp.replace(path)
     return text
+
+
+def whole_section(w: dict[str, Any], rows: list[dict[str, float]]) -> str:
+    """Item 6 in the report: the commands, every repeat and the medians."""
+    if not rows:
+        return "Not run (no repeats)."
+    names = list(rows[0])
+    L = [f"Each command as a process of its own, timed from outside (`time.perf_counter` around "
+         f"`subprocess.run`): start-up, imports, loading the FMUs, {STOP_MAIN:g} s at H = {H_MAIN} "
+         f"({round(STOP_MAIN / H_MAIN)} steps), writing and exit. `orchestrator run`: `python -m orchestrator run "
+         f"{SYSTEM} --step {H_MAIN} --stop {STOP_MAIN:g} --output FILE` (every output of every step to a CSV file). "
+         "libcosim: `benchmarks/worker.py` kind `libcosim` (libcosimpy's `from_ssp_file` on the same .ssp and "
+         "`step(20000)`, in the host environment it needs). FMPy: kind `fmpy-ssp` (`simulate_ssp` on the same "
+         ".ssp). Both workers end with `os._exit` (no teardown; FMPy and libcosim unloading pythonfmu binaries "
+         "has aborted processes here), ours exits normally. Start-up: `python -m orchestrator --help` and "
+         f"`python -c 'import fmpy.fmi2'`, each run {STARTUP_RUNS} times per repeat, interleaved (their median).", "",
+         "| repeat | " + " | ".join(f"{n} s" for n in names) + " |", "|---" * (len(names) + 1) + "|"]
+    for k, r in enumerate(rows):
+        L.append(f"| {k + 1} | " + " | ".join(f"{r[n]:.3f}" for n in names) + " |")
+    L.append("| median | " + " | ".join(f"{w[n]:.3f}" for n in names) + " |")
+    ratios = [f"{label} {w[key]:.2f} (repeats {', '.join(f'{x:.2f}' for x in w[key + 's'])})"
+              for key, label in (("libcosim_ratio", "libcosim / ours"), ("fmpy_ratio", "FMPy simulate_ssp / ours"),
+                                 ("help_ratio", "`--help` / `import fmpy.fmi2`")) if key in w]
+    L += ["", "Ratios (within each repeat, then the median): " + "; ".join(ratios) + "."]
+    return "\n".join(L)
 
 
 def summary_table(a: dict[str, Any]) -> str:
@@ -500,10 +622,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats-libcosim", type=int, default=5, help="repeats (of those) that also run libcosim")
     parser.add_argument("--repeats-reference", type=int, default=5, help="repeats that also run the monolithic reference")
     parser.add_argument("--repeats-sweep", type=int, default=3, help="repeats of the scaling sweeps (item 4)")
+    parser.add_argument("--repeats-whole", type=int, default=5, help="repeats of the whole-process comparison (item 6)")
     parser.add_argument("--quick", action="store_true", help="one repeat of everything (a smoke test)")
     args = parser.parse_args(argv)
     if args.quick:
-        args.repeats = args.repeats_libcosim = args.repeats_reference = args.repeats_sweep = 1
+        args.repeats = args.repeats_libcosim = args.repeats_reference = args.repeats_sweep = args.repeats_whole = 1
     if importlib.util.find_spec("libcosimpy") is None:
         print("benchmarks: libcosimpy is not installed; item 2 is skipped", file=sys.stderr)
         args.repeats_libcosim = 0
@@ -519,10 +642,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     main_rows = measure_main(ssp, args.repeats, args.repeats_libcosim, args.repeats_reference, progress)
     sweeps = measure_sweeps(ssp, args.repeats_sweep, progress)
     prof = measure_profile(ssp, progress)
+    whole_rows = measure_whole(ssp, args.build_dir, args.repeats_whole, args.repeats_libcosim > 0, progress)
     load_end = os.getloadavg()
     finished = datetime.datetime.now()
 
     a = analyse(main_rows, sweeps)
+    a["whole"] = analyse_whole(whole_rows)
     fmus = sorted((args.build_dir / "fmus").glob("*.fmu"))
     info = {
         "date": started.date().isoformat(),
@@ -535,7 +660,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                            for p in fmus), default="?"),
         "ssp": ssp.relative_to(REPO) if ssp.is_relative_to(REPO) else ssp,
         "repeats": (f"item 1: {args.repeats}; item 2: {args.repeats_libcosim}; item 3: {args.repeats_reference}; "
-                    f"item 4: {args.repeats_sweep}; item 5: 1"),
+                    f"item 4: {args.repeats_sweep}; item 5: 1; item 6: {args.repeats_whole}"),
+        "whole_rows": whole_rows,
     }
     path = args.output or RESULTS / f"{info['date']}.md"
     write_report(path, a, main_rows, sweeps, prof, info)

@@ -15,6 +15,7 @@ Kinds:
   fluid.q, get fluid.u_q, set body.u, doStep both), the same sequence of FMI calls the master's
   ordered Jacobi exchange with zero-order hold needs;
 - ``libcosim``: libcosimpy's ``CosimExecution.from_ssp_file`` on the same .ssp;
+- ``fmpy-ssp``: FMPy's ``simulate_ssp`` on the same .ssp;
 - ``reference``: the monolithic ``pde-ode`` model (``orchestrator.references.solve``);
 - ``dostep``: the fluid FMU alone, ``FMU2Slave.doStep`` in a loop, for several n;
 - ``profile``: cProfile of one ``simulate`` run, grouped (see ``group_profile``).
@@ -186,6 +187,16 @@ def run_libcosim(spec: dict[str, Any]) -> dict[str, Any]:
     if not ok or end_ns != round(stop * 1e9):
         raise SystemExit(f"libcosim stopped at {end_ns} ns (ok = {ok}), not {stop} s")
     return {"steps": steps, "sim_s": sim_s, "load_s": load_s, "q_end": observer.last_real_values(body, [q])[0]}
+
+
+def run_fmpy_ssp(spec: dict[str, Any]) -> dict[str, Any]:
+    """FMPy's own SSP runner, ``fmpy.ssp.simulation.simulate_ssp``, on the same .ssp (it ignores
+    the .ssv files, so the FMUs run with their defaults, which are the same values)."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    began = time.perf_counter()
+    result = simulate_ssp(str(spec["ssp"]), stop_time=float(spec["stop"]), step_size=float(spec["step"]))
+    return {"sim_s": time.perf_counter() - began, "rows": len(result), "q_end": float(result["body.q"][-1])}
 
 
 def run_reference(spec: dict[str, Any]) -> dict[str, Any]:
@@ -404,7 +415,7 @@ def _label(func: Any, roots: dict[str, str]) -> str:
 
 
 KINDS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
-    "master": run_master, "minimal": run_minimal, "libcosim": run_libcosim,
+    "master": run_master, "minimal": run_minimal, "libcosim": run_libcosim, "fmpy-ssp": run_fmpy_ssp,
     "reference": run_reference, "dostep": run_dostep, "profile": run_profile,
 }
 

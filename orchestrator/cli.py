@@ -9,8 +9,10 @@ when it runs (``--help`` loads neither scipy nor matplotlib nor the physics).
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import math
+import os
 import sys
 import time
 from enum import Enum
@@ -495,6 +497,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as stop:
         print(f"orchestrator: interrupted {stop}".rstrip(), file=sys.stderr)
         return 130
+
+
+def console() -> None:
+    """The ``orchestrator`` process (console script, ``python -m orchestrator``): ``main`` on the
+    command line, then the process ends at once with its status, after the atexit handlers (they
+    remove the extracted FMU folders and flush the logs) but without the interpreter's native
+    clean-up. That clean-up unloads the FMU binaries and every extension module: with scipy
+    loaded it costs about as much as loading it, and with pythonfmu's binaries it has aborted
+    processes at exit (tests/conftest.py leaves the same way)."""
+    try:
+        status = main()
+    except SystemExit as exit_:  # argparse: --help (0), usage errors (2)
+        status = exit_.code if isinstance(exit_.code, int) else int(exit_.code is not None)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # e.g. a closed pipe: nothing more to say
+            pass
+    atexit._run_exitfuncs()
+    os._exit(status)
 
 
 def user_error(error: Exception) -> bool:

@@ -132,17 +132,19 @@ def check_parameter(slave: Slave, name: str, value: float | int) -> Variable:
 # ---------------------------------------------------------------------------------------
 @functools.cache
 def import_scipy_first() -> None:
-    """Import in the host the parts of scipy our FMUs use, before the first FMU is loaded.
+    """Import in the host the parts of scipy our FMUs import when they load, before the first
+    FMU is loaded.
 
     A pythonfmu FMU that is the first to import scipy in a process makes the process abort at
     exit in 5-40 % of runs (measured here); importing them in the host first avoided it in 100
     of 100 runs. Harmless for FMUs that do not use scipy. Done on the first FMU, not on import,
-    so that commands which load no FMU (``--help``, ``reference``) do not pay for it.
+    so that commands which load no FMU (``--help``, ``reference``) do not pay for it. Our FMUs
+    import scipy.linalg and scipy.special when they load; scipy.integrate, scipy.sparse and
+    scipy.signal only in the step that needs them (fmus/physics/advection.py, LAZY_SCIPY), when
+    scipy itself is long loaded.
     """
-    import scipy.integrate  # noqa: F401
     import scipy.linalg  # noqa: F401
-    import scipy.signal  # noqa: F401
-    import scipy.stats  # noqa: F401
+    import scipy.special  # noqa: F401
 
 
 class FmuSlave(Slave):

@@ -17,9 +17,10 @@ import functools
 import signal
 from pathlib import Path
 from types import FrameType
-from typing import Iterator, Sequence
+from typing import TYPE_CHECKING, Iterator, Sequence
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 #: Seconds between attempts to raise while the interrupted code is an FMU's.
 RETRY_S = 0.005

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Protocol, Sequence
 
 from .errors import ConfigurationError
+from .interrupt import ignore_in_worker
 
 
 class Task(Protocol):
@@ -89,8 +90,16 @@ class LocalRunner:
                 progress.advance()
             return results
         context = multiprocessing.get_context("spawn")  # no FMU state inherited by fork
-        with cf.ProcessPoolExecutor(max_workers=min(self.jobs, len(tasks)), mp_context=context) as pool:
-            return _collect([pool.submit(run_task, t) for t in tasks], cf.as_completed, progress)
+        with cf.ProcessPoolExecutor(max_workers=min(self.jobs, len(tasks)), mp_context=context,
+                                    initializer=ignore_in_worker) as pool:
+            futures = [pool.submit(run_task, t) for t in tasks]
+            try:
+                return _collect(futures, cf.as_completed, progress)
+            except KeyboardInterrupt:  # Ctrl-C: this process stops the workers (they ignore it)
+                pool.shutdown(wait=False, cancel_futures=True)
+                for process in getattr(pool, "_processes", {}).values():  # no public way before 3.14
+                    process.terminate()
+                raise
 
 
 def _collect(futures: list[Any], as_completed: Callable[[list[Any]], Any], progress: Progress) -> list[Any]:

@@ -32,7 +32,12 @@ from enum import IntEnum
 from typing import Any, Callable
 
 import numpy as np
-from scipy import integrate, linalg, signal, sparse, special
+from scipy import linalg, special
+
+# LAZY_SCIPY: scipy.integrate (it loads scipy.optimize), scipy.sparse and scipy.signal (it loads
+# scipy.stats) are imported in the functions that need them (two-way coupling, drag, Burgers,
+# the FFT convolution at large n), not on import. Every process that runs one of our FMUs
+# imports this package; those four cost about four times scipy.linalg and scipy.special.
 
 from .errors import ModelError, require_finite
 
@@ -251,7 +256,9 @@ class Upwind1:
             if kept.size * weights.size <= self.DIRECT_CONVOLUTION_LIMIT:
                 out[first:] = np.convolve(kept, weights)[: kept.size]
             else:  # FFT: O(n log n); its rounding (~1e-16 of the largest value) is far below 1e-8
-                out[first:] = signal.oaconvolve(kept, weights)[: kept.size]
+                from scipy.signal import oaconvolve  # LAZY_SCIPY
+
+                out[first:] = oaconvolve(kept, weights)[: kept.size]
         return out
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
@@ -507,6 +514,8 @@ class TwoWay:
         self.params = params
         self.upwind = Upwind1(params)
         self.M, self.b = self.upwind.matrices()
+        from scipy import sparse  # LAZY_SCIPY
+
         self.M_sparse = sparse.csc_matrix(self.M)   # bidiagonal: Radau's Newton solves stay O(n)
         self.beta = -params.h / (params.mu * params.dx)
 
@@ -589,6 +598,8 @@ class TwoWay:
         """
         if q_der1 == 0.0 and q_der2 == 0.0:
             return self.propagate_held(states, t, H, clamp_position(q, self.params.L, self.params.outside)[0])
+        from scipy import integrate, sparse  # LAZY_SCIPY
+
         p = self.params
         N = p.n - 1
         y = np.append(np.asarray(states, dtype=float), 0.0)

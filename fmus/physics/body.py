@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import integrate, linalg
+from scipy import linalg  # integrate: where used (advection.py, LAZY_SCIPY)
 
 from .errors import ModelError, require_finite
 
@@ -100,6 +100,8 @@ class BodyPropagator:
             if u_der1 or u_der2:
                 x += e2[:, 1] * (p.h * u_der1 / p.inertia) + e3[:, 1] * (p.h * u_der2 / p.inertia)
             return float(x[0]), float(x[1])
+        from scipy import integrate  # LAZY_SCIPY (the drag term only)
+
         sol = integrate.solve_ivp(
             lambda s, y: (y[1], acceleration(y[0], y[1], u + u_der1 * s + 0.5 * u_der2 * s * s, p)),
             (0.0, H), (q, qdot), method="DOP853", rtol=self.RTOL, atol=self.ATOL,

@@ -51,7 +51,6 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from scipy import integrate, optimize
 
 from .advection import AdvectionParams, Equation, PathPiece, inflow, nodes_with_inflow, path_pieces
 from .errors import ModelError
@@ -171,6 +170,8 @@ def advance(rhs: Rates, y0: np.ndarray, t: float, H: float, max_step: Callable[[
     """y(t + H) of y' = rhs(s, y) by DOP853 (rtol ``RTOL``, atol ``ATOL``), every internal step
     at most max_step(y) of the field at its start; ModelError naming the time if margin(s, y)
     (the inflow: U and u_1) falls to <= 0, or if the solver fails."""
+    from scipy import integrate, optimize  # LAZY_SCIPY (see advection)
+
     y0 = np.asarray(y0, dtype=float)
     if not margin(t, y0) > 0:
         raise reversal(t)

@@ -23,6 +23,7 @@ from typing import Any, Callable, Mapping, Sequence
 from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from .errors import ConfigurationError, SlaveError
+from .interrupt import callback
 
 log = logging.getLogger("orchestrator.fmu")
 
@@ -374,6 +375,7 @@ def _shared_callbacks() -> Any:
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
         from fmpy.logging import addLoggerProxy
 
+        @callback
         def logger(_env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
             text = (message or b"").decode("utf-8", "replace")
             name = (instance or b"").decode("utf-8", "replace")

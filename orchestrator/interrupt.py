@@ -3,10 +3,11 @@
 Python turns SIGINT into KeyboardInterrupt in whatever Python code runs at that moment. In a
 co-simulation that is mostly the FMUs' Python (pythonfmu runs it inside each FMI call), where
 the exception takes pythonfmu's fatal-error path (``Fatal py exception encountered``) instead
-of stopping the run. ``deferred_to_master`` installs a handler that raises KeyboardInterrupt
-only when no frame of the interrupted call stack belongs to an FMU or pythonfmu; otherwise it
-asks again a few milliseconds later (SIGALRM), by which time the FMI call has usually
-returned to the master. The run then unwinds as for any error: the FMUs are freed, no output
+of stopping the run; in a logger callback that C calls during an FMI call, ctypes prints it
+and drops it. ``deferred_to_master`` installs a handler that raises KeyboardInterrupt only when
+no frame of the interrupted call stack belongs to an FMU, pythonfmu or such a ``callback``;
+otherwise it asks again a few milliseconds later (SIGALRM), by which time the FMI call has
+usually returned to the master. The run then unwinds as for any error: the FMUs are freed, no output
 file is written.
 """
 
@@ -16,11 +17,13 @@ import contextlib
 import functools
 import signal
 from pathlib import Path
-from types import FrameType
-from typing import TYPE_CHECKING, Iterator, Sequence
+from types import CodeType, FrameType
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence, TypeVar
 
 if TYPE_CHECKING:
     import numpy as np
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 #: Seconds between attempts to raise while the interrupted code is an FMU's.
 RETRY_S = 0.005
@@ -39,9 +42,20 @@ def _fmu_code(filename: str) -> bool:
         part == "resources" and Path(*parts[:i], "modelDescription.xml").is_file() for i, part in enumerate(parts))
 
 
+#: Python functions that C code calls back during an FMI call (the FMUs' logger): ctypes
+#: swallows an exception raised in them, so Ctrl-C waits until they have returned.
+_CALLBACKS: set[CodeType] = set()
+
+
+def callback(function: F) -> F:
+    """Mark ``function`` as called from C during FMI calls (``deferred_to_master`` waits for it)."""
+    _CALLBACKS.add(function.__code__)
+    return function
+
+
 def _inside_fmu(frame: FrameType | None) -> bool:
     while frame is not None:
-        if _fmu_code(frame.f_code.co_filename):
+        if frame.f_code in _CALLBACKS or _fmu_code(frame.f_code.co_filename):
             return True
         frame = frame.f_back
     return False

@@ -96,8 +96,9 @@ class LocalRunner:
             try:
                 return _collect(futures, cf.as_completed, progress)
             except KeyboardInterrupt:  # Ctrl-C: this process stops the workers (they ignore it)
+                workers = list((getattr(pool, "_processes", None) or {}).values())  # no public way before 3.14
                 pool.shutdown(wait=False, cancel_futures=True)
-                for process in getattr(pool, "_processes", {}).values():  # no public way before 3.14
+                for process in workers:
                     process.terminate()
                 raise
 

@@ -12,6 +12,7 @@ import signal
 import stat
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -286,3 +287,30 @@ def test_ctrl_c_ends_the_run_cleanly(build_dir, tmp_path):
     assert float(lines[-1].split("= ")[1].split()[0]) > 6.9
     assert "Fatal" not in err and "Traceback" not in err and out == ""
     assert_empty(tmp_path)
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_a_study_and_its_workers(build_dir, tmp_path):
+    """SIGINT to the whole process group (as a terminal sends it) while the workers run: exit 130,
+    one line, no file, no worker left, no FMU noise."""
+    process = subprocess.Popen(
+        orchestrator_command(build_dir, "study", "advection-msd", "--jobs", "2", "--output-dir", "out"),
+        cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        process.wait(timeout=10)  # the default study takes minutes: it is still running
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, (out, err)
+    assert err.splitlines()[-1] == "orchestrator: interrupted", err
+    assert "Fatal" not in err and "Traceback" not in err and out == ""
+    assert_empty(tmp_path / "out")
+    for _ in range(100):  # the group is gone: no worker outlived the study (they may take a moment)
+        try:
+            os.killpg(process.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail("a worker of the study is still running")

@@ -34,6 +34,7 @@ import json
 import math
 import os
 import platform
+import resource
 import shlex
 import statistics
 import subprocess
@@ -145,14 +146,16 @@ def measure_sweeps(ssp: Path, repeats: int, progress: Progress) -> dict[str, Any
     return {"steps": steps_rows, "n": n_rows, "dostep": dostep_rows}
 
 
-def timed(command: list[str], env: dict[str, str] | None = None) -> float:
-    """Wall time of one whole process, from outside (s)."""
+def timed(command: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, all its threads) of one whole process (s)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     began = time.perf_counter()
     done = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     wall = time.perf_counter() - began
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         raise RuntimeError(f"{shlex.join(command)} failed (exit {done.returncode}):\n{done.stderr[-3000:]}")
-    return wall
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def whole_commands(ssp: Path, build_dir: Path, output: Path) -> dict[str, tuple[list[str], dict[str, str] | None]]:
@@ -198,11 +201,11 @@ def measure_whole(ssp: Path, build_dir: Path, repeats: int, libcosim: bool, prog
             for name in rotated(list(commands), r):
                 progress(f"whole-process repeat {r + 1}/{repeats}: {name}")
                 command, env = commands[name]
-                row[name] = timed(command, env)
+                row[name], row[f"{name} cpu"] = timed(command, env)
             times: dict[str, list[float]] = {name: [] for name in STARTUPS}
             for _ in range(STARTUP_RUNS):
                 for name in rotated(list(STARTUPS), r):
-                    times[name].append(timed(STARTUPS[name], cached))
+                    times[name].append(timed(STARTUPS[name], cached)[0])
             row.update({name: median(t) for name, t in times.items()})
             rows.append(row)
     return rows
@@ -213,6 +216,8 @@ def analyse_whole(rows: list[dict[str, float]]) -> dict[str, Any]:
     w: dict[str, Any] = {name: median([r[name] for r in rows]) for name in rows[0]} if rows else {}
     for key, num, den in (("libcosim_ratio", "libcosim", "orchestrator run"),
                           ("fmpy_ratio", "fmpy simulate_ssp", "orchestrator run"),
+                          ("libcosim_cpu_ratio", "libcosim cpu", "orchestrator run cpu"),
+                          ("fmpy_cpu_ratio", "fmpy simulate_ssp cpu", "orchestrator run cpu"),
                           ("help_ratio", "orchestrator --help", "import fmpy.fmi2")):
         if rows and num in rows[0]:
             w[key + "s"] = [r[num] / r[den] for r in rows]
@@ -540,13 +545,17 @@ def whole_section(w: dict[str, Any], rows: list[dict[str, float]]) -> str:
          "`step(20000)`, in the host environment it needs). FMPy: kind `fmpy-ssp` (`simulate_ssp` on the same "
          ".ssp). Both workers end with `os._exit` (no teardown; FMPy and libcosim unloading pythonfmu binaries "
          "has aborted processes here), ours exits normally. Start-up: `python -m orchestrator --help` and "
-         f"`python -c 'import fmpy.fmi2'`, each run {STARTUP_RUNS} times per repeat, interleaved (their median).", "",
+         f"`python -c 'import fmpy.fmi2'`, each run {STARTUP_RUNS} times per repeat, interleaved (their median). "
+         "`cpu`: the process's user + system time, all threads (less sensitive to load from elsewhere than "
+         "the wall time, which the targets use; libcosim's threads also wait).", "",
          "| repeat | " + " | ".join(f"{n} s" for n in names) + " |", "|---" * (len(names) + 1) + "|"]
     for k, r in enumerate(rows):
         L.append(f"| {k + 1} | " + " | ".join(f"{r[n]:.3f}" for n in names) + " |")
     L.append("| median | " + " | ".join(f"{w[n]:.3f}" for n in names) + " |")
     ratios = [f"{label} {w[key]:.2f} (repeats {', '.join(f'{x:.2f}' for x in w[key + 's'])})"
               for key, label in (("libcosim_ratio", "libcosim / ours"), ("fmpy_ratio", "FMPy simulate_ssp / ours"),
+                                 ("libcosim_cpu_ratio", "in CPU time libcosim / ours"),
+                                 ("fmpy_cpu_ratio", "in CPU time FMPy / ours"),
                                  ("help_ratio", "`--help` / `import fmpy.fmi2`")) if key in w]
     L += ["", "Ratios (within each repeat, then the median): " + "; ".join(ratios) + "."]
     return "\n".join(L)

@@ -245,9 +245,11 @@ def parse_list(text: str, option: str, parse: Callable[[str], T], choices: Seque
     for item in items:
         try:
             result.append(parse(item))
-        except (ValueError, ConfigurationError) as error:
-            why = f"choose from {', '.join(map(str, choices))}" if choices else str(error)
-            raise ConfigurationError(f"{option}: {item!r} is not valid ({why})") from None
+        except ConfigurationError:  # names the option and the value already
+            raise
+        except ValueError:
+            valid = f" (choose from {', '.join(map(str, choices))})" if choices else ""
+            raise ConfigurationError(f"{option}: {item!r} is not valid{valid}") from None
     return result
 
 

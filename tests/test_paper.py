@@ -23,9 +23,20 @@ def test_steady_state_fit_recovers_a_sinusoid():
 
 
 @pytest.mark.slow
-def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys):
+def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys, monkeypatch):
+    import orchestrator.runners
+
+    bars = []
+
+    class Progress(orchestrator.runners.Progress):  # the progress bar: as many steps as it announces
+        def __init__(self, total: int, label: str) -> None:
+            super().__init__(total, label)
+            bars.append(self)
+
+    monkeypatch.setattr(orchestrator.runners, "Progress", Progress)
     out_dir = tmp_path / "paper"
     assert main(["--build-dir", str(fmu_dir.parent), "paper", "--output-dir", str(out_dir), "--step", "0.1"]) == 0
+    assert len(bars) == 1 and bars[0].done == bars[0].total > 30
     future = [n for e in EXTENSIONS for n in figure_names(e)]
     assert sorted(p.name for p in out_dir.iterdir()) == sorted([*FIGURES, *future, "report.md"])
     for name in [*FIGURES, *future]:
@@ -42,6 +53,8 @@ def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys):
     amplitudes = re.findall(r"\| sine-forced MSD \(eq. 10\) \| [0-9.]+ \| ([0-9.]+) \|", report)
     assert amplitudes and 0.3 < float(amplitudes[0]) < 0.7
     assert "H = 0.1 s" in report
+    # the default it ran with, in its own words: linear extrapolation as in-step polynomials
+    assert "linear extrapolation set as the in-step polynomial" in report and "step-averaged" not in report
     assert "## The paper's future work: two-way coupling and the Burgers fluid" in report
     assert all(f"### {e.label}" in report for e in EXTENSIONS)
 

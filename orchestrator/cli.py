@@ -346,8 +346,12 @@ def global_options(parser: argparse.ArgumentParser, top: bool) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="orchestrator", description=__doc__.split("\n\n")[0].replace("\n", " "),
-                                formatter_class=HelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="orchestrator", formatter_class=HelpFormatter,
+        description="Co-simulate FMI 2.0 co-simulation FMUs (the paper's PDE-ODE systems, or any system in an "
+                    ".ssp file), solve the monolithic reference models, and study the coupling error.",
+        epilog="'orchestrator COMMAND --help' lists a command's options with their defaults. The global "
+               "options --build-dir and -v may also follow the command.")
     global_options(p, top=True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 

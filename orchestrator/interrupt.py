@@ -7,8 +7,8 @@ of stopping the run; in a logger callback that C calls during an FMI call, ctype
 and drops it. ``deferred_to_master`` installs a handler that raises KeyboardInterrupt only when
 no frame of the interrupted call stack belongs to an FMU, pythonfmu or such a ``callback``;
 otherwise it asks again a few milliseconds later (SIGALRM), by which time the FMI call has
-usually returned to the master. The run then unwinds as for any error: the FMUs are freed, no output
-file is written.
+usually returned to the master. The run then unwinds as for any error: the FMUs are freed, no
+output file is written.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import signal
+import threading
 from pathlib import Path
 from types import CodeType, FrameType
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence, TypeVar
@@ -71,7 +72,11 @@ def _handler(signum: int, frame: FrameType | None) -> None:
 
 @contextlib.contextmanager
 def deferred_to_master() -> Iterator[None]:
-    """Within the block (main thread only), Ctrl-C raises KeyboardInterrupt in the master's code only."""
+    """Within the block, Ctrl-C raises KeyboardInterrupt in the master's code only (signal
+    handlers belong to the main thread: in another thread the block changes nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     previous = signal.signal(signal.SIGINT, _handler), signal.signal(signal.SIGALRM, _handler)
     try:
         yield

@@ -365,7 +365,7 @@ def record_dop853_steps(monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, fl
             steps.append((self.t - t_old, bound))
             return result
 
-    monkeypatch.setattr(burgers.integrate, "DOP853", Recording)
+    monkeypatch.setattr(integrate, "DOP853", Recording)  # the module burgers imports it from when it steps
     return steps
 
 

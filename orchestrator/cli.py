@@ -216,8 +216,6 @@ def output_options(args: argparse.Namespace) -> dict[str, str | None]:
 
 def _run_reference_choice(args: argparse.Namespace, system: System):  # type: ignore[no-untyped-def]
     """The reference of ``run --reference`` (None without it; its companions need it)."""
-    from .reference_choice import choose
-
     if args.reference is None:
         given = [name for name, on in (("--compare", args.compare is not None),
                                        ("--force-reference", args.force_reference),
@@ -225,6 +223,8 @@ def _run_reference_choice(args: argparse.Namespace, system: System):  # type: ig
         if given:
             raise ConfigurationError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} --reference")
         return None
+    from .reference_choice import choose  # scipy and the references: only a run that compares needs them
+
     return choose(system, args.reference, args.compare, args.force_reference, args.self_halvings)
 
 

@@ -146,6 +146,20 @@ def test_help_imports_neither_scipy_nor_matplotlib_nor_the_physics():
     assert done.stdout.splitlines()[-1] == "[]"
 
 
+def test_a_run_imports_only_what_it_needs(build_dir, tmp_path):
+    """A plain run loads neither the references (scipy.integrate, the physics' solvers) nor
+    matplotlib; nor do our FMUs load scipy.signal or scipy.stats (the start-up of every run)."""
+    code = ("import sys\nfrom orchestrator.cli import main\n"
+            f"assert main(['--build-dir', {str(build_dir)!r}, 'run', 'advection-msd', '--step', '0.1', "
+            f"'--stop', '1', '--output', {str(tmp_path / 'out.csv')!r}]) == 0\n"
+            "print(sorted(m for m in ('scipy.integrate', 'scipy.optimize', 'scipy.signal', 'scipy.stats', "
+            "'scipy.interpolate', 'matplotlib', 'orchestrator.references') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], env=subprocess_env(), capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "[]"
+
+
 def test_top_level_help_lists_every_command_in_plain_text(capsys):
     with pytest.raises(SystemExit):
         parser().parse_args(["--help"])

@@ -37,37 +37,37 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.field = defaults.initial_states()
         self.impulse = 0.0
         self.warned_outside = False
-        self.input("q", 0.5, "Position where the field is read, m")
+        self.input("q", 0.5, "Position where the field is read, m", "m")
         self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (used with two_way = 1 "
-                   "only: otherwise the fluid's state does not depend on q)")
-        self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)")
-        self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q")
+                   "only: otherwise the fluid's state does not depend on q)", "m/s")
+        self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)", "m/s2")
+        self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q", "1")
         self.output("u_q_smooth", self._u_q_smooth,
                     "Field value at q by cubic interpolation (four nodes): u_q without the grid's kinks, "
-                    "for the master's coupling-error estimate; direct feedthrough from q")
-        self.output("u_in", self._u_in, "Inflow boundary value U(t) = U0 + A sin(-omega t)")
+                    "for the master's coupling-error estimate; direct feedthrough from q", "1")
+        self.output("u_in", self._u_in, "Inflow boundary value U(t) = U0 + A sin(-omega t)", "1")
         self.output("impulse", lambda: self.impulse,
                     "Momentum handed to the body since the start by the fluid's account, int h u(q) dt "
-                    "along the input q, N s (with two_way = 1: taken out of the fluid)")
+                    "along the input q, N s (with two_way = 1: taken out of the fluid)", "N.s")
         self.parameter("equation", int(defaults.equation),
                        "0 = linear advection u_t = -v u_x; 1 = inviscid Burgers u_t + (u^2/2)_x = 0; "
                        "2 = viscous Burgers u_t + (u^2/2)_x = nu u_xx (Burgers needs U0 > |A|)")
-        self.parameter("v", defaults.v, "Advection speed, m/s (> 0; linear advection only)")
-        self.parameter("L", defaults.L, "Domain length, m (> 0)")
+        self.parameter("v", defaults.v, "Advection speed, m/s (> 0; linear advection only)", unit="m/s")
+        self.parameter("L", defaults.L, "Domain length, m (> 0)", unit="m")
         self.parameter("n", defaults.n, "Number of grid points including the inflow node (>= 2)")
-        self.parameter("A", defaults.A, "Inflow amplitude")
-        self.parameter("omega", defaults.omega, "Inflow angular frequency, rad/s")
-        self.parameter("U0", defaults.U0, "Base flow: inflow U0 + A sin(-omega t) and initial field U0")
-        self.parameter("nu", defaults.nu, "Viscosity, m^2/s (>= 0; viscous Burgers, equation = 2, only)")
+        self.parameter("A", defaults.A, "Inflow amplitude", unit="1")
+        self.parameter("omega", defaults.omega, "Inflow angular frequency, rad/s", unit="rad/s")
+        self.parameter("U0", defaults.U0, "Base flow: inflow U0 + A sin(-omega t) and initial field U0", unit="1")
+        self.parameter("nu", defaults.nu, "Viscosity, m^2/s (>= 0; viscous Burgers, equation = 2, only)", unit="m2/s")
         self.parameter("scheme", int(defaults.scheme), "Spatial scheme: 1 = first-order upwind")
         self.parameter("outside", int(defaults.outside),
                        "Reading outside [0, L]: 0 = clamp to the nearest end (logged once), 1 = error")
         self.parameter("two_way", int(defaults.two_way),
                        "0 = the fluid does not feel the body (the paper's model); 1 = the body's "
                        "momentum F = h u_q is taken out of the fluid at q")
-        self.parameter("mu", defaults.mu, "Fluid momentum per unit length and per unit u (> 0; two_way = 1)")
+        self.parameter("mu", defaults.mu, "Fluid momentum per unit length and per unit u (> 0; two_way = 1)", unit="N.s/m")
         self.parameter("h", defaults.h, "Force per unit u, F = h u_q, as the body's h (the impulse output; "
-                       "the sink with two_way = 1)")
+                       "the sink with two_way = 1)", unit="N")
         self.build_model()
 
     def build_model(self):

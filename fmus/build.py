@@ -1,6 +1,7 @@
-"""Build the project's FMUs with pythonfmu: ``python -m fmus.build [DEST]`` (default build/fmus).
+"""Build the project's FMUs: ``python -m fmus.build [DEST]`` (default build/fmus).
 
-Each FMU is staged in a temporary folder as its script plus a private copy of the support code
+pythonfmu packs each FMU (its Python and modelDescription.xml); the project's own binary
+(``native/``, compiled by ``fmus.native``) then replaces pythonfmu's. Each FMU is staged in a temporary folder as its script plus a private copy of the support code
 (``slave_base.py`` and ``physics/``) named ``<script>_support``, so that all of an FMU's Python
 travels inside it and two of our FMUs loaded in one process never share a module name
 (design.md section 3).
@@ -15,6 +16,8 @@ from enum import Enum
 from pathlib import Path
 
 from pythonfmu.builder import FmuBuilder
+
+from .native import NativeBuildError, PythonRuntime, compile_binary, install_binary
 
 SOURCE = Path(__file__).resolve().parent
 
@@ -39,11 +42,15 @@ class FmuName(str, Enum):
         }[self]
 
 
-def build_fmu(name: FmuName, dest: Path) -> Path:
-    """Build one FMU into ``dest/<name>.fmu`` and return its path."""
+def build_fmu(name: FmuName, dest: Path, binary: Path, runtime: PythonRuntime) -> Path:
+    """Build one FMU with ``binary`` into ``dest/<name>.fmu`` and return its path.
+
+    The FMU is finished in a staging folder and moved to ``dest`` only when complete.
+    """
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"stage_{name.value}_") as tmp:
-        stage = Path(tmp)
+        stage = Path(tmp) / "src"
+        stage.mkdir()
         script = stage / name.script.name
         shutil.copy2(name.script, script)
         support = stage / f"{name.script.stem}_support"
@@ -52,10 +59,12 @@ def build_fmu(name: FmuName, dest: Path) -> Path:
         shutil.copy2(SOURCE / "slave_base.py", support / "slave_base.py")
         (support / "__init__.py").write_text(SUPPORT_INIT)
         try:
-            return Path(FmuBuilder.build_FMU(
-                script, dest=dest / f"{name.value}.fmu", project_files=[support],
+            packed = Path(FmuBuilder.build_FMU(
+                script, dest=Path(tmp) / f"{name.value}.fmu", project_files=[support],
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True,
             ))
+            install_binary(packed, binary, name.script.stem, runtime)
+            return Path(shutil.move(packed, dest / packed.name))
         finally:  # the builder imports the staged modules; forget them so the next build is clean
             for module in [m for m in sys.modules if m.startswith(name.script.stem)]:
                 del sys.modules[module]
@@ -64,15 +73,26 @@ def build_fmu(name: FmuName, dest: Path) -> Path:
 
 
 def build_all(dest: Path) -> list[Path]:
-    """Build every FMU of the project into ``dest``."""
-    return [build_fmu(name, dest) for name in FmuName]
+    """Compile the binary, then build every FMU of the project into ``dest``.
+
+    Raises NativeBuildError (before any FMU is written) if the binary cannot be built.
+    """
+    runtime = PythonRuntime.of_this_process()
+    with tempfile.TemporaryDirectory(prefix="native_") as tmp:
+        binary = compile_binary(Path(tmp) / "linux64" / "cosim_fmi2.so")
+        return [build_fmu(name, dest, binary, runtime) for name in FmuName]
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: build all FMUs into the folder given (default build/fmus)."""
     argv = sys.argv[1:] if argv is None else argv
     dest = Path(argv[0]) if argv else Path("build/fmus")
-    for path in build_all(dest):
+    try:
+        paths = build_all(dest)
+    except NativeBuildError as error:
+        print(f"fmus.build: {error}", file=sys.stderr)
+        return 1
+    for path in paths:
         print(path)
     return 0
 

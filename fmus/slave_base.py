@@ -3,11 +3,16 @@
 What pythonfmu 0.7.0 leaves out and every one of our FMUs needs (design.md section 3):
 
 - the real output dependencies in ModelStructure (pythonfmu writes none, which FMI 2.0 reads as
-  "depends on every input");
+  "depends on every input"), outputs declared ``initial="calculated"`` (they depend on
+  parameters, inputs or state), a unit on every Real with its UnitDefinitions, and a
+  DefaultExperiment;
 - numpy arrays and plain attributes in the saved FMU state (pythonfmu saves registered
   variables only);
-- model errors reported as an error-status log message naming the variable and the value and
-  a refused step (fmi2Discard) or a NaN output, never as a Python exception (see below).
+- model errors reported the FMI way, through the project's binary (native/, which calls these
+  methods): a bad parameter raises ModelError from ``exit_initialization_mode`` (fmi2Error, the
+  message logged), a step the model refuses logs one error-status message naming the variable
+  and returns False (fmi2Discard, state unchanged), an output that cannot be computed raises
+  (fmi2Error from fmi2GetReal).
 
 Inside an FMU this module travels as ``<fmu module>_support.slave_base``.
 """
@@ -16,18 +21,35 @@ from __future__ import annotations
 
 import math
 from typing import Any, Callable, ClassVar
-from xml.etree.ElementTree import Element
+from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real
 
 from .physics.errors import ModelError
 
-
-#: What ``_guarded`` returns when the action failed.
-_FAILED = object()
+#: The units our Real variables use -> their SI base-unit exponents (FMI 2.0 BaseUnit).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.s": {"kg": 1, "m": 1, "s": -1},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
+    "kg/s": {"kg": 1, "s": -1},
+    "kg/m": {"kg": 1, "m": -1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "m2/s": {"m": 2, "s": -1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/m": {"rad": 1, "m": -1},
+}
 
 
 class ProjectSlave(Fmi2Slave):
@@ -42,40 +64,54 @@ class ProjectSlave(Fmi2Slave):
 
     output_dependencies: ClassVar[dict[str, tuple[str, ...]]] = {}
     saved_attributes: ClassVar[tuple[str, ...]] = ()
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=50.0, step_size=0.1)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.time = 0.0
         self.initialised = False
-        self.broken = False
+        self.units: dict[str, str] = {}
 
     # -- declaring variables -------------------------------------------------------------
-    def parameter(self, name: str, value: float | int, description: str) -> None:
-        """Register a fixed parameter with its default as attribute ``name`` (int -> Integer)."""
+    def parameter(self, name: str, value: float | int, description: str, unit: str | None = None) -> None:
+        """Register a fixed parameter with its default as attribute ``name`` (int -> Integer,
+        without a unit; a Real needs ``unit``, a key of UNITS)."""
         setattr(self, name, value)
         kind = Integer if isinstance(value, int) else Real
-        self.register_variable(kind(name, causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.fixed, description=description))
+        self._declare(kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                           description=description), unit)
 
-    def input(self, name: str, value: float, description: str) -> None:
+    def input(self, name: str, value: float, description: str, unit: str) -> None:
         """Register a continuous Real input with start value ``value``."""
         setattr(self, name, value)
-        self.register_variable(Real(name, causality=Fmi2Causality.input,
-                                    variability=Fmi2Variability.continuous, description=description))
+        self._declare(Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                           description=description), unit)
 
-    def output(self, name: str, compute: Callable[[], float], description: str) -> None:
-        """Register a continuous Real output computed by ``compute`` whenever it is read.
+    def output(self, name: str, compute: Callable[[], float], description: str, unit: str) -> None:
+        """Register a continuous Real output computed by ``compute`` whenever it is read
+        (``initial="calculated"``: it depends on parameters, inputs or state). A ModelError
+        from ``compute`` makes the read fail (fmi2Error)."""
+        self._declare(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                           initial=Fmi2Initial.calculated, getter=lambda: self._read(compute),
+                           description=description), unit)
 
-        A failure to compute it, or a broken instance, reads as NaN (see ``output_value``).
-        """
-        self.register_variable(Real(name, causality=Fmi2Causality.output,
-                                    variability=Fmi2Variability.continuous,
-                                    initial=Fmi2Initial.exact, getter=lambda: self.output_value(compute),
-                                    description=description))
+    def _read(self, compute: Callable[[], float]) -> float:
+        """An output's value; before initialisation ends, from the parameters set so far."""
+        if not self.initialised:  # initialisation mode: the initial state of these parameters
+            self.build_model()
+            self.initial_state()
+        return float(compute())
+
+    def _declare(self, variable: Integer | Real, unit: str | None) -> None:
+        if isinstance(variable, Real) and unit not in UNITS:
+            raise ValueError(f"Real variable {variable.name!r} needs a unit from UNITS, not {unit!r}")
+        if unit is not None:
+            self.units[variable.name] = unit
+        self.register_variable(variable)
 
     # -- model description ---------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:
-        """pythonfmu's description plus the true ``dependencies`` of every output."""
+        """pythonfmu's description plus the true ``dependencies`` of every output and the units."""
         root = super().to_xml(model_options)
         index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
         name_of = {str(i): name for name, i in index.items()}
@@ -85,54 +121,54 @@ class ProjectSlave(Fmi2Slave):
             unknown.set("dependencies", " ".join(str(index[d]) for d in deps))
             if deps:
                 unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))
+        # Calculated outputs are initial unknowns (no dependencies attribute: they may depend
+        # on every parameter and input, as q depends on q0).
+        outputs = [unknown.get("index") for unknown in root.iter("Unknown")]
+        initial = SubElement(root.find("ModelStructure"), "InitialUnknowns")
+        for index in outputs:
+            SubElement(initial, "Unknown", index=index)
+        for variable in root.iter("ScalarVariable"):
+            unit = self.units.get(variable.get("name"))
+            real = variable.find("Real")
+            if unit is not None and real is not None:
+                real.set("unit", unit)
+        definitions = Element("UnitDefinitions")
+        for unit in sorted(set(self.units.values())):
+            SubElement(SubElement(definitions, "Unit", name=unit), "BaseUnit",
+                       {k: str(v) for k, v in UNITS[unit].items()})
+        position = list(root).index(root.find("CoSimulation")) + 1  # the schema's order
+        root.insert(position, definitions)
         return root
 
     # -- lifecycle -----------------------------------------------------------------------
-    # No Python exception may leave an FMI call: pythonfmu 0.7.0 turns one into fmi2Fatal and,
-    # while doing so, releases the slave's Python objects a second time when the instance is
-    # freed, which corrupts the host's heap (measured: a segfault within 30 such calls).
-    # So a failure is an error-status log message plus a refused step (fmi2Discard) or a NaN
-    # output; a failed initialisation leaves the instance ``broken`` and every step refused.
+    # The project's binary (native/) turns an exception leaving any of these methods into
+    # fmi2Error with "<instance>: <ExceptionType>: <text>" logged, and keeps the instance.
+    # A step the model refuses is not an exception: one error-status log message naming the
+    # variable, then do_step returns False (fmi2Discard; the state is unchanged).
 
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
         self.time = float(start_time)
 
     def exit_initialization_mode(self) -> None:
-        if self._guarded(self.build_model) is not _FAILED:
-            self.initial_state()
-            self.initialised = True
-        else:
-            self.broken = True
+        self.build_model()  # a ModelError names the bad parameter: fmi2Error
+        self.initial_state()
+        self.initialised = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        return self._guarded(lambda: self._checked_step(current_time, step_size)) is not _FAILED
+        try:
+            self._checked_step(current_time, step_size)
+        except ModelError as error:
+            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
+            return False
+        return True
 
     def _checked_step(self, current_time: float, step_size: float) -> None:
-        if self.broken:
-            raise ModelError("initialisation failed (see the error above); refusing to step")
         if not self.initialised:
             raise ModelError("doStep called before initialisation")
         if not (step_size > 0 and math.isfinite(step_size)):
             raise ModelError(f"step size = {step_size!r} must be a finite number > 0")
         self.step(float(current_time), float(step_size))
         self.time = float(current_time) + float(step_size)
-
-    def _guarded(self, action: Callable[[], Any]) -> Any:
-        """``action()``, or ``_FAILED`` after logging its error (fmi2Error status) instead of raising."""
-        try:
-            return action()
-        except ModelError as error:
-            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
-        except Exception as error:  # a bug: still never let it reach pythonfmu (see above)
-            self.log(f"{self.instance_name}: internal error: {type(error).__name__}: {error}", Fmi2Status.error)
-        return _FAILED
-
-    def output_value(self, compute: Callable[[], float]) -> float:
-        """An output's value; NaN if the instance is broken, or after logging why it failed."""
-        if self.broken:
-            return math.nan
-        value = self._guarded(compute)
-        return math.nan if value is _FAILED else float(value)
 
     def build_model(self) -> None:
         """Check the parameters (ModelError names a bad one) and build the step's machinery."""
@@ -152,10 +188,6 @@ class ProjectSlave(Fmi2Slave):
 
     # -- FMU state -----------------------------------------------------------------------
     def _get_fmu_state(self) -> dict[str, Any]:
-        state = self._guarded(self._state_dict)
-        return {} if state is _FAILED else state
-
-    def _state_dict(self) -> dict[str, Any]:
         # registered variables except outputs, which are computed from the rest: reading them
         # here (as pythonfmu's own _get_fmu_state does) could log an error or a warning
         state = {v.name: v.getter() for v in self.vars.values() if v.causality != Fmi2Causality.output}
@@ -167,11 +199,6 @@ class ProjectSlave(Fmi2Slave):
         return state
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        self._guarded(lambda: self._restore(state))
-
-    def _restore(self, state: dict[str, Any]) -> None:
-        if not state:
-            raise ModelError("cannot restore an empty FMU state (its capture failed)")
         state = dict(state)
         self.time = state.pop("__time")
         self.initialised = state.pop("__initialised")

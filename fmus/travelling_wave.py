@@ -22,11 +22,11 @@ class TravellingWave(_support.slave_base.ProjectSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         defaults = wave.WaveParams()
-        self.input("q", 0.5, "Position where the wave is read, m")
-        self.output("u_q", self._u_q, "Wave value at q, direct feedthrough from q")
-        self.parameter("A", defaults.A, "Amplitude")
-        self.parameter("omega", defaults.omega, "Angular frequency, rad/s")
-        self.parameter("kappa", defaults.kappa, "Wavenumber, rad/m (the exact advection wave has omega / v)")
+        self.input("q", 0.5, "Position where the wave is read, m", "m")
+        self.output("u_q", self._u_q, "Wave value at q, direct feedthrough from q", "1")
+        self.parameter("A", defaults.A, "Amplitude", unit="1")
+        self.parameter("omega", defaults.omega, "Angular frequency, rad/s", unit="rad/s")
+        self.parameter("kappa", defaults.kappa, "Wavenumber, rad/m (the exact advection wave has omega / v)", unit="rad/m")
         self.build_model()
 
     def build_model(self):

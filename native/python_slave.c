@@ -1,0 +1,493 @@
+/* One pythonfmu slave object driven from C (see python_slave.h). */
+#include "python_slave.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+struct PythonSlave {
+    const PythonApi *py;
+    char *resources_dir;
+    char *instance_name;
+    int visible;
+    slave_log_fn log;
+    void *log_context;
+    PyObject *slave_class;
+    PyObject *instance;
+    PyObject *log_queue;        /* the slave's list of pending LogMsg objects */
+    PyObject *get_real, *set_real, *do_step; /* bound methods of the hot path, looked up once */
+    PyObject *strings;          /* the last get_string result (keeps its UTF-8 buffers alive) */
+    PyObject *serialized;       /* the last serialised state */
+};
+
+static char *copy_text(const char *text) {
+    size_t size = strlen(text) + 1;
+    char *copy = malloc(size);
+    if (copy) memcpy(copy, text, size);
+    return copy;
+}
+
+static void release(const PythonApi *py, PyObject **object) {
+    if (*object) py->Py_DecRef(*object);
+    *object = NULL;
+}
+
+void slave_log(PythonSlave *slave, int status, const char *message) {
+    slave->log(slave->log_context, status, NULL, message);
+}
+
+/* Hand every queued LogMsg (status, category, msg) to the log function and empty the queue. */
+static void drain_log(PythonSlave *slave) {
+    const PythonApi *py = slave->py;
+    if (!slave->log_queue) return;
+    Py_ssize_t count = py->PyList_Size(slave->log_queue);
+    if (count <= 0) {
+        if (count < 0) py->PyErr_Clear();
+        return;
+    }
+    for (Py_ssize_t i = 0; i < count; i++) {
+        PyObject *entry = py->PyList_GetItem(slave->log_queue, i); /* borrowed */
+        PyObject *status = entry ? py->PyObject_GetAttrString(entry, "status") : NULL;
+        PyObject *category = entry ? py->PyObject_GetAttrString(entry, "category") : NULL;
+        PyObject *message = entry ? py->PyObject_GetAttrString(entry, "msg") : NULL;
+        PyObject *message_text = message ? py->PyObject_Str(message) : NULL;
+        long level = status ? py->PyLong_AsLong(status) : LOG_ERROR;
+        const char *category_text = category && category != py->None ? py->PyUnicode_AsUTF8(category) : NULL;
+        const char *text = message_text ? py->PyUnicode_AsUTF8(message_text) : NULL;
+        if (py->PyErr_Occurred()) py->PyErr_Clear();
+        if (level < LOG_OK || level > LOG_FATAL) level = LOG_ERROR;
+        slave->log(slave->log_context, (int)level, category_text, text ? text : "(unreadable log message)");
+        if (status) py->Py_DecRef(status);
+        if (category) py->Py_DecRef(category);
+        if (message) py->Py_DecRef(message);
+        if (message_text) py->Py_DecRef(message_text);
+    }
+    if (py->PyList_SetSlice(slave->log_queue, 0, count, NULL) != 0) py->PyErr_Clear();
+}
+
+/* Turn the pending Python exception (or, without one, `what`) into one error-status log message
+ * "<instance>: <ExceptionType>: <text>", after the slave's queued messages. */
+static SlaveResult fail(PythonSlave *slave, const char *what) {
+    const PythonApi *py = slave->py;
+    drain_log(slave);
+    char message[4096];
+    if (!py->PyErr_Occurred()) {
+        snprintf(message, sizeof message, "%s: %s", slave->instance_name, what);
+        slave_log(slave, LOG_ERROR, message);
+        return SLAVE_FAILED;
+    }
+    PyObject *type = NULL, *value = NULL, *traceback = NULL;
+    py->PyErr_Fetch(&type, &value, &traceback);
+    py->PyErr_NormalizeException(&type, &value, &traceback);
+    PyObject *name = type ? py->PyObject_GetAttrString(type, "__name__") : NULL;
+    PyObject *text = value ? py->PyObject_Str(value) : NULL;
+    const char *name_text = name ? py->PyUnicode_AsUTF8(name) : NULL;
+    const char *text_text = text ? py->PyUnicode_AsUTF8(text) : NULL;
+    if (py->PyErr_Occurred()) py->PyErr_Clear();
+    snprintf(message, sizeof message, "%s: %s: %s", slave->instance_name, name_text ? name_text : "exception",
+             text_text && *text_text ? text_text : what);
+    release(py, &name);
+    release(py, &text);
+    release(py, &type);
+    release(py, &value);
+    release(py, &traceback);
+    slave_log(slave, LOG_ERROR, message);
+    return SLAVE_FAILED;
+}
+
+/* The result of a call that returned `result` (a new reference or NULL), which is released. */
+static SlaveResult finish(PythonSlave *slave, PyObject *result, const char *what) {
+    if (!result) return fail(slave, what);
+    slave->py->Py_DecRef(result);
+    drain_log(slave);
+    return SLAVE_OK;
+}
+
+static PyObject *vr_list(const PythonApi *py, const unsigned int *vr, size_t n) {
+    PyObject *list = py->PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; list && i < n; i++) {
+        PyObject *item = py->PyLong_FromUnsignedLong(vr[i]);
+        if (!item || py->PyList_SetItem(list, (Py_ssize_t)i, item) != 0) release(py, &list);
+    }
+    return list;
+}
+
+/* Create the slave object and look up what every call needs; 0, or -1 with an exception set. */
+static int instantiate(PythonSlave *slave) {
+    const PythonApi *py = slave->py;
+    PyObject *arguments = py->PyTuple_New(0);
+    PyObject *keywords = py->PyDict_New();
+    PyObject *name = py->PyUnicode_FromString(slave->instance_name);
+    PyObject *resources = py->PyUnicode_FromString(slave->resources_dir);
+    PyObject *visible = py->PyBool_FromLong(slave->visible);
+    if (arguments && keywords && name && resources && visible
+        && py->PyDict_SetItemString(keywords, "instance_name", name) == 0
+        && py->PyDict_SetItemString(keywords, "resources", resources) == 0
+        && py->PyDict_SetItemString(keywords, "visible", visible) == 0) {
+        slave->instance = py->PyObject_Call(slave->slave_class, arguments, keywords);
+    }
+    release(py, &arguments);
+    release(py, &keywords);
+    release(py, &name);
+    release(py, &resources);
+    release(py, &visible);
+    if (!slave->instance) return -1;
+    PyObject *queue_getter = py->PyObject_GetAttrString(slave->instance, "_get_log_queue");
+    slave->log_queue = queue_getter ? py->PyObject_CallFunctionObjArgs(queue_getter, NULL) : NULL;
+    release(py, &queue_getter);
+    slave->get_real = py->PyObject_GetAttrString(slave->instance, "get_real");
+    slave->set_real = py->PyObject_GetAttrString(slave->instance, "set_real");
+    slave->do_step = py->PyObject_GetAttrString(slave->instance, "do_step");
+    return slave->log_queue && slave->get_real && slave->set_real && slave->do_step ? 0 : -1;
+}
+
+static void release_instance(PythonSlave *slave) {
+    const PythonApi *py = slave->py;
+    release(py, &slave->get_real);
+    release(py, &slave->set_real);
+    release(py, &slave->do_step);
+    release(py, &slave->strings);
+    release(py, &slave->serialized);
+    release(py, &slave->log_queue);
+    release(py, &slave->instance);
+}
+
+/* Put the resources folder on sys.path (once) and return the slave class (new reference). */
+static PyObject *load_class(PythonSlave *slave, const char *module_name, const char *class_name) {
+    const PythonApi *py = slave->py;
+    PyObject *sys_path = py->PySys_GetObject("path"); /* borrowed */
+    PyObject *folder = py->PyUnicode_FromString(slave->resources_dir);
+    if (!sys_path || !folder) {
+        release(py, &folder);
+        return NULL;
+    }
+    int present = py->PySequence_Contains(sys_path, folder);
+    int failed = present < 0 || (present == 0 && py->PyList_Insert(sys_path, 0, folder) != 0);
+    release(py, &folder);
+    if (failed) return NULL;
+    PyObject *module = py->PyImport_ImportModule(module_name);
+    if (!module) return NULL;
+    PyObject *slave_class = py->PyObject_GetAttrString(module, class_name);
+    py->Py_DecRef(module);
+    return slave_class;
+}
+
+PythonSlave *slave_new(const char *resources_dir, const char *instance_name, int visible, slave_log_fn log,
+                       void *log_context, char *error, size_t error_size) {
+    char module_name[256], class_name[256];
+    if (native_config(resources_dir, "module", module_name, sizeof module_name) != 0
+        || native_config(resources_dir, "class", class_name, sizeof class_name) != 0) {
+        snprintf(error, error_size, "%.2000s/native.cfg names no slave module and class", resources_dir);
+        return NULL;
+    }
+    if (python_start(resources_dir, error, error_size) != 0) return NULL;
+    PythonSlave *slave = calloc(1, sizeof *slave);
+    if (!slave) {
+        snprintf(error, error_size, "out of memory");
+        return NULL;
+    }
+    slave->py = python_api();
+    slave->resources_dir = copy_text(resources_dir);
+    slave->instance_name = copy_text(instance_name);
+    slave->visible = visible;
+    slave->log = log;
+    slave->log_context = log_context;
+    if (!slave->resources_dir || !slave->instance_name) {
+        snprintf(error, error_size, "out of memory");
+        slave_free(slave);
+        return NULL;
+    }
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    slave->slave_class = load_class(slave, module_name, class_name);
+    int failed = !slave->slave_class || instantiate(slave) != 0;
+    if (failed) {
+        fail(slave, "cannot create the slave object");
+        snprintf(error, error_size, "cannot create %s.%s (see the message above)", module_name, class_name);
+    }
+    py->PyGILState_Release(gil);
+    if (failed) {
+        slave_free(slave);
+        return NULL;
+    }
+    return slave;
+}
+
+void slave_free(PythonSlave *slave) {
+    if (!slave) return;
+    if (slave->py) {
+        PyGILState_STATE gil = slave->py->PyGILState_Ensure();
+        release_instance(slave);
+        release(slave->py, &slave->slave_class);
+        slave->py->PyGILState_Release(gil);
+    }
+    free(slave->resources_dir);
+    free(slave->instance_name);
+    free(slave);
+}
+
+SlaveResult slave_reset(PythonSlave *slave) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    release_instance(slave);
+    SlaveResult result = instantiate(slave) == 0 ? SLAVE_OK : fail(slave, "cannot create the slave object");
+    if (result == SLAVE_OK) drain_log(slave);
+    py->PyGILState_Release(gil);
+    return result;
+}
+
+SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_stop, double stop,
+                                   int has_tolerance, double tolerance) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, "setup_experiment");
+    PyObject *start_value = py->PyFloat_FromDouble(start);
+    PyObject *stop_value = has_stop ? py->PyFloat_FromDouble(stop) : (py->Py_IncRef(py->None), py->None);
+    PyObject *tolerance_value = has_tolerance ? py->PyFloat_FromDouble(tolerance) : (py->Py_IncRef(py->None), py->None);
+    PyObject *result = method && start_value && stop_value && tolerance_value
+        ? py->PyObject_CallFunctionObjArgs(method, start_value, stop_value, tolerance_value, NULL) : NULL;
+    release(py, &method);
+    release(py, &start_value);
+    release(py, &stop_value);
+    release(py, &tolerance_value);
+    SlaveResult outcome = finish(slave, result, "setup_experiment failed");
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, method_name);
+    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
+    release(py, &method);
+    SlaveResult outcome = finish(slave, result, method_name);
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+SlaveResult slave_do_step(PythonSlave *slave, double t, double h) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *t_value = py->PyFloat_FromDouble(t);
+    PyObject *h_value = py->PyFloat_FromDouble(h);
+    PyObject *result = t_value && h_value ? py->PyObject_CallFunctionObjArgs(slave->do_step, t_value, h_value, NULL)
+                                          : NULL;
+    release(py, &t_value);
+    release(py, &h_value);
+    SlaveResult outcome;
+    int accepted = result ? py->PyObject_IsTrue(result) : -1;
+    if (!result || accepted < 0) {
+        release(py, &result);
+        outcome = fail(slave, "do_step failed");
+    } else {
+        release(py, &result);
+        drain_log(slave);
+        outcome = accepted ? SLAVE_OK : SLAVE_REFUSED;
+    }
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+/* Call getter(vrs) and hand each item of the returned list to convert(item, i). */
+typedef int (*convert_fn)(const PythonApi *py, PyObject *item, size_t i, void *values);
+
+static SlaveResult get_values(PythonSlave *slave, PyObject *getter, const char *name, const unsigned int *vr,
+                              size_t n, convert_fn convert, void *values, PyObject **keep) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = getter ? (py->Py_IncRef(getter), getter) : py->PyObject_GetAttrString(slave->instance, name);
+    PyObject *vrs = vr_list(py, vr, n);
+    PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, NULL) : NULL;
+    release(py, &method);
+    release(py, &vrs);
+    SlaveResult outcome = SLAVE_OK;
+    char what[128];
+    snprintf(what, sizeof what, "%s returned no list of %zu values", name, n);
+    if (!result || py->PyList_Size(result) != (Py_ssize_t)n) {
+        outcome = fail(slave, what);
+    } else {
+        for (size_t i = 0; i < n && outcome == SLAVE_OK; i++) {
+            if (convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) != 0) outcome = fail(slave, what);
+        }
+    }
+    if (outcome == SLAVE_OK) drain_log(slave);
+    if (keep && outcome == SLAVE_OK) {
+        release(py, keep);
+        *keep = result;
+    } else {
+        release(py, &result);
+    }
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+static int to_double(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    double value = py->PyFloat_AsDouble(item);
+    ((double *)values)[i] = value;
+    return value == -1.0 && py->PyErr_Occurred() ? -1 : 0;
+}
+
+static int to_int(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    long value = py->PyLong_AsLong(item);
+    ((int *)values)[i] = (int)value;
+    return value == -1 && py->PyErr_Occurred() ? -1 : 0;
+}
+
+static int to_bool(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    int value = py->PyObject_IsTrue(item);
+    ((int *)values)[i] = value > 0;
+    return value < 0 ? -1 : 0;
+}
+
+static int to_text(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    const char *text = py->PyUnicode_AsUTF8(item);
+    ((const char **)values)[i] = text;
+    return text ? 0 : -1;
+}
+
+SlaveResult slave_get_real(PythonSlave *slave, const unsigned int *vr, size_t n, double *values) {
+    return get_values(slave, slave->get_real, "get_real", vr, n, to_double, values, NULL);
+}
+
+SlaveResult slave_get_integer(PythonSlave *slave, const unsigned int *vr, size_t n, int *values) {
+    return get_values(slave, NULL, "get_integer", vr, n, to_int, values, NULL);
+}
+
+SlaveResult slave_get_boolean(PythonSlave *slave, const unsigned int *vr, size_t n, int *values) {
+    return get_values(slave, NULL, "get_boolean", vr, n, to_bool, values, NULL);
+}
+
+SlaveResult slave_get_string(PythonSlave *slave, const unsigned int *vr, size_t n, const char **values) {
+    return get_values(slave, NULL, "get_string", vr, n, to_text, (void *)values, &slave->strings);
+}
+
+/* Build the list of values for setter(vrs, values): make(i) is item i (a new reference). */
+typedef PyObject *(*make_fn)(const PythonApi *py, size_t i, const void *values);
+
+static SlaveResult set_values(PythonSlave *slave, PyObject *setter, const char *name, const unsigned int *vr,
+                              size_t n, make_fn make, const void *values) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = setter ? (py->Py_IncRef(setter), setter) : py->PyObject_GetAttrString(slave->instance, name);
+    PyObject *vrs = vr_list(py, vr, n);
+    PyObject *list = py->PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; list && i < n; i++) {
+        PyObject *item = make(py, i, values);
+        if (!item || py->PyList_SetItem(list, (Py_ssize_t)i, item) != 0) release(py, &list);
+    }
+    PyObject *result = method && vrs && list ? py->PyObject_CallFunctionObjArgs(method, vrs, list, NULL) : NULL;
+    release(py, &method);
+    release(py, &vrs);
+    release(py, &list);
+    SlaveResult outcome = finish(slave, result, name);
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+static PyObject *from_double(const PythonApi *py, size_t i, const void *values) {
+    return py->PyFloat_FromDouble(((const double *)values)[i]);
+}
+
+static PyObject *from_int(const PythonApi *py, size_t i, const void *values) {
+    return py->PyLong_FromLong(((const int *)values)[i]);
+}
+
+static PyObject *from_bool(const PythonApi *py, size_t i, const void *values) {
+    return py->PyBool_FromLong(((const int *)values)[i] != 0);
+}
+
+static PyObject *from_text(const PythonApi *py, size_t i, const void *values) {
+    const char *text = ((const char *const *)values)[i];
+    return py->PyUnicode_FromString(text ? text : "");
+}
+
+SlaveResult slave_set_real(PythonSlave *slave, const unsigned int *vr, size_t n, const double *values) {
+    return set_values(slave, slave->set_real, "set_real", vr, n, from_double, values);
+}
+
+SlaveResult slave_set_integer(PythonSlave *slave, const unsigned int *vr, size_t n, const int *values) {
+    return set_values(slave, NULL, "set_integer", vr, n, from_int, values);
+}
+
+SlaveResult slave_set_boolean(PythonSlave *slave, const unsigned int *vr, size_t n, const int *values) {
+    return set_values(slave, NULL, "set_boolean", vr, n, from_bool, values);
+}
+
+SlaveResult slave_set_string(PythonSlave *slave, const unsigned int *vr, size_t n, const char *const *values) {
+    return set_values(slave, NULL, "set_string", vr, n, from_text, (const void *)values);
+}
+
+SlaveResult slave_get_state(PythonSlave *slave, void **state) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_get_fmu_state");
+    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
+    release(py, &method);
+    SlaveResult outcome = result ? SLAVE_OK : fail(slave, "_get_fmu_state failed");
+    if (result) {
+        drain_log(slave);
+        *state = result; /* owned by the handle until slave_free_state */
+    }
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+SlaveResult slave_set_state(PythonSlave *slave, void *state) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_set_fmu_state");
+    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, (PyObject *)state, NULL) : NULL;
+    release(py, &method);
+    SlaveResult outcome = finish(slave, result, "_set_fmu_state failed");
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+void slave_free_state(PythonSlave *slave, void *state) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    py->Py_DecRef((PyObject *)state);
+    py->PyGILState_Release(gil);
+}
+
+SlaveResult slave_serialize_state(PythonSlave *slave, void *state, const char **bytes, size_t *size) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_fmu_state_to_bytes");
+    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, (PyObject *)state, NULL) : NULL;
+    release(py, &method);
+    char *buffer = NULL;
+    Py_ssize_t length = 0;
+    SlaveResult outcome;
+    if (!result || py->PyBytes_AsStringAndSize(result, &buffer, &length) != 0) {
+        release(py, &result);
+        outcome = fail(slave, "_fmu_state_to_bytes returned no bytes");
+    } else {
+        release(py, &slave->serialized);
+        slave->serialized = result;
+        *bytes = buffer;
+        *size = (size_t)length;
+        drain_log(slave);
+        outcome = SLAVE_OK;
+    }
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+SlaveResult slave_deserialize_state(PythonSlave *slave, const char *bytes, size_t size, void **state) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_fmu_state_from_bytes");
+    PyObject *data = py->PyBytes_FromStringAndSize(bytes, (Py_ssize_t)size);
+    PyObject *result = method && data ? py->PyObject_CallFunctionObjArgs(method, data, NULL) : NULL;
+    release(py, &method);
+    release(py, &data);
+    SlaveResult outcome = result ? SLAVE_OK : fail(slave, "_fmu_state_from_bytes failed");
+    if (result) {
+        drain_log(slave);
+        *state = result;
+    }
+    py->PyGILState_Release(gil);
+    return outcome;
+}

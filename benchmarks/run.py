@@ -38,7 +38,6 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from orchestrator.native_host import native_host_environment
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = REPO / "benchmarks" / "worker.py"
@@ -62,8 +61,8 @@ TARGET_EXPONENT = 1.0  #: exponent of the fluid's doStep cost in n, at most
 # --- running workers -----------------------------------------------------------------------------
 
 def host_environment() -> dict[str, str]:
-    """What a C/C++ host such as libcosim needs to load our pythonfmu FMUs."""
-    return native_host_environment()
+    """This environment without LD_PRELOAD and PYTHONPATH: our FMUs' binary needs neither."""
+    return {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
 
 
 def worker(spec: dict[str, Any], env: dict[str, str] | None = None, timeout: float = 900) -> dict[str, Any]:
@@ -352,7 +351,7 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("")
     if "libcosim_ratio" in a:
         add("libcosimpy `CosimExecution.from_ssp_file` on the same file (its step from the file's annotation, 0.01 s), "
-            "in a process with libpython preloaded and numpy/scipy on PYTHONPATH (as tests/test_ssp.py runs it). "
+            "in a process without LD_PRELOAD or PYTHONPATH (as tests/test_ssp.py runs it). "
             "Timed: `execution.step(20000)`, one call for all steps (libcosim initialises the FMUs in the first "
             "step); loading (`from_ssp_file`: unzip, load, instantiate) apart. Ratio: libcosim's time over our "
             "whole `simulate` call (which includes instantiation) in the same repeat; also against our loop.")

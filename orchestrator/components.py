@@ -20,15 +20,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-# A pythonfmu FMU that is the first to import scipy in a process makes the process abort at
-# exit in 5-40 % of runs (measured here); importing the parts of scipy our FMUs use in the
-# host first avoided it in 100 of 100 runs. Harmless for FMUs that do not use scipy.
-import scipy.integrate  # noqa: F401,E402
-import scipy.linalg  # noqa: F401,E402
-import scipy.signal  # noqa: F401,E402
-import scipy.stats  # noqa: F401,E402
-
-from fmpy.fmi2 import fmi2Real, fmi2ValueReference  # noqa: E402
+from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
 from .errors import ConfigurationError, SlaveError
 
@@ -141,8 +133,9 @@ def check_parameter(slave: Slave, name: str, value: float | int) -> Variable:
 class FmuSlave(Slave):
     """An FMI 2.0 co-simulation FMU instantiated through FMPy's ``FMU2Slave``.
 
-    FMU log messages go to the ``orchestrator.fmu`` logger (warnings shown); when a call fails
-    the SlaveError carries the FMU's first error message, not FMPy's generic status text.
+    FMU log messages go to the ``orchestrator.fmu`` logger (warnings shown); a call fails when
+    its status is above fmi2Warning, and the SlaveError then carries the FMU's last error
+    message (the reason it logged), not FMPy's generic status text.
     """
 
     def __init__(self, name: str, fmu: Path) -> None:
@@ -164,7 +157,7 @@ class FmuSlave(Slave):
         self.model_description = md
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
         self.variables = _variables_of(md)
-        self.errors: list[str] = []
+        self.last_error: str | None = None  #: the latest error-status message, the reason of a failure
         self._unzip = _extracted(self.fmu)
         self.instance_name = _register_instance(name, self._on_log)
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
@@ -188,7 +181,7 @@ class FmuSlave(Slave):
 
     def _on_log(self, status: int, category: str, message: str) -> None:
         if status >= 3:  # error, fatal
-            self.errors.append(message)
+            self.last_error = message
             log.debug("%s [%s] %s", self.name, category, message)
         elif status in (1, 2):  # warning, discard
             log.warning("%s", message if message.startswith(f"{self.instance_name}:") else f"{self.name}: {message}")
@@ -196,25 +189,20 @@ class FmuSlave(Slave):
             log.debug("%s [%s] %s", self.name, category, message)
 
     def _call(self, action: Callable[[], Any], what: str) -> Any:
-        """Run one FMI call; a failed status, or an error logged during it, is a SlaveError.
-
-        Our FMUs report some failures only by an error-status log message with an OK status
-        (pythonfmu cannot return fmi2Error safely; see fmus/slave_base.py), so both count.
-        """
+        """Run one FMI call through FMPy's wrapper (which raises on a status above fmi2Warning);
+        a failure is a SlaveError."""
+        self.last_error = None
         try:
-            result = action()
+            return action()
         except Exception as error:
             if "(fatal)" in str(error):  # fmi2Fatal (FMPy says so in the text): no further call allowed
                 self._open = False
             raise SlaveError(self._failure(str(error), what)) from None
-        if self.errors:
-            raise SlaveError(self._failure("", what))
-        return result
 
     def _failure(self, status_text: str, what: str) -> str:
-        """The message of a failed call (the FMU's first error, if it logged one); resets the errors."""
-        detail = self.errors[0] if self.errors else status_text
-        self.errors.clear()
+        """The message of a failed call (the FMU's error message, if it logged one)."""
+        detail = self.last_error or status_text
+        self.last_error = None
         if not detail.startswith(f"{self.instance_name}:"):
             detail = f"{self.name}: {detail}"
         return f"{detail} (in {what})"
@@ -246,7 +234,7 @@ class FmuSlave(Slave):
         return pair
 
     def _raise(self, status: int, what: str) -> None:
-        """The SlaveError of a call that returned above warning or logged an error."""
+        """The SlaveError of a call that returned above warning."""
         if status == 4:  # fmi2Fatal: FMI 2.0 allows no further call
             self._open = False
         label = ["ok", "warning", "discard", "error", "fatal", "pending"][status] if 0 <= status <= 5 else "?"
@@ -260,7 +248,7 @@ class FmuSlave(Slave):
 
     def _read(self, vr: Any, value: Any) -> list[float]:
         status = self._get_real(self._fmu.component, vr, len(vr), value)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, "getReal")
         return value[:]
 
@@ -273,12 +261,12 @@ class FmuSlave(Slave):
     def _write(self, vr: Any, value: Any, values: Sequence[float]) -> None:
         value[:] = values
         status = self._set_real(self._fmu.component, vr, len(vr), value)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, "setReal")
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, 0 if self.may_roll_back else 1)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
     def get_state(self) -> Any:

@@ -4,9 +4,8 @@ The FMUs run the same physics code (a private copy packed into each FMU), so eve
 comparison here is exact (``==``): any difference means the FMI plumbing changed the numbers
 (a lost state, a wrong time, an input read at the wrong moment, a parameter not passed on).
 
-Status codes: see the comment above section 9 (pythonfmu 0.7.0 cannot return fmi2Error, and
-our slaves never take its fmi2Fatal path; a failure is an error-status log message plus
-fmi2Discard for a step or NaN for an output). Every FMU instance here has logging on and its
+Status codes: see the comment above section 9 (the project's binary, native/: fmi2Error for a
+bad parameter or an output that cannot be computed, fmi2Discard for a refused step). Every FMU instance here has logging on and its
 own logger (tests/fmi_helpers.py), so the tests can check which messages it sent.
 """
 
@@ -21,6 +20,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Terminated
 from fmpy.validation import validate_fmu
 
 from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu
@@ -222,6 +222,46 @@ def test_fmu_validates_and_can_save_state(fmu_paths: dict[FmuName, Path], name: 
     assert cs.modelIdentifier == name.value
 
 
+#: The unit of every Real variable (FMI 2.0 UnitDefinitions; "1" = dimensionless).
+EXPECTED_UNITS = {
+    BODY: {"u": "1", "u_der1": "1/s", "u_der2": "1/s2", "q": "m", "qdot": "m/s", "impulse": "N.s",
+           "m": "kg", "k": "N/m", "b": "kg/s", "h": "N", "q_rest": "m", "m_a": "kg", "gamma": "kg/m",
+           "q0": "m", "qdot0": "m/s"},
+    WAVE: {"q": "m", "u_q": "1", "A": "1", "omega": "rad/s", "kappa": "rad/m"},
+    FLUID: {"q": "m", "q_der1": "m/s", "q_der2": "m/s2", "u_q": "1", "u_q_smooth": "1", "u_in": "1",
+            "impulse": "N.s", "v": "m/s", "L": "m", "A": "1", "omega": "rad/s", "U0": "1", "nu": "m2/s",
+            "mu": "N.s/m", "h": "N"},
+}
+
+
+@pytest.mark.parametrize("name", list(FmuName))
+def test_model_description_states_units_initial_and_default_experiment(fmu_paths: dict[FmuName, Path],
+                                                                      name: FmuName) -> None:
+    md = read_model_description(str(fmu_paths[name]))
+    reals = {v.name: v for v in md.modelVariables if v.type == "Real"}
+    assert {n: v.unit for n, v in reals.items()} == EXPECTED_UNITS[name]
+    defined = {u.name for u in md.unitDefinitions}
+    assert set(EXPECTED_UNITS[name].values()) <= defined
+    newton = next(u for u in md.unitDefinitions if u.name == "N.s") if "N.s" in defined else None
+    assert newton is None or (newton.baseUnit.kg, newton.baseUnit.m, newton.baseUnit.s) == (1, 1, -1)
+    for output in (v for v in md.modelVariables if v.causality == "output"):
+        assert (output.initial, output.start) == ("calculated", None), output.name
+    assert sorted(u.variable.name for u in md.initialUnknowns) == sorted(u.variable.name for u in md.outputs)
+    experiment = md.defaultExperiment
+    assert (experiment.startTime, experiment.stopTime, experiment.stepSize) == ("0.0", "50.0", "0.1")
+
+
+def test_outputs_read_in_initialisation_mode_follow_the_parameters(open_fmu: OpenFmu) -> None:
+    body = open_fmu(BODY)
+    body.slave.setupExperiment(startTime=0.0)
+    body.slave.enterInitializationMode()
+    body.set("q0", 1.0)
+    body.set("qdot0", -0.25)
+    assert (body.get("q"), body.get("qdot"), body.get("impulse")) == (1.0, -0.25, 0.0)
+    body.slave.exitInitializationMode()
+    assert (body.get("q"), body.get("qdot")) == (1.0, -0.25)
+
+
 # ---------------------------------------------------------------------------------------------
 # 7. Several FMUs in one process
 # ---------------------------------------------------------------------------------------------
@@ -359,15 +399,12 @@ def test_get_fmu_state_has_no_side_effect_on_the_outside_warning(open_fmu: OpenF
 # ---------------------------------------------------------------------------------------------
 # 9. Errors: bad parameters, bad inputs, outside the domain
 #
-# What really happens (fmus/slave_base.py since commit 69e842c, README "Errors inside the
-# FMUs"): pythonfmu 0.7.0 maps a Python exception to fmi2Fatal (4) and a do_step returning
-# False to fmi2Discard (2); it cannot return fmi2Error (3). Its fatal path also corrupts the
-# host's heap when the instance is freed afterwards, so our slaves never let an exception out:
-# every failure is ONE log message of status error naming the variable and its value, plus
-#   - at initialisation: fmi2ExitInitializationMode returns OK (fmpy raises nothing) and the
-#     instance is broken: every doStep is refused with fmi2Discard;
-#   - at a step: fmi2Discard, state unchanged;
-#   - at an output read: the output reads NaN (status OK).
+# The project's binary (native/, docs/loading-fmus.md "Error statuses"): every failure is ONE
+# log message of status error naming the variable and its value, and
+#   - at initialisation: fmi2ExitInitializationMode returns fmi2Error; every later call but
+#     fmi2Reset, fmi2Terminate and fmi2FreeInstance returns fmi2Error; the instance can be freed;
+#   - at a step: fmi2Discard, state unchanged, fmi2Terminated false (stepping may go on);
+#   - at an output read: fmi2GetReal returns fmi2Error; the instance stays usable.
 # ---------------------------------------------------------------------------------------------
 
 BAD_PARAMETERS = [
@@ -386,36 +423,44 @@ BAD_PARAMETERS = [
 BAD_IDS = [f"{n.value}-{'-'.join(p)}" for n, p, _ in BAD_PARAMETERS]
 
 
+def expect_error(function: str, call: Callable[[], object], status: int = ERROR) -> None:
+    """``call()`` must fail in the FMI function ``function`` with ``status``."""
+    with pytest.raises(FMICallException) as info:
+        call()
+    assert (info.value.function, info.value.status) == (function, status)
+
+
 @pytest.mark.parametrize("name, params, named", BAD_PARAMETERS, ids=BAD_IDS)
 def test_bad_parameter_fails_initialisation_naming_it(open_fmu: OpenFmu, name: FmuName,
                                                       params: dict[str, float], named: str) -> None:
     fmu = open_fmu(name, "bad")
-    fmu.initialise(params)  # returns fmi2OK: see the section comment
+    expect_error("fmi2ExitInitializationMode", lambda: fmu.initialise(params))
     assert len(fmu.messages(ERROR)) == 1, fmu.logs
     message = fmu.messages(ERROR)[0]
-    assert named in message and message.startswith("bad: "), message  # instance name first
-    with pytest.raises(FMICallException) as info:
-        fmu.do_step(0.0, H)
-    assert info.value.function == "fmi2DoStep" and info.value.status == DISCARD
-    assert "initialisation failed" in fmu.messages(ERROR)[-1]
-    with pytest.raises(FMICallException):  # still broken: not a one-off refusal
-        fmu.do_step(0.0, H)
+    assert message.startswith("bad: ModelError: ") and named in message, message  # instance name first
+    output = fmu.description.outputs[0].variable.name
+    for _ in range(2):  # refused, with the reason, however often it is tried
+        expect_error("fmi2DoStep", lambda: fmu.do_step(0.0, H))
+        expect_error("fmi2GetReal", lambda: fmu.get(output))
+    assert all("the initialisation failed" in m for m in fmu.messages(ERROR)[1:]), fmu.logs
     assert not fmu.fatal
-    fmu.free()  # the host survives and freeInstance works (no fatal path was taken)
+    fmu.slave.terminate()
+    fmu.free()  # the host survives and freeInstance works
     good = open_fmu(name, "good")
     good.initialise()
     good.do_step(0.0, H)
     assert good.logs == []
 
 
-@pytest.mark.parametrize("name, params, output", [
-    (FLUID, {"L": 0.0}, "u_q"), (BODY, {"q0": INF}, "q"), (WAVE, {"A": NAN}, "u_q"),
-], ids=["AdvectionMOL", "MassSpringDamper", "TravellingWave"])
-def test_outputs_of_a_broken_instance_read_nan(open_fmu: OpenFmu, name: FmuName,
-                                               params: dict[str, float], output: str) -> None:
-    fmu = open_fmu(name)
-    fmu.initialise(params)
-    assert math.isnan(fmu.get(output))
+def test_reset_after_a_failed_initialisation_gives_a_working_instance(open_fmu: OpenFmu) -> None:
+    fluid = open_fmu(FLUID)
+    expect_error("fmi2ExitInitializationMode", lambda: fluid.initialise({"n": 1}))
+    fluid.slave.reset()
+    fluid.initialise()
+    fluid.do_step(0.0, H)
+    ref = FluidReference()
+    ref.step(0.0, H)
+    assert (fluid.get("u_in"), fluid.get("u_q")) == (ref.u_in(), ref.u_at(0.5))
 
 
 CHILD_FAILURES = """
@@ -426,18 +471,22 @@ from tests.fmi_helpers import Fmu
 path, kind = sys.argv[1], sys.argv[2]
 for i in range(15):
     fmu = Fmu(path, f"instance{i}")
-    if kind == "init":
-        fmu.initialise({"n": 1})
-    else:
-        fmu.initialise({"outside": 1})
-        fmu.set("q", float("nan") if i % 2 else 1.5)
-        assert math.isnan(fmu.get("u_q"))
+    try:
+        if kind == "init":
+            fmu.initialise({"n": 1})
+        else:
+            fmu.initialise({"outside": 1})
+            fmu.set("q", float("nan") if i % 2 else 1.5)
+            fmu.get("u_q")
+        raise AssertionError("no failure")
+    except FMICallException:
+        pass
     try:
         fmu.do_step(0.0, 0.1)
     except FMICallException:
         pass
     assert not fmu.fatal
-    fmu.slave.freeInstance()   # called directly: the helper would skip it after a fatal
+    fmu.slave.freeInstance()
     gc.collect()
 print("survived")
 """
@@ -445,11 +494,10 @@ print("survived")
 
 @pytest.mark.parametrize("kind", ["init", "read"])
 def test_host_survives_many_failures_and_frees(fmu_paths: dict[FmuName, Path], kind: str) -> None:
-    # Regression test for the heap corruption of pythonfmu's fatal path, in a child process
-    # because that failure is a crash (SIGSEGV in the GC or an abort), not an exception. With
-    # exceptions escaping to pythonfmu (commit a96d3c8) 10 such cycles killed 10 of 10 runs
-    # (measured); 15 cycles of failed initialisation or failed reads + refused step +
-    # freeInstance + gc must now leave the child alive.
+    # In a child process because a heap corruption is a crash (SIGSEGV in the GC or an abort),
+    # not an exception: pythonfmu's own binary released the slave's objects twice on such
+    # failures (10 cycles killed 10 of 10 runs). 15 cycles of failed initialisation or failed
+    # reads + refused step + freeInstance + gc must leave the child alive.
     root = Path(__file__).resolve().parent.parent
     child = subprocess.run([sys.executable, "-c", CHILD_FAILURES, str(fmu_paths[FLUID]), kind, str(root)],
                            capture_output=True, text=True, timeout=120)
@@ -468,10 +516,9 @@ def test_nan_input_discards_the_step_and_leaves_the_state(open_fmu: OpenFmu, nam
         each.set(variable, good_input)
         each.do_step(0.0, H)
     fmu.set(variable, NAN)
-    with pytest.raises(FMICallException) as info:
-        fmu.do_step(H, H)
-    assert info.value.function == "fmi2DoStep" and info.value.status == DISCARD
+    expect_error("fmi2DoStep", lambda: fmu.do_step(H, H), DISCARD)
     assert len(fmu.messages(ERROR)) == 1 and f"{variable} = nan" in fmu.messages(ERROR)[0], fmu.logs
+    assert fmu.slave.getBooleanStatus(fmi2Terminated) is False  # the importer may go on
     # The refused step changed nothing: retrying it with a good input matches the twin.
     for each in (fmu, twin):
         each.set(variable, good_input)
@@ -482,7 +529,7 @@ def test_nan_input_discards_the_step_and_leaves_the_state(open_fmu: OpenFmu, nam
 
 
 @pytest.mark.parametrize("name", [FLUID, WAVE])
-def test_nan_q_reads_u_q_as_nan_naming_q(open_fmu: OpenFmu, name: FmuName) -> None:
+def test_nan_q_fails_the_read_of_u_q_naming_q(open_fmu: OpenFmu, name: FmuName) -> None:
     fmu = open_fmu(name)
     fmu.initialise()
     ref = FluidReference()
@@ -490,9 +537,9 @@ def test_nan_q_reads_u_q_as_nan_naming_q(open_fmu: OpenFmu, name: FmuName) -> No
         fmu.do_step(k * H, H)
         ref.step(k * H, H)
     fmu.set("q", NAN)
-    assert math.isnan(fmu.get("u_q"))
+    expect_error("fmi2GetReal", lambda: fmu.get("u_q"))
     assert len(fmu.messages(ERROR)) == 1 and "q = nan" in fmu.messages(ERROR)[0], fmu.logs
-    fmu.set("q", 0.1)  # a good q reads normally again
+    fmu.set("q", 0.1)  # a good q reads normally again: the instance survived the error
     expected = ref.u_at(0.1) if name is FLUID else float(travelling_wave(0.1, ref.t, WaveParams()))
     assert fmu.get("u_q") == expected != 0.0
 
@@ -501,11 +548,9 @@ def test_fluid_outside_error_refuses_the_read_and_the_step(open_fmu: OpenFmu) ->
     fluid = open_fmu(FLUID)
     fluid.initialise({"outside": 1})
     fluid.set("q", 1.5)
-    assert math.isnan(fluid.get("u_q"))
+    expect_error("fmi2GetReal", lambda: fluid.get("u_q"))
     assert len(fluid.messages(ERROR)) == 1 and "q = 1.5" in fluid.messages(ERROR)[0], fluid.logs
-    with pytest.raises(FMICallException) as info:
-        fluid.do_step(0.0, H)
-    assert info.value.function == "fmi2DoStep" and info.value.status == DISCARD
+    expect_error("fmi2DoStep", lambda: fluid.do_step(0.0, H), DISCARD)
     assert len(fluid.messages(ERROR)) == 2 and "q = 1.5" in fluid.messages(ERROR)[1], fluid.logs
     assert fluid.messages(WARNING) == []
     fluid.set("q", 1.0)  # back inside (the end is inside): the same step now succeeds

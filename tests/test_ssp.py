@@ -36,7 +36,6 @@ from orchestrator.ssp import (SOURCE_DIR, SSC_NS, SSD_FILE, SSD_NS, SSV_NS, ZIP_
                               pack_all, pack_ssp, read_ssp)
 from orchestrator.system import BuiltinSystem, Component, Connection, Endpoint, System
 from orchestrator.validate import validate_ssp
-from orchestrator.native_host import native_host_environment
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -529,8 +528,8 @@ def test_mutated_files_never_crash(members, fuzz_dir, build_dir, data):
 # --- other tools run our .ssp --------------------------------------------------------------------
 
 def host_environment() -> dict[str, str]:
-    """What a C/C++ host such as libcosim needs to load our pythonfmu FMUs."""
-    return native_host_environment()
+    """This environment without LD_PRELOAD and PYTHONPATH: our FMUs' binary needs neither."""
+    return {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
 
 
 #: Run in its own process: libcosim unloads the FMUs' binaries when it is done (design.md: not

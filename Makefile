@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SOURCES := $(wildcard fmus/*.py fmus/physics/*.py)
+SOURCES := $(wildcard fmus/*.py fmus/physics/*.py native/*.c native/*.h native/*/*.c)
 FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu
 SSPS := build/ssp/advection-msd.ssp build/ssp/wave-msd.ssp build/ssp/wave-underwater-msd.ssp
 

@@ -17,7 +17,10 @@ then its median taken):
    (20, 200, 2000; H = 0.01, 30 s), and the fluid FMU's doStep alone for each n, with the
    exponent of its cost in n (target: not faster than linear, exponent <= 1);
 5. a cProfile of one run (H = 0.01, 50 s) grouped into FMI calls, Python inside the FMUs, the
-   master and other, with its top entries.
+   master and other, with its top entries;
+6. one FMI call (fmi2SetReal, fmi2DoStep, fmi2GetReal on MassSpringDamper) with the project's
+   binary against pythonfmu's, in a C host and in FMPy, and in instructions under callgrind
+   (``benchmarks/fmi_calls.py``).
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+
+import fmi_calls  # noqa: E402  (benchmarks/, beside this file)
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = REPO / "benchmarks" / "worker.py"
@@ -298,7 +303,7 @@ def targets(a: dict[str, Any]) -> list[tuple[str, str, str, str]]:
 
 
 def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], sweeps: dict[str, Any],
-                 prof: dict[str, Any], info: dict[str, Any]) -> str:
+                 prof: dict[str, Any], calls: dict[str, Any], info: dict[str, Any]) -> str:
     m, g = info["machine"], info["git"]
     L: list[str] = []
     add = L.append
@@ -412,12 +417,13 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("")
     add(profile_section(prof))
     add("")
+    L.extend(fmi_calls.section(calls))
     add("## Raw data")
     add("")
     add("<details><summary>every worker's result (JSON)</summary>")
     add("")
     add("```json")
-    add(json.dumps({"main": main, "sweeps": sweeps}, indent=1))
+    add(json.dumps({"main": main, "sweeps": sweeps, "fmi_calls": calls}, indent=1))
     add("```")
     add("")
     add("</details>")
@@ -474,7 +480,7 @@ def profile_section(prof: dict[str, Any]) -> str:
     return "\n".join(L)
 
 
-def print_summary(a: dict[str, Any], prof: dict[str, Any], path: Path) -> None:
+def print_summary(a: dict[str, Any], prof: dict[str, Any], calls: dict[str, Any], path: Path) -> None:
     from worker import GROUPS
 
     print(f"Results: {path.relative_to(REPO) if path.is_relative_to(REPO) else path}")
@@ -489,6 +495,9 @@ def print_summary(a: dict[str, Any], prof: dict[str, Any], path: Path) -> None:
         f"{label} {prof['groups_s'][k] / total:.0%}" for k, label in GROUPS.items()))
     for e in prof["top"][:5]:
         print(f"  {e['tottime_s']:.4f} s  {e['ncalls']:>6} calls  {e['group']:<8} {e['function']}")
+    print("One FMI call, MassSpringDamper, pythonfmu's binary / ours:")
+    for line in fmi_calls.summary(calls):
+        print(line)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -499,10 +508,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats-libcosim", type=int, default=5, help="repeats (of those) that also run libcosim")
     parser.add_argument("--repeats-reference", type=int, default=5, help="repeats that also run the monolithic reference")
     parser.add_argument("--repeats-sweep", type=int, default=3, help="repeats of the scaling sweeps (item 4)")
+    parser.add_argument("--repeats-calls", type=int, default=5, help="repeats of item 6 (one FMI call, both binaries)")
     parser.add_argument("--quick", action="store_true", help="one repeat of everything (a smoke test)")
     args = parser.parse_args(argv)
     if args.quick:
-        args.repeats = args.repeats_libcosim = args.repeats_reference = args.repeats_sweep = 1
+        args.repeats = args.repeats_libcosim = args.repeats_reference = args.repeats_sweep = args.repeats_calls = 1
     if importlib.util.find_spec("libcosimpy") is None:
         print("benchmarks: libcosimpy is not installed; item 2 is skipped", file=sys.stderr)
         args.repeats_libcosim = 0
@@ -518,6 +528,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     main_rows = measure_main(ssp, args.repeats, args.repeats_libcosim, args.repeats_reference, progress)
     sweeps = measure_sweeps(ssp, args.repeats_sweep, progress)
     prof = measure_profile(ssp, progress)
+    calls = fmi_calls.measure(args.build_dir / "fmus" / "MassSpringDamper.fmu", args.repeats_calls, worker, rotated,
+                              progress)
     load_end = os.getloadavg()
     finished = datetime.datetime.now()
 
@@ -534,11 +546,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                            for p in fmus), default="?"),
         "ssp": ssp.relative_to(REPO) if ssp.is_relative_to(REPO) else ssp,
         "repeats": (f"item 1: {args.repeats}; item 2: {args.repeats_libcosim}; item 3: {args.repeats_reference}; "
-                    f"item 4: {args.repeats_sweep}; item 5: 1"),
+                    f"item 4: {args.repeats_sweep}; item 5: 1; item 6: {args.repeats_calls}"),
     }
     path = args.output or RESULTS / f"{info['date']}.md"
-    write_report(path, a, main_rows, sweeps, prof, info)
-    print_summary(a, prof, path)
+    write_report(path, a, main_rows, sweeps, prof, calls, info)
+    print_summary(a, prof, calls, path)
     return 0
 
 

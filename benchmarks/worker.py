@@ -17,7 +17,9 @@ Kinds:
 - ``libcosim``: libcosimpy's ``CosimExecution.from_ssp_file`` on the same .ssp;
 - ``reference``: the monolithic ``pde-ode`` model (``orchestrator.references.solve``);
 - ``dostep``: the fluid FMU alone, ``FMU2Slave.doStep`` in a loop, for several n;
-- ``profile``: cProfile of one ``simulate`` run, grouped (see ``group_profile``).
+- ``profile``: cProfile of one ``simulate`` run, grouped (see ``group_profile``);
+- ``fmi_calls``: one extracted MassSpringDamper alone, fmi2SetReal(u), fmi2DoStep,
+  fmi2GetReal(q) through FMPy's ctypes functions, each call timed (``benchmarks/fmi_calls.py``).
 """
 
 from __future__ import annotations
@@ -221,6 +223,41 @@ def run_dostep(spec: dict[str, Any]) -> dict[str, Any]:
     return {"steps": steps, "per_step_s": per_n}
 
 
+def run_fmi_calls(spec: dict[str, Any]) -> dict[str, Any]:
+    """Mean ns per call of fmi2SetReal(u), fmi2DoStep(H = 0.01), fmi2GetReal(q), buffers made once."""
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+
+    folder, steps, H = spec["folder"], int(spec["steps"]), 0.01
+    md = read_model_description(folder)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="body")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    c, dll = slave.component, slave.dll
+    u_vr, u = (fmi2ValueReference * 1)(vr["u"]), (fmi2Real * 1)(0.1)
+    q_vr, q = (fmi2ValueReference * 1)(vr["q"]), (fmi2Real * 1)()
+    set_real, do_step, get_real, clock = dll.fmi2SetReal, dll.fmi2DoStep, dll.fmi2GetReal, time.perf_counter_ns
+    spent = [0, 0, 0]
+    for k in range(steps):
+        t0 = clock()
+        s1 = set_real(c, u_vr, 1, u)
+        t1 = clock()
+        s2 = do_step(c, k * H, H, 1)
+        t2 = clock()
+        s3 = get_real(c, q_vr, 1, q)
+        t3 = clock()
+        if s1 or s2 or s3:
+            raise RuntimeError(f"status {s1, s2, s3} at step {k}")
+        spent[0] += t1 - t0
+        spent[1] += t2 - t1
+        spent[2] += t3 - t2
+    return {name: total / steps for name, total in zip(("setReal", "doStep", "getReal"), spent)}
+
+
 def run_profile(spec: dict[str, Any]) -> dict[str, Any]:
     """cProfile of simulate(system, MasterOptions(step=H), stop=T), grouped."""
     import cProfile
@@ -403,7 +440,7 @@ def _label(func: Any, roots: dict[str, str]) -> str:
 
 KINDS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "master": run_master, "minimal": run_minimal, "libcosim": run_libcosim,
-    "reference": run_reference, "dostep": run_dostep, "profile": run_profile,
+    "reference": run_reference, "dostep": run_dostep, "profile": run_profile, "fmi_calls": run_fmi_calls,
 }
 
 

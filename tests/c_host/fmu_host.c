@@ -15,13 +15,19 @@
  *            bit for bit as the reference
  *   state    STEPS steps, save the state (and a serialised copy), STEPS steps read, restore,
  *            the same STEPS steps must read bit for bit the same; again from the deserialised copy
+ *   calls    (benchmarks/run.py) STEPS rounds of fmi2SetReal of the settings' Real inputs, one
+ *            fmi2DoStep of 0.01 and fmi2GetReal of the outputs, after the initialisation; prints
+ *            the mean wall time per call of each function: "per call (ns): setReal A doStep B
+ *            getReal C"
  * Log messages are printed as "[status] instance: message". Exit status 0: all as expected.
  */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
 
@@ -146,6 +152,44 @@ static int initialise(const Api *api, fmi2Component c, const Setting *settings, 
     return 0;
 }
 
+static double now_ns(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e9 + t.tv_nsec;
+}
+
+/* The benchmark: per-call wall time of setReal, doStep and getReal on the hot path. */
+static int calls(const Api *api, fmi2Component c, int steps, const fmi2ValueReference *outputs, int n_outputs,
+                 const Setting *settings, int n_settings) {
+    fmi2ValueReference inputs[MAX_VARS];
+    double values[MAX_VARS], read[MAX_VARS];
+    int n_inputs = 0;
+    for (int i = 0; i < n_settings; i++) {
+        if (settings[i].kind == 'r') {
+            inputs[n_inputs] = settings[i].vr;
+            values[n_inputs++] = settings[i].value;
+        }
+    }
+    if (initialise(api, c, NULL, 0)) return 1;
+    double spent[3] = {0, 0, 0};
+    for (int k = 0; k < steps; k++) {
+        double t0 = now_ns();
+        CHECK(api->set_real(c, inputs, (size_t)n_inputs, values), "fmi2SetReal");
+        double t1 = now_ns();
+        CHECK(api->do_step(c, k * H, H, fmi2True), "fmi2DoStep");
+        double t2 = now_ns();
+        CHECK(api->get_real(c, outputs, (size_t)n_outputs, read), "fmi2GetReal");
+        double t3 = now_ns();
+        spent[0] += t1 - t0;
+        spent[1] += t2 - t1;
+        spent[2] += t3 - t2;
+    }
+    printf("per call (ns): setReal %.1f doStep %.1f getReal %.1f\n", spent[0] / steps, spent[1] / steps,
+           spent[2] / steps);
+    fflush(stdout); /* before the exit, which crashes some binaries */
+    return 0;
+}
+
 static int same(const double *a, const double *b, size_t n, const char *what) {
     if (memcmp(a, b, n * sizeof *a) == 0) return 0;
     fprintf(stderr, "fmu_host: %s: the outputs differ\n", what);
@@ -209,6 +253,8 @@ static int scenario(const Api *api, fmi2Component c, const char *name, int steps
         CHECK(api->free_state(c, &saved), "fmi2FreeFMUstate");
         CHECK(api->free_state(c, &copy), "fmi2FreeFMUstate");
         result = 0;
+    } else if (strcmp(name, "calls") == 0) {
+        result = calls(api, c, steps, outputs, n_outputs, settings, n_settings);
     } else {
         fprintf(stderr, "fmu_host: unknown scenario %s\n", name);
     }

@@ -157,8 +157,8 @@ class ProjectSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
             self._checked_step(current_time, step_size)
-        except ModelError as error:
-            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
+        except ModelError as error:  # worded as the binary words an exception (native/python_slave.c)
+            self.log(f"{self.instance_name}: ModelError: {error}", Fmi2Status.error)
             return False
         return True
 

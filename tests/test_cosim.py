@@ -123,7 +123,7 @@ def test_parameter_overrides_reach_the_fmus(advection_msd):
 
 def test_failing_fmu_stops_with_its_own_message(advection_msd):
     strict = advection_msd.with_parameters({Endpoint("fluid", "outside"): 1})
-    with pytest.raises(SlaveError, match=r"fluid: q = 1\.0\d* .*outside the fluid domain"):
+    with pytest.raises(SlaveError, match=r"fluid: ModelError: q = 1\.0\d* .*outside the fluid domain"):
         simulate(strict, MasterOptions(step=0.1), stop=20.0)
 
 

@@ -286,7 +286,7 @@ class FmuSlave(Slave):
             except Exception:  # a failed FMU may refuse terminate; freeing is what matters
                 pass
             # fmi2FreeInstance without FMPy's freeLibrary: instances of one FMU share one loaded
-            # binary for the process's life (unloading pythonfmu binaries is not safe either).
+            # binary for the process's life (and binaries of other FMUs may not be safe to unload).
             self._fmu.fmi2FreeInstance(self._fmu.component)
         _HANDLERS.pop(getattr(self, "instance_name", None), None)
 

@@ -14,15 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
-# Import scipy's compiled modules in the host before any FMU loads them. Measured on this
-# machine: when a pythonfmu FMU is the first to import scipy (which the FMUs' physics does),
-# the process aborts at exit in 5-40 % of runs ("corrupted double-linked list" in
-# libgfortran's finaliser), even for a trivial FMU that only imports scipy; importing scipy in
-# the host first made 0 of 100 runs crash.
-import scipy.integrate  # noqa: F401
-import scipy.linalg  # noqa: F401
-import scipy.signal  # noqa: F401
-import scipy.stats  # noqa: F401
 import numpy as np
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (
@@ -94,18 +85,16 @@ class Fmu:
 
     @property
     def fatal(self) -> bool:
-        """True once the FMU reported fmi2Fatal (pythonfmu logs a status-fatal message first)."""
+        """True once the FMU logged a status-fatal message (what precedes fmi2Fatal)."""
         return any(r.status == FATAL for r in self.logs)
 
     def free(self) -> None:
         """freeInstance (also unloads the library) and remove the extracted files; idempotent.
 
         After fmi2Fatal the instance is abandoned instead (left allocated, never called
-        again): FMI 2.0 allows no further call on any instance after fmi2Fatal, and with
-        pythonfmu 0.7.0 it is not only a rule: its exception handler already released the
-        slave's Python objects (``cleanPyObject`` in ``handle_py_exception``) and
-        fmi2FreeInstance releases them a second time, which corrupts the interpreter's heap
-        and crashes the process later (measured: every run of 10 such cycles died).
+        again): FMI 2.0 allows no further call on any instance after fmi2Fatal. (The project's
+        binary never returns it; the rule matters for other binaries, such as pythonfmu's,
+        whose fatal path already released the slave's objects.)
         """
         if self._freed:
             return

@@ -114,12 +114,13 @@ def test_c_host_runs_each_scenario(c_host: Path, unpacked: dict[FmuName, Unpacke
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", ["clean", "bad", "fail"])
 @pytest.mark.parametrize("name", list(FmuName))
 def test_c_host_exits_cleanly_in_100_of_100_processes(c_host: Path, unpacked: dict[FmuName, Unpacked],
                                                       name: FmuName, scenario: str) -> None:
     # pythonfmu's own binary crashed at exit in 9 of 10 such processes (MassSpringDamper, clean
-    # run); two processes at a time on this 2-core machine.
+    # run). About 1 s of CPU per process (Python, numpy and scipy start in each): 900
+    # processes, two at a time on a 2-core machine, take about 8 minutes when it is quiet.
     command = host_command(c_host, unpacked[name], name, scenario)
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
         runs = list(pool.map(lambda _: run_host(command), range(100)))

@@ -38,6 +38,11 @@ STEPS = 20000
 CALLGRIND_STEPS = 2000
 
 
+def fmi_name(function: str) -> str:
+    """``doStep`` -> ``fmi2DoStep``."""
+    return f"fmi2{function[0].upper()}{function[1:]}"
+
+
 def pythonfmu_binary() -> Path:
     """pythonfmu's own linux64 binary, as the installed package ships it."""
     import pythonfmu
@@ -102,7 +107,7 @@ def run_c_host(host: Path, fmu: dict[str, Any], binary: str) -> dict[str, float]
 def run_callgrind(host: Path, fmu: dict[str, Any], binary: str, work: Path) -> dict[str, float]:
     """Instructions per call of each function (inclusive of everything it calls)."""
     out = work / f"callgrind.{binary}"
-    toggles = [f"--toggle-collect=fmi2{f[0].upper()}{f[1:]}" for f in FUNCTIONS]
+    toggles = [f"--toggle-collect={fmi_name(f)}" for f in FUNCTIONS]
     subprocess.run(["valgrind", "--tool=callgrind", "--collect-atstart=no", *toggles, f"--callgrind-out-file={out}",
                     *host_command(host, fmu, CALLGRIND_STEPS)], capture_output=True, text=True,
                    env=environment(binary), timeout=1800)
@@ -110,7 +115,7 @@ def run_callgrind(host: Path, fmu: dict[str, Any], binary: str, work: Path) -> d
                                text=True).stdout
     counts = {}
     for function in FUNCTIONS:
-        match = re.search(rf"^\s*([\d,]+)\s.*\bfmi2{function[0].upper()}{function[1:]}\b", annotated, re.MULTILINE)
+        match = re.search(rf"^\s*([\d,]+)\s.*\b{fmi_name(function)}\b", annotated, re.MULTILINE)
         counts[function] = int(match.group(1).replace(",", "")) / CALLGRIND_STEPS if match else float("nan")
     return counts
 
@@ -159,7 +164,7 @@ def section(result: dict[str, Any]) -> list[str]:
              "within a repeat (> 1: ours is cheaper).", "",
              "| host | call | ours (us) | pythonfmu's (us) | ratio |", "|---|---|---|---|---|"]
     for (host, function), (ours, theirs, ratio) in table.items():
-        lines.append(f"| {'C' if host == 'c' else 'Python (FMPy ctypes)'} | fmi2{function[0].upper()}{function[1:]} "
+        lines.append(f"| {'C' if host == 'c' else 'Python (FMPy ctypes)'} | {fmi_name(function)} "
                      f"| {ours / 1e3:.2f} | {theirs / 1e3:.2f} | {ratio:.2f} |")
     exits = [row["c pythonfmu"]["exit_status"] for row in result["rows"]]
     lines += ["", f"Exit status of the C host with pythonfmu's binary: {exits} (ours: "
@@ -170,7 +175,8 @@ def section(result: dict[str, Any]) -> list[str]:
                   "| call | ours | pythonfmu's | ratio |", "|---|---|---|---|"]
         for function in FUNCTIONS:
             ours, theirs = result["callgrind"]["ours"][function], result["callgrind"]["pythonfmu"][function]
-            lines.append(f"| fmi2{function[0].upper()}{function[1:]} | {ours:,.0f} | {theirs:,.0f} | {theirs / ours:.2f} |")
+            lines.append(f"| {fmi_name(function)} | {ours:,.0f} | {theirs:,.0f} "
+                         f"| {theirs / ours:.2f} |")
         lines.append("")
     return lines
 
@@ -178,7 +184,7 @@ def section(result: dict[str, Any]) -> list[str]:
 def summary(result: dict[str, Any]) -> list[str]:
     """One line per function for the printed summary."""
     table = analyse(result)
-    return [f"  fmi2{f}: pythonfmu's / ours = {table[('c', f)][2]:.2f} (C host), {table[('python', f)][2]:.2f} "
+    return [f"  {fmi_name(f)}: pythonfmu's / ours = {table[('c', f)][2]:.2f} (C host), {table[('python', f)][2]:.2f} "
             f"(FMPy)" + (f"; instructions {result['callgrind']['pythonfmu'][f] / result['callgrind']['ours'][f]:.2f}"
                          if result["callgrind"] else "") for f in FUNCTIONS]
 

@@ -65,7 +65,8 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.parameter("two_way", int(defaults.two_way),
                        "0 = the fluid does not feel the body (the paper's model); 1 = the body's "
                        "momentum F = h u_q is taken out of the fluid at q")
-        self.parameter("mu", defaults.mu, "Fluid momentum per unit length and per unit u (> 0; two_way = 1)", unit="N.s/m")
+        self.parameter("mu", defaults.mu, "Fluid momentum per unit length and per unit u (> 0; two_way = 1)",
+                       unit="N.s/m")
         self.parameter("h", defaults.h, "Force per unit u, F = h u_q, as the body's h (the impulse output; "
                        "the sink with two_way = 1)", unit="N")
         self.build_model()

@@ -1,10 +1,10 @@
 """Build the project's FMUs: ``python -m fmus.build [DEST]`` (default build/fmus).
 
 pythonfmu packs each FMU (its Python and modelDescription.xml); the project's own binary
-(``native/``, compiled by ``fmus.native``) then replaces pythonfmu's. Each FMU is staged in a temporary folder as its script plus a private copy of the support code
-(``slave_base.py`` and ``physics/``) named ``<script>_support``, so that all of an FMU's Python
-travels inside it and two of our FMUs loaded in one process never share a module name
-(design.md section 3).
+(``native/``, compiled by ``fmus.native``) then replaces pythonfmu's. Each FMU is staged in a
+temporary folder as its script plus a private copy of the support code (``slave_base.py`` and
+``physics/``) named ``<script>_support``, so that all of an FMU's Python travels inside it and
+two of our FMUs loaded in one process never share a module name (design.md section 3).
 """
 
 from __future__ import annotations

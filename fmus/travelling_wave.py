@@ -26,7 +26,8 @@ class TravellingWave(_support.slave_base.ProjectSlave):
         self.output("u_q", self._u_q, "Wave value at q, direct feedthrough from q", "1")
         self.parameter("A", defaults.A, "Amplitude", unit="1")
         self.parameter("omega", defaults.omega, "Angular frequency, rad/s", unit="rad/s")
-        self.parameter("kappa", defaults.kappa, "Wavenumber, rad/m (the exact advection wave has omega / v)", unit="rad/m")
+        self.parameter("kappa", defaults.kappa, "Wavenumber, rad/m (the exact advection wave has omega / v)",
+                       unit="rad/m")
         self.build_model()
 
     def build_model(self):

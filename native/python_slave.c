@@ -301,15 +301,13 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *getter, const char *
     PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, NULL) : NULL;
     release(py, &method);
     release(py, &vrs);
+    int ok = result && py->PyList_Size(result) == (Py_ssize_t)n;
+    for (size_t i = 0; ok && i < n; i++) ok = convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) == 0;
     SlaveResult outcome = SLAVE_OK;
-    char what[128];
-    snprintf(what, sizeof what, "%s returned no list of %zu values", name, n);
-    if (!result || py->PyList_Size(result) != (Py_ssize_t)n) {
+    if (!ok) {
+        char what[128];
+        snprintf(what, sizeof what, "%s returned no list of %zu values", name, n);
         outcome = fail(slave, what);
-    } else {
-        for (size_t i = 0; i < n && outcome == SLAVE_OK; i++) {
-            if (convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) != 0) outcome = fail(slave, what);
-        }
     }
     if (outcome == SLAVE_OK) drain_log(slave);
     if (keep && outcome == SLAVE_OK) {

@@ -16,6 +16,7 @@ from typing import Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
+from fmus.native import NativeBuildError
 from fmus.physics.errors import ModelError
 
 from . import references
@@ -429,7 +430,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.max_iterations = 20
     try:
         return args.func(args)
-    except (OrchestratorError, ModelError) as error:
+    except (OrchestratorError, ModelError, NativeBuildError) as error:  # the last: no C compiler, ...
         print(f"orchestrator: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

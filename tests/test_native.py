@@ -197,3 +197,15 @@ def test_an_environment_variable_overrides_the_recorded_libpython(c_host: Path,
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 1 and "fmi2Instantiate returned NULL" in done.stderr
     assert "cannot load libpython (/nonexistent/libpython3.so)" in done.stdout and "COSIM_FMU_PYTHON_LIBRARY" in done.stdout
+
+
+def test_orchestrator_build_without_a_c_compiler_is_a_one_line_error(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.delenv("CC", raising=False)
+    from orchestrator.cli import main
+
+    assert main(["--build-dir", str(tmp_path / "build"), "build"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("orchestrator: error: no C compiler found") and err.count("\n") == 1

@@ -1,5 +1,6 @@
 /* A bare FMI 2.0 co-simulation host in C99, as a tool vendor's importer would be: dlopen the
- * FMU's linux64 binary, run one scenario, free the instance and return from main. Compiled by
+ * FMU's linux64 binary, run one scenario, free the instance, dlclose it and return from main
+ * (the exit status is the verdict). Compiled by
  * the tests (tests/test_native.py) with the system cc against FMPy's fmi2Functions.h.
  *
  *   fmu_host BINARY RESOURCE_URI GUID SCENARIO STEPS OUTPUTS [SETTING...]
@@ -35,6 +36,7 @@
 #define MAX_VARS 32
 
 typedef struct {
+    void *library;
     fmi2InstantiateTYPE *instantiate;
     fmi2FreeInstanceTYPE *free_instance;
     fmi2SetupExperimentTYPE *setup_experiment;
@@ -86,7 +88,7 @@ static int fail(const char *what, int status) {
     } while (0)
 
 static int load(Api *api, const char *path) {
-    void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    void *library = api->library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!library) {
         fprintf(stderr, "fmu_host: dlopen: %s\n", dlerror());
         return 1;
@@ -117,7 +119,7 @@ static int load(Api *api, const char *path) {
             return 1;
         }
     }
-    return 0; /* the library stays loaded until the process exits, as most hosts do */
+    return 0;
 }
 
 static fmi2Status apply(const Api *api, fmi2Component c, const Setting *settings, int count) {
@@ -298,6 +300,7 @@ int main(int argc, char **argv) {
     int result = scenario(&api, c, argv[4], atoi(argv[5]), outputs, n_outputs, settings, n_settings);
     fmi2Status terminated = api.terminate(c);
     api.free_instance(c);
+    if (dlclose(api.library) != 0) result = fail("dlclose", 0); /* unloaded, as libcosim does */
     if (result == 0 && terminated != fmi2OK) result = fail("fmi2Terminate", terminated);
     if (result == 0) printf("fmu_host: %s passed\n", argv[4]);
     return result;

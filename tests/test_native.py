@@ -209,3 +209,23 @@ def test_orchestrator_build_without_a_c_compiler_is_a_one_line_error(tmp_path: P
     assert main(["--build-dir", str(tmp_path / "build"), "build"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("orchestrator: error: no C compiler found") and err.count("\n") == 1
+
+
+def test_environment_variables_stand_in_for_paths_missing_on_another_machine(
+        c_host: Path, unpacked: dict[FmuName, Unpacked], tmp_path: Path) -> None:
+    # An FMU whose recorded libpython and site-packages do not exist (as on another machine)
+    # runs when the two variables name real ones.
+    fmu = unpacked[WAVE]
+    moved = tmp_path / "moved"
+    shutil.copytree(fmu.binary.parents[2], moved)
+    config = moved / "resources" / "native.cfg"
+    recorded = dict(line.split(" = ", 1) for line in config.read_text().splitlines() if " = " in line)
+    config.write_text(config.read_text().replace(recorded["python_library"], "/gone/libpython3.so")
+                      .replace(recorded["site_packages"], "/gone/site-packages"))
+    command = host_command(c_host, fmu, WAVE, "clean")
+    command[1:3] = [str(moved / fmu.binary.relative_to(fmu.binary.parents[2])), (moved / "resources").as_uri()]
+    assert run_host(command).returncode != 0
+    env = dict(c_host_environment(), COSIM_FMU_PYTHON_LIBRARY=recorded["python_library"],
+               COSIM_FMU_SITE_PACKAGES=recorded["site_packages"])
+    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    check_run(done, WAVE, "clean")

@@ -136,6 +136,29 @@ class Fmu:
         return [r.message for r in self.logs if r.status == status]
 
 
+def failed_initialisation(fmu: Fmu, parameters: dict[str, float]) -> list[str]:
+    """The error messages of an initialisation with bad ``parameters``, after checking what the
+    project's binary promises: fmi2ExitInitializationMode returns fmi2Error, and a step after
+    it is refused with fmi2Error naming the failed initialisation (never fmi2Fatal)."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        fmu.initialise(parameters)
+    except FMICallException as error:
+        assert (error.function, error.status) == ("fmi2ExitInitializationMode", ERROR), error
+    else:
+        raise AssertionError(f"{parameters} initialised")
+    messages = fmu.messages(ERROR)
+    try:
+        fmu.do_step(0.0, 0.1)
+    except FMICallException as error:
+        assert (error.function, error.status) == ("fmi2DoStep", ERROR), error
+    else:
+        raise AssertionError("a step after a failed initialisation was accepted")
+    assert "the initialisation failed" in fmu.messages(ERROR)[-1] and not fmu.fatal, fmu.logs
+    return messages
+
+
 def fmu_nodes(fmu: Fmu, n: int, L: float) -> np.ndarray:
     """The FMU's state nodes 1..n-1, read as u_q at the nodes (q is set back afterwards)."""
     q = fmu.get("q")

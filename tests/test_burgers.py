@@ -21,7 +21,7 @@ from fmpy.fmi1 import FMICallException
 from scipy import integrate, optimize
 from scipy.integrate._ivp import dop853_coefficients
 
-from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu, fmu_nodes
+from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu, failed_initialisation, fmu_nodes
 from fmus.build import FmuName
 from fmus.physics import burgers, fluid
 from fmus.physics.advection import (
@@ -430,12 +430,8 @@ def test_bad_parameters_raise_naming_them(params: dict[str, float], message: str
 def test_bad_parameters_fail_the_fmu_initialisation(open_fmu: OpenFmu, params: dict[str, float],
                                                     message: str) -> None:
     fmu = open_fmu(FLUID, "bad")
-    fmu.initialise({k: v for k, v in params.items()})
-    errors = fmu.messages(ERROR)
+    errors = failed_initialisation(fmu, params)
     assert len(errors) == 1 and message in errors[0] and errors[0].startswith("bad: "), fmu.logs
-    with pytest.raises(FMICallException) as info:
-        fmu.do_step(0.0, 0.1)
-    assert info.value.status == DISCARD and not fmu.fatal
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -496,7 +492,7 @@ def test_a_flow_reversal_inside_the_fmu_discards_the_step_naming_the_time(open_f
         fmu.do_step(1.0, 2.0)
     assert info.value.status == DISCARD and not fmu.fatal
     errors = fmu.messages(ERROR)
-    assert len(errors) == 1 and errors[0].startswith("fluid: flow reverses at the inflow at t = 1."), errors
+    assert len(errors) == 1 and errors[0].startswith("fluid: ModelError: flow reverses at the inflow at t = 1."), errors
     fmu.set("q", 0.0)
     assert fmu.get("u_q") == float(inflow(1.0, 0.5, 1.0, 0.6))   # still at t = 1: the step was refused
     fmu.set("q", 1.0 / 19)   # node 1: the state is the one set

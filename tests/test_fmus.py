@@ -23,7 +23,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Terminated
 from fmpy.validation import validate_fmu
 
-from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu
+from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu, failed_initialisation
 from fmus.build import FmuName
 from fmus.physics.advection import (
     AdvectionParams,
@@ -434,16 +434,14 @@ def expect_error(function: str, call: Callable[[], object], status: int = ERROR)
 def test_bad_parameter_fails_initialisation_naming_it(open_fmu: OpenFmu, name: FmuName,
                                                       params: dict[str, float], named: str) -> None:
     fmu = open_fmu(name, "bad")
-    expect_error("fmi2ExitInitializationMode", lambda: fmu.initialise(params))
-    assert len(fmu.messages(ERROR)) == 1, fmu.logs
-    message = fmu.messages(ERROR)[0]
-    assert message.startswith("bad: ModelError: ") and named in message, message  # instance name first
+    errors = failed_initialisation(fmu, params)
+    assert len(errors) == 1, fmu.logs
+    assert errors[0].startswith("bad: ModelError: ") and named in errors[0], errors  # instance name first
     output = fmu.description.outputs[0].variable.name
     for _ in range(2):  # refused, with the reason, however often it is tried
         expect_error("fmi2DoStep", lambda: fmu.do_step(0.0, H))
         expect_error("fmi2GetReal", lambda: fmu.get(output))
     assert all("the initialisation failed" in m for m in fmu.messages(ERROR)[1:]), fmu.logs
-    assert not fmu.fatal
     fmu.slave.terminate()
     fmu.free()  # the host survives and freeInstance works
     good = open_fmu(name, "good")
@@ -454,7 +452,7 @@ def test_bad_parameter_fails_initialisation_naming_it(open_fmu: OpenFmu, name: F
 
 def test_reset_after_a_failed_initialisation_gives_a_working_instance(open_fmu: OpenFmu) -> None:
     fluid = open_fmu(FLUID)
-    expect_error("fmi2ExitInitializationMode", lambda: fluid.initialise({"n": 1}))
+    failed_initialisation(fluid, {"n": 1})
     fluid.slave.reset()
     fluid.initialise()
     fluid.do_step(0.0, H)

@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
 from scipy import integrate
 
-from .fmi_helpers import DISCARD, ERROR, Fmu, fmu_nodes
+from .fmi_helpers import ERROR, Fmu, failed_initialisation, fmu_nodes
 from fmus.build import FmuName
 from fmus.physics import advection
 from fmus.physics import fluid as fluid_models
@@ -288,13 +287,8 @@ def test_two_way_cosimulation_converges_to_the_reference_at_first_order(advectio
 ], ids=["mu-zero", "mu-negative", "mu-negative-off", "two_way-2", "two_way-minus-1", "h-nan"])
 def test_bad_two_way_parameter_fails_initialisation_naming_it(open_fmu: OpenFmu, params, named) -> None:
     fmu = open_fmu(FLUID, "bad")
-    fmu.initialise(params)
-    errors = fmu.messages(ERROR)
+    errors = failed_initialisation(fmu, params)
     assert len(errors) == 1 and named in errors[0] and errors[0].startswith("bad: "), fmu.logs
-    with pytest.raises(FMICallException) as info:
-        fmu.do_step(0.0, 0.1)
-    assert info.value.status == DISCARD
-    assert "initialisation failed" in fmu.messages(ERROR)[-1]
 
 
 @pytest.mark.parametrize("overrides, named", [

@@ -346,8 +346,8 @@ def test_validate_finds_an_unconnected_input_without_start(members, tmp_path, fm
         fmu = {n: zf.read(n) for n in zf.namelist()}
     md = fmu["modelDescription.xml"].decode()
     # only the first input, u (u_der1 and u_der2 keep their start values)
-    fmu["modelDescription.xml"] = md.replace('causality="input" variability="continuous">\n\t\t\t<Real start="0"/>',
-                                             'causality="input" variability="continuous">\n\t\t\t<Real/>', 1).encode()
+    fmu["modelDescription.xml"] = md.replace('causality="input" variability="continuous">\n\t\t\t<Real start="0" ',
+                                             'causality="input" variability="continuous">\n\t\t\t<Real ', 1).encode()
     assert fmu["modelDescription.xml"].decode() != md
     no_start = write_ssp(tmp_path / "MassSpringDamper.fmu", fmu).read_bytes()
     connected = variant(members, tmp_path / "c.ssp", extra={"resources/MassSpringDamper.fmu": no_start})
@@ -367,7 +367,7 @@ def test_validate_finds_an_unconnected_input_without_start(members, tmp_path, fm
 BAD_INPUTS = {
     "not a zip": (lambda m, p: (p.write_bytes(b"PK? no, just text\n"), p)[1],
                   ["not a readable .ssp (zip) archive"]),
-    "truncated": (lambda m, p: (p.write_bytes(write_ssp(p, m).read_bytes()[:500_000]), p)[1],
+    "truncated": (lambda m, p: (p.write_bytes(write_ssp(p, m).read_bytes()[:p.stat().st_size // 2]), p)[1],
                   ["not a readable .ssp (zip) archive"]),
     "no SSD": (lambda m, p: write_ssp(p, {**m, SSD_FILE: None}), ["has no SystemStructure.ssd"]),
     "malformed SSD": (lambda m, p: write_ssp(p, {**m, SSD_FILE: m[SSD_FILE][:900]}),
@@ -605,14 +605,14 @@ def test_libcosim_matches_the_naive_exchange(ssps, tmp_path, name):
 
 
 @needs_libcosim
-def test_libcosim_initialisation_matches_with_another_initial_state(tmp_path, fmu_dir):
+def test_libcosim_initialisation_hands_the_initial_state_to_the_first_step(tmp_path, fmu_dir):
     """q0 = 0.7, not the wave's start value of q (0.5): the first exchange matters.
 
-    libcosim's initialisation rounds run in initialisation mode, where our body still reports
-    q = 0.5 (its start value; q0 takes effect at fmi2ExitInitializationMode), so they hand 0.5
-    to wave.q, and the body's first step gets u_q(0.5), as with our naive exchange after
-    initialisation. (An FMU that computed its outputs in initialisation mode would make the two
-    differ in the first step: libcosim would pass u_q(0.7).)"""
+    Our body computes its outputs in initialisation mode (q reads q0 = 0.7 there), so
+    libcosim's initialisation rounds hand 0.7 to wave.q and the body's first step gets
+    u_q(0.7); our naive exchange evaluates the first u_q at the wave's start value of q, 0.5.
+    The two differ by that first input only: after one step q(H) differs by the kick
+    h du H^2 / (2 m) (to O(H): 2 % at H = 0.01 is several times the b H / (3 m) term)."""
     wave = pack_ssp(SOURCE_DIR / "wave-msd", fmu_dir, tmp_path / "w.ssp")
     with zipfile.ZipFile(wave) as zf:
         wave_members = {n: zf.read(n) for n in zf.namelist()}
@@ -622,10 +622,9 @@ def test_libcosim_initialisation_matches_with_another_initial_state(tmp_path, fm
     H, steps = 0.01, 200
     _, q_libcosim = run_libcosim(path, steps, tmp_path)
     naive = run(read_ssp(path), H, steps * H, ExchangeMode.NAIVE).column("body.q")[1:]
-    assert np.max(np.abs(q_libcosim - naive)) <= 1e-9
-    # u_q(0.7) instead of u_q(0.5) in the first step would have moved q(H) by h du H^2 / (2 m):
     kick = 0.5 * (math.sin(0.7) - math.sin(0.5)) * H ** 2 / 2
     assert kick > 4e-6
+    assert abs((q_libcosim - naive)[0] - kick) <= 0.02 * kick, ((q_libcosim - naive)[0], kick)
 
 
 FMPY_SCRIPT = textwrap.dedent("""

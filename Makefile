@@ -37,7 +37,7 @@ test: build
 test-fast: build
 	$(PY) -m pytest -q -m "not slow"
 
-# About 3 minutes on 2 cores; writes benchmarks/results/<date>.md (see README, "Benchmarks").
+# About 6 minutes on 2 cores (item 6 runs callgrind twice); writes benchmarks/results/<date>.md (see README, "Benchmarks").
 bench: build
 	$(PY) benchmarks/run.py
 

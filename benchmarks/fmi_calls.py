@@ -131,7 +131,7 @@ def measure(fmu: Path, repeats: int, worker: Callable[..., dict[str, Any]], rota
         for r in range(repeats):
             row: dict[str, Any] = {}
             for binary in rotated(list(BINARIES), r):
-                progress(f"FMI calls repeat {r + 1}/{repeats}: {binary}'s binary")
+                progress(f"FMI calls repeat {r + 1}/{repeats}: the {binary} binary")
                 row[f"c {binary}"] = run_c_host(host, fmus[binary], binary)
                 row[f"python {binary}"] = worker({"kind": "fmi_calls", "folder": str(fmus[binary]["folder"]),
                                                   "steps": STEPS}, env=environment(binary))
@@ -139,7 +139,7 @@ def measure(fmu: Path, repeats: int, worker: Callable[..., dict[str, Any]], rota
         callgrind = {}
         if shutil.which("valgrind") and shutil.which("callgrind_annotate"):
             for binary in BINARIES:
-                progress(f"FMI calls: callgrind, {binary}'s binary")
+                progress(f"FMI calls: callgrind, the {binary} binary")
                 callgrind[binary] = run_callgrind(host, fmus[binary], binary, work)
     return {"rows": rows, "callgrind": callgrind}
 

@@ -1,4 +1,4 @@
-"""Item 6 of ``make bench``: the cost of one FMI call, our binary against pythonfmu's.
+"""Item 7 of ``make bench``: the cost of one FMI call, our binary against pythonfmu's.
 
 The same MassSpringDamper.fmu twice: as built (the project's binary, native/) and with
 pythonfmu 0.7.0's own linux64 binary (taken from the installed pythonfmu package) in its place;
@@ -157,9 +157,9 @@ def analyse(result: dict[str, Any]) -> dict[str, Any]:
 
 
 def section(result: dict[str, Any]) -> list[str]:
-    """The results file's item 6."""
+    """The results file's item 7."""
     table = analyse(result)
-    lines = ["## 6. One FMI call: our binary against pythonfmu's", "", (__doc__ or "").split("\n\n", 1)[1].strip(), "",
+    lines = ["## 7. One FMI call: our binary against pythonfmu's", "", (__doc__ or "").split("\n\n", 1)[1].strip(), "",
              f"{STEPS} rounds per process; medians over {len(result['rows'])} repeats; ratio = pythonfmu's / ours "
              "within a repeat (> 1: ours is cheaper).", "",
              "| host | call | ours (us) | pythonfmu's (us) | ratio |", "|---|---|---|---|---|"]

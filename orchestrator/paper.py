@@ -1,10 +1,12 @@
 """``orchestrator paper``: the paper's numerical section (figures 5-11) with our models.
 
 Each of the paper's models is solved monolithically (the references, rtol 1e-10) and
-co-simulated from our FMUs (Jacobi, ordered exchange, step-averaged linear extrapolation, a
-stated macro step) on [0, 200] s with the paper's parameters. The figures overlay both; the
-report gives the parameters, the steady-state amplitudes and phases, the body's excursion
-outside the PDE domain, and the computation time of each model (the paper's own criterion).
+co-simulated from our FMUs (Jacobi, ordered exchange, linear extrapolation set as the in-step
+polynomial on the FMUs' inputs, the default ``--input-polynomial auto``; a stated macro step) on
+[0, 200] s with the paper's parameters. The figures overlay both, each over a panel of the
+co-simulation's difference from the monolithic model; the report gives the parameters, the
+steady-state amplitudes and phases, the body's excursion outside the PDE domain, and the
+computation time of each model (the paper's own criterion).
 """
 
 from __future__ import annotations
@@ -12,18 +14,21 @@ from __future__ import annotations
 import logging
 import math
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import date
 from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 
 from . import future_work, references
 from .compare import error_of
-from .execution import MasterOptions, simulate
+from .errors import ConfigurationError
+from .execution import MasterOptions, simulate, step_count
 from .fmu_store import fmu_dir
 from .references import ReferenceModel
-from .results import atomic_paths, pyplot, save_figure
+from .results import FIELD, POSITION, VELOCITY, Curve, Quantity, atomic_paths, plot_comparison
+from .styles import series_colour
 from .study import captured_warnings, grid
 from .system import BuiltinSystem, Endpoint
 
@@ -48,9 +53,9 @@ class PaperModel:
 MODELS = (
     PaperModel("pde-ode", "coupled PDE-ODE (MOL, n = 20)", ReferenceModel.PDE_ODE, BuiltinSystem.ADVECTION_MSD),
     PaperModel("sine", "sine-forced MSD (eq. 10)", ReferenceModel.TRAVELLING_WAVE, BuiltinSystem.WAVE_MSD),
-    PaperModel("underwater", "underwater MSD, no drag (m_a = 1)", ReferenceModel.UNDERWATER,
+    PaperModel("underwater", "underwater MSD, no drag (m_a = 1 kg)", ReferenceModel.UNDERWATER,
                BuiltinSystem.WAVE_UNDERWATER_MSD, (("gamma", 0.0),), (("body.gamma", 0.0),)),
-    PaperModel("drag", "underwater MSD with drag (gamma = 0.2)", ReferenceModel.UNDERWATER,
+    PaperModel("drag", "underwater MSD with drag (γ = 0.2 kg/m)", ReferenceModel.UNDERWATER,
                BuiltinSystem.WAVE_UNDERWATER_MSD),
 )
 
@@ -67,25 +72,40 @@ class Solved:
     q_max: float
     time_outside: float
     warnings: int
+    polynomial: bool = True  #: the co-simulation's inputs were set as in-step polynomials
 
 
-def solve_all(step: float, build_dir: Path) -> tuple[np.ndarray, dict[str, Solved]]:
-    """Every model, monolithic and co-simulated at ``step``, sampled at 0, step, ..., STOP."""
+def solve_all(step: float, build_dir: Path, advance: Callable[[], None] = lambda: None
+              ) -> tuple[np.ndarray, dict[str, Solved]]:
+    """Every model, monolithic and co-simulated at ``step``, sampled at 0, step, ..., STOP
+    (``advance`` is called after each solve: progress)."""
     times = grid(0.0, STOP, step)
     folder = fmu_dir(build_dir)
     solved = {}
     for m in MODELS:
         ref = references.solve(m.reference, stop=STOP, overrides=dict(m.reference_overrides))
+        advance()
         system = m.system.build(folder).with_parameters(
             {Endpoint.parse(k): v for k, v in m.system_overrides})
         with captured_warnings() as warnings:
             run = simulate(system, MasterOptions(step=step, extrapolation=1), stop=STOP)
+        advance()
         rec = run.recorder
         field = "fluid.u_q" if "fluid.u_q" in rec.columns else "wave.u_q"
         solved[m.key] = Solved(m, ref.sample(times),
                                {"q": rec.column("body.q"), "qdot": rec.column("body.qdot"), "u_q": rec.column(field)},
-                               ref.wall_s, run.wall_s, ref.q_max, ref.time_outside, len(warnings))
+                               ref.wall_s, run.wall_s, ref.q_max, ref.time_outside, len(warnings), run.polynomial)
     return times, solved
+
+
+def inputs_text(solved: dict[str, Solved]) -> str:
+    """How the co-simulations' linear extrapolation reached the FMUs, as it was."""
+    used = {s.polynomial for s in solved.values()}
+    if used == {True}:
+        return "linear extrapolation set as the in-step polynomial on the FMUs' inputs (value and derivative)"
+    if used == {False}:
+        return "step-averaged linear extrapolation"
+    return "linear extrapolation (in-step polynomial where the FMU accepts it, else its step average)"
 
 
 def steady_state(times: np.ndarray, x: np.ndarray, window: tuple[float, float] = STEADY) -> tuple[float, float, float]:
@@ -109,40 +129,46 @@ FIGURES = {
 }
 
 
-def _figure(path: Path, title: str, ylabel: str, window: tuple[float, float], times: np.ndarray,
-            curves: list[tuple[str, np.ndarray, np.ndarray]]) -> None:
-    sel = (times >= window[0]) & (times <= window[1])
-    fig, ax = pyplot().subplots(figsize=(9, 4.8))
-    for i, (label, mono, cosim) in enumerate(curves):
-        color = f"C{i}"
-        ax.plot(times[sel], mono[sel], color=color, lw=1.6, label=f"{label}, monolithic")
-        if cosim is not None:
-            ax.plot(times[sel], cosim[sel], color=color, lw=0.9, ls="--", label=f"{label}, co-simulation")
-    ax.set_title(title)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(ylabel)
-    save_figure(fig, path)
+def _curves(solved: dict[str, Solved], keys: Sequence[str], var: str, window: np.ndarray) -> list[Curve]:
+    """The models' monolithic and co-simulated ``var`` on the window, each in its model's colour."""
+    return [Curve(solved[k].model.label, solved[k].mono[var][window], _colour(k), solved[k].cosim[var][window])
+            for k in keys]
+
+
+def _colour(key: str) -> str:
+    return series_colour([m.key for m in MODELS].index(key))
 
 
 def draw_figures(times: np.ndarray, solved: dict[str, Solved], paths: dict[str, Path], step: float) -> None:
-    """Write the seven figures to ``paths`` (name -> temporary path)."""
+    """Write the seven figures to ``paths`` (name -> temporary path): each quantity over the
+    co-simulation's difference from the monolithic model; Figs. 10-11 also drag's own effect."""
     lumped = ("pde-ode", "sine", "underwater")
-    note = f" (co-simulation: H = {step:g} s, Jacobi, linear extrapolation)"
-    inflow = 0.5 * np.sin(-OMEGA * times)
-    _figure(paths["fig05_input.png"], FIGURES["fig05_input.png"], "u", (0.0, 50.0), times,
-            [("inflow U(t) = A sin(-omega t)", inflow, None)]
-            + [(f"felt by the body: {solved[k].model.label}", solved[k].mono["u_q"], solved[k].cosim["u_q"])
-               for k in ("pde-ode", "sine")])
-    for name, var, window, keys, unit in (
-        ("fig06_position_transient.png", "q", TRANSIENT, lumped, "position q (m)"),
-        ("fig07_velocity_transient.png", "qdot", TRANSIENT, lumped, "velocity qdot (m/s)"),
-        ("fig08_position_steady.png", "q", STEADY, lumped, "position q (m)"),
-        ("fig09_velocity_steady.png", "qdot", STEADY, lumped, "velocity qdot (m/s)"),
-        ("fig10_position_drag.png", "q", (0.0, STOP), ("underwater", "drag"), "position q (m)"),
-        ("fig11_velocity_drag.png", "qdot", (0.0, STOP), ("underwater", "drag"), "velocity qdot (m/s)"),
+    cosim = f"H = {step:g} s, Jacobi, linear extrapolation"
+    window = _window(times, (0.0, 50.0))
+    inflow = Curve("inflow U(t) = A sin(-ωt)", 0.5 * np.sin(-OMEGA * times[window]), "black")
+    felt = [replace(c, label=f"felt by the body: {c.label}")
+            for c in _curves(solved, ("pde-ode", "sine"), "u_q", window)]
+    plot_comparison(paths["fig05_input.png"], times[window], [(FIELD, [inflow, *felt])],
+                    FIGURES["fig05_input.png"], cosim)
+    for name, var, interval, keys, quantity in (
+        ("fig06_position_transient.png", "q", TRANSIENT, lumped, POSITION),
+        ("fig07_velocity_transient.png", "qdot", TRANSIENT, lumped, VELOCITY),
+        ("fig08_position_steady.png", "q", STEADY, lumped, POSITION),
+        ("fig09_velocity_steady.png", "qdot", STEADY, lumped, VELOCITY),
+        ("fig10_position_drag.png", "q", (0.0, STOP), ("underwater", "drag"), POSITION),
+        ("fig11_velocity_drag.png", "qdot", (0.0, STOP), ("underwater", "drag"), VELOCITY),
     ):
-        _figure(paths[name], FIGURES[name] + note, unit, window, times,
-                [(solved[k].model.label, solved[k].mono[var], solved[k].cosim[var]) for k in keys])
+        window = _window(times, interval)
+        panels = [(quantity, _curves(solved, keys, var, window))]
+        if "drag" in keys:  # drag's own effect, which the overlaid curves hide
+            effect = solved["drag"].mono[var][window] - solved["underwater"].mono[var][window]
+            panels.append((Quantity("drag − no drag:", quantity.symbol, quantity.unit),
+                           [Curve("drag's effect: with drag − without drag (monolithic)", effect, "black")]))
+        plot_comparison(paths[name], times[window], panels, FIGURES[name], cosim)
+
+
+def _window(times: np.ndarray, interval: tuple[float, float]) -> np.ndarray:
+    return (times >= interval[0]) & (times <= interval[1])
 
 
 # -- report --------------------------------------------------------------------------------------
@@ -152,15 +178,18 @@ def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float) -
     vfits = {k: steady_state(times, s.mono["qdot"]) for k, s in solved.items()}
     out = ["# The paper's numerical experiments, reproduced", "",
            f"Run on {date.today().isoformat()}, {platform.node()}. Monolithic: scipy solve_ivp (DOP853, "
-           f"rtol 1e-10). Co-simulation: our FMUs, Jacobi, ordered exchange, step-averaged linear "
-           f"extrapolation, H = {step:g} s. Interval [0, {STOP:g}] s.", "",
+           f"rtol 1e-10). Co-simulation: our FMUs, Jacobi, ordered exchange, {inputs_text(solved)}, "
+           f"H = {step:g} s. Interval [0, {STOP:g}] s.", "",
            "## Parameters", "",
            "| | value |", "|---|---|",
            "| body | m = 1 kg, k = 1 N/m, b = 1 kg/s, h = 1, q_rest = 0.5 m, q0 = 0.5 m, qdot0 = 0 |",
            "| fluid | v = 0.5 m/s, L = 1 m, n = 20, A = 0.5, omega = 1 rad/s, inflow at x = 0, clamp outside [0, L] |",
            "| travelling wave (eq. 10) | A = 0.5, omega = 1 rad/s, kappa = 1 rad/m (the exact advection wave has omega/v = 2) |",
            "| underwater (eq. 11) | m_a = 1 kg; gamma = 0 (Figs. 6-9) or 0.2 kg/m (Figs. 10-11) |", "",
-           "## Figures", ""]
+           "## Figures", "",
+           "Each figure: the monolithic model (solid) and the co-simulation (dashed, open circles), over a "
+           "panel of the co-simulation's difference from the monolithic model (the coupling error); "
+           "Figs. 10-11 add drag's own effect, with drag minus without drag (monolithic).", ""]
     out += [f"![{title}]({name})" for name, title in FIGURES.items()] + [""]
     out += ["## Steady state (least-squares fit of c + a cos t + b sin t on t in [150, 200] s)", "",
             "| model | mean q (m) | amplitude of q (m) | phase of q (rad) | amplitude of qdot (m/s) |",
@@ -206,16 +235,50 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
+def output_names() -> list[str]:
+    """The files ``run_paper`` writes into its folder."""
+    return [*FIGURES, *(name for e in future_work.EXTENSIONS for name in future_work.figure_names(e)), "report.md"]
+
+
+def check_step(step: float) -> None:
+    """The step must divide both of the paper's intervals, [0, 200] and [0, 50] s, into whole
+    steps (ConfigurationError naming --step and a step that does)."""
+    MasterOptions(step=step)
+    for stop in (STOP, future_work.STOP):
+        try:
+            step_count(0.0, stop, step)
+        except ConfigurationError:
+            raise ConfigurationError(
+                f"--step = {step!r} does not divide the paper's intervals, [0, {STOP:g}] s and [0, "
+                f"{future_work.STOP:g}] s, into whole numbers of steps (e.g. --step {_dividing_step(step)!r})") from None
+
+
+def _dividing_step(step: float) -> float:
+    """The largest of 1, 2, 2.5, 5 times a power of ten, at most ``step``, that divides both intervals."""
+    exponent = math.floor(math.log10(step))
+    candidates = [m * 10.0 ** e for e in range(exponent + 1, exponent - 4, -1) for m in (5, 2.5, 2, 1)]
+    for h in candidates:
+        h = float(f"{h:.12g}")
+        if h <= step and all(abs(round(stop / h) * h - stop) <= 1e-9 * stop for stop in (STOP, future_work.STOP)):
+            return h
+    return 0.05
+
+
 def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
     """Solve every model, write the figures and the report into ``out_dir``."""
-    MasterOptions(step=step)  # validates the step before any work
+    from .results import check_outputs
+    from .runners import Progress
+
+    check_step(step)  # before any work, as the output files
+    names = output_names()
+    check_outputs({f"--output-dir {out_dir}: {name}": out_dir / name for name in names})
+    progress = Progress(2 * len(MODELS) + len(future_work.EXTENSIONS) * future_work.solves(), "paper")
     logging.getLogger("orchestrator").info("solving the paper's models")
-    times, solved = solve_all(step, build_dir)
+    times, solved = solve_all(step, build_dir, progress.advance)
     logging.getLogger("orchestrator").info("solving the future-work models (two-way coupling, Burgers)")
     base = BuiltinSystem.ADVECTION_MSD.build(fmu_dir(build_dir))
-    extensions = [future_work.solve_extension(e, base, step) for e in future_work.EXTENSIONS]
+    extensions = [future_work.solve_extension(e, base, step, advance=progress.advance) for e in future_work.EXTENSIONS]
     extra = [name for r in extensions for name in future_work.figure_names(r.extension)]
-    names = [*FIGURES, *extra, "report.md"]
     with atomic_paths(*(out_dir / n for n in names)) as temps:
         paths = dict(zip(names, temps))
         draw_figures(times, solved, paths, step)

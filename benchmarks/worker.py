@@ -414,7 +414,7 @@ def main() -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     # Skip the interpreter's teardown: FMPy/libcosim unloading pythonfmu binaries at exit has
-    # aborted processes here (README, "Running our .ssp in FMPy"); the result is already out.
+    # aborted processes here (docs/ssp.md, "Running our .ssp in FMPy"); the result is already out.
     os._exit(0)
 
 

@@ -26,7 +26,7 @@ What TOL bounds (``ErrorPer``, ``--error-per``):
 share of the error the step adds; holding it equal in every step gives, for a given number
 of steps, the smallest sum of those shares (the classical error-per-step argument). That sum
 weighs every step's error alike, however it propagates, so where the solution leaves the step
-little to adapt to, a fixed step of the same cost can be as accurate (README, "At loose TOL").
+little to adapt to, a fixed step of the same cost can be as accurate (docs/adaptive.md, "At loose TOL").
 "unit-time" puts the same bound on every instant and spends more steps where the mismatch is
 large.
 
@@ -47,7 +47,7 @@ uniform step the mismatch of the quadratic (k = 2) extrapolation is the third di
 the signal, so a kink's mismatches over the k + 1 steps it touches sum to exactly zero, and
 the fixed step keeps its order of about 3; the raw estimate, though, is dominated by that
 ripple at small H (3.6x the mismatch of a fluid with 16x weaker kinks at H = 0.04 s), scales
-like H^2 there, and makes the steps jitter, which breaks the cancellation (README, "Ripple
+like H^2 there, and makes the steps jitter, which breaks the cancellation (docs/adaptive.md, "Ripple
 filter", has the measurements). With tau > 0 the signed per-step estimates e_n (a vector: one
 per signal or balance) are summed with memory tau,
 

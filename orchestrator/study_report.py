@@ -364,11 +364,11 @@ def adaptive_section(result: StudyResult) -> list[str]:
                   "interpolation), the estimate from the interface values follows the kinks, whose errors cancel "
                   "on a uniform step: estimate from the FMU's smooth companion output where it has one "
                   "(`--adaptive-smooth-estimates auto`, the default), or try a ripple time of about the kinks' "
-                  "spacing in time (`--adaptive-ripple-times 0,0.1`; README, \"Ripple filter\")."
+                  "spacing in time (`--adaptive-ripple-times 0,0.1`; docs/adaptive.md, \"Ripple filter\")."
                   if kinks_may_explain else
                   " A loss of a few percent at a loose TOL means the solution leaves the step little to adapt "
                   "to at that cost (advection-msd, the hold at TOL 3e-2: replayed step profiles do no better "
-                  "than the uniform step; README, \"At loose TOL\"): a fixed step is as good there.")
+                  "than the uniform step; docs/adaptive.md, \"At loose TOL\"): a fixed step is as good there.")
         out += ["A fixed step of the same cost was more accurate for: " + "; ".join(losing) + "." + advice, ""]
     return out
 

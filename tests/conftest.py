@@ -45,7 +45,7 @@ def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu"]]:
 # Once in about 11 full runs on 2026-12-13 (all 529 tests passed), the pytest process aborted
 # after its summary with glibc's "corrupted double-linked list", inside the interpreter's
 # final clean-up of the loaded pythonfmu binaries and their embedded objects. That is the same
-# family as the exit-time aborts noted in components.py and the README, and make then reports
+# family as the exit-time aborts noted in components.py and docs/ssp.md, and make then reports
 # the passed suite as failed. The suite's verdict is final by then, so the process leaves with
 # pytest's own exit status, after running the Python atexit handlers (the extracted FMU folders
 # are removed), without the native finalisation.

@@ -128,7 +128,7 @@ def assert_fmu_holds(fmu: Fmu, states: np.ndarray, t: float, p: AdvectionParams)
 # ---------------------------------------------------------------------------------------------
 
 def test_shock_positions_of_the_examples() -> None:
-    # The README's examples: U0 = 1 forms its shocks beyond L = 1 (the domain stays smooth for
+    # The examples of docs/model.md: U0 = 1 forms its shocks beyond L = 1 (the domain stays smooth for
     # ever: each period's caustic is the same); U0 = 0.6 forms one inside, early.
     t_s, x_s = first_crossing(1.0, 0.5, 1.0)
     assert x_s > 1.15 and 4.1 < t_s < 4.3, (t_s, x_s)
@@ -229,7 +229,7 @@ def test_propagate_matches_radau_on_the_independent_equations(case: dict[str, fl
 
 def test_internal_time_error_is_far_below_the_coupling_errors(monkeypatch: pytest.MonkeyPatch) -> None:
     # Against the same integrator at 10x tighter tolerances: the measured internal error of
-    # 100 macro steps of 0.1 s is ~1e-11 (README); 1e-9 is 1e5 below the coupling errors we
+    # 100 macro steps of 0.1 s is ~1e-11 (measured); 1e-9 is 1e5 below the coupling errors we
     # measure at H = 0.1 (~1e-4 and up).
     p = AdvectionParams(n=20, **SHOCKED)
     mol = BurgersMOL(p)

@@ -649,7 +649,7 @@ FMPY_SCRIPT = textwrap.dedent("""
 
 
 def test_fmpy_simulate_ssp_runs_our_ssp_with_its_caveats(ssps, tmp_path):
-    """The README's caveats of fmpy.simulate_ssp, measured: SSV bindings are ignored (give a
+    """The caveats (docs/ssp.md) of fmpy.simulate_ssp, measured: SSV bindings are ignored (give a
     parameter_set with component-prefixed names), inputs start at 0 instead of the FMUs' outputs,
     and the row at time t holds the values after the step from t to t + H."""
     script, out = tmp_path / "fmpy_run.py", tmp_path / "fmpy.json"

@@ -224,14 +224,14 @@ def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp
 @pytest.mark.slow
 def test_the_report_explains_a_small_loss_at_loose_tol(fmu_dir, tmp_path):
     # The hold at TOL 3e-2 on the paper's case: measured 1.02x the fixed step at equal doSteps
-    # (README, "At loose TOL"); the report names it and says why, without the kinks' advice.
+    # (docs/adaptive.md, "At loose TOL"); the report names it and says why, without the kinks' advice.
     cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.4, 0.2, 0.1)), adaptive_tolerances=(3e-2,),
                   schemes=schemes([Algorithm.JACOBI], [0], [ExchangeMode.ORDERED]))
     write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
     report = (tmp_path / "report.md").read_text()
     assert ("A fixed step of the same cost was more accurate for: jacobi k=0 ordered (interface) at TOL 0.03: "
             "1.02x.") in report
-    assert "README, \"At loose TOL\"" in report and "--adaptive-ripple-times" not in report
+    assert "docs/adaptive.md, \"At loose TOL\"" in report and "--adaptive-ripple-times" not in report
 
 
 @pytest.mark.parametrize("times, message", [((-0.1,), "--ripple-time = -0.1"), ((), "--adaptive-ripple-times")])

@@ -30,6 +30,7 @@ demo: build
 	$(PY) -m orchestrator study advection-msd --steps 0.2,0.1,0.05 --stop 50 --adaptive-tolerances 1e-3,1e-4 \
 		--output-dir build/study
 	@echo "Results: build/paper/report.md (figures 5-11, two-way coupling, Burgers), build/study/report.md (errors, orders, balance, budget, adaptive step)"
+	@echo "The orchestrator command: . $(VENV)/bin/activate, then orchestrator --help (or $(VENV)/bin/orchestrator --help)"
 
 test: build
 	$(PY) -m pytest -q
@@ -37,7 +38,7 @@ test: build
 test-fast: build
 	$(PY) -m pytest -q -m "not slow"
 
-# About 3 minutes on 2 cores; writes benchmarks/results/<date>.md (see README, "Benchmarks").
+# A few minutes on 2 cores; writes benchmarks/results/<date>.md (see docs/benchmarks.md).
 bench: build
 	$(PY) benchmarks/run.py
 

@@ -38,6 +38,7 @@ def test_quick_start_has_a_run_a_study_and_an_fmu_in_fmpy() -> None:
     assert blocks[0].startswith(". .venv/bin/activate\n"), "the Quick start must first put orchestrator on PATH"
     assert "orchestrator run " in text and "orchestrator study " in text and "simulate_fmu(" in text
     assert "../shared" not in README.read_text()
+    assert len(README.read_text().splitlines()) <= 300, "the README is a short page: details go to docs/"
 
 
 def test_set_up_section_names_the_two_commands() -> None:

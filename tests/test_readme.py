@@ -73,7 +73,11 @@ def test_quick_start_runs_as_printed(tmp_path: Path) -> None:
     assert "usage: orchestrator" in out
     # run: 50 s at H = 0.05 is 1000 steps; the CSV has the start and every step, q moves.
     rows = (tmp_path / "build" / "run.csv").read_text().splitlines()
-    assert rows[0].startswith("time,") and "body.q" in rows[0] and len(rows) == 1002
+    header = rows[0].split(",")
+    assert header[0] == "time" and "body.q" in header and len(rows) == 1002
+    # The README quotes the run's coupling error to two digits: 5.6e-4 m.
+    error = max(abs(float(r.split(",")[header.index("error[body.q]")])) for r in rows[1:])
+    assert f"{error:.1e}" == "5.6e-04", error
     assert (tmp_path / "build" / "run.png").stat().st_size > 0
     # study: the hold and linear extrapolation, each at three steps.
     study = tmp_path / "build" / "my-study"

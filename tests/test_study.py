@@ -234,7 +234,7 @@ def test_the_report_explains_a_small_loss_at_loose_tol(fmu_dir, tmp_path):
     assert "docs/adaptive.md, \"At loose TOL\"" in report and "--adaptive-ripple-times" not in report
 
 
-@pytest.mark.parametrize("times, message", [((-0.1,), "--ripple-time = -0.1"), ((), "--adaptive-ripple-times")])
+@pytest.mark.parametrize("times, message", [((-0.1,), "--adaptive-ripple-times: -0.1"), ((), "--adaptive-ripple-times")])
 def test_bad_adaptive_ripple_times(fmu_dir, times, message):
     with pytest.raises(ConfigurationError, match=message):
         replace(config(fmu_dir, budget_ns=()), adaptive_tolerances=(1e-3,), adaptive_ripple_times=times)

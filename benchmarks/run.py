@@ -21,7 +21,10 @@ then its median taken):
 6. whole processes, timed from outside (start-up, imports, loading, the run, writing, exit):
    ``orchestrator run advection-msd --step 0.01 --stop 200 --output FILE`` against libcosim
    and FMPy's ``simulate_ssp`` on the same .ssp (targets: >= 4 and > 1), and ``orchestrator
-   --help`` against ``python -c 'import fmpy.fmi2'`` (target <= 2).
+   --help`` against ``python -c 'import fmpy.fmi2'`` (target <= 2);
+7. one FMI call (fmi2SetReal, fmi2DoStep, fmi2GetReal on MassSpringDamper) with the project's
+   binary against pythonfmu's, in a C host and in FMPy, and in instructions under callgrind
+   (``benchmarks/fmi_calls.py``).
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from orchestrator.native_host import native_host_environment
+
+import fmi_calls  # noqa: E402  (benchmarks/, beside this file)
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = REPO / "benchmarks" / "worker.py"
@@ -71,8 +75,8 @@ STARTUP_RUNS = 3  #: runs of each start-up command per repeat of item 6 (their m
 # --- running workers -----------------------------------------------------------------------------
 
 def host_environment() -> dict[str, str]:
-    """What a C/C++ host such as libcosim needs to load our pythonfmu FMUs."""
-    return native_host_environment()
+    """This environment without LD_PRELOAD and PYTHONPATH: our FMUs' binary needs neither."""
+    return {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
 
 
 def worker(spec: dict[str, Any], env: dict[str, str] | None = None, timeout: float = 900) -> dict[str, Any]:
@@ -397,7 +401,7 @@ def targets(a: dict[str, Any]) -> list[tuple[str, str, str, str]]:
 
 
 def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], sweeps: dict[str, Any],
-                 prof: dict[str, Any], info: dict[str, Any]) -> str:
+                 prof: dict[str, Any], calls: dict[str, Any], info: dict[str, Any]) -> str:
     m, g = info["machine"], info["git"]
     L: list[str] = []
     add = L.append
@@ -450,7 +454,7 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("")
     if "libcosim_ratio" in a:
         add("libcosimpy `CosimExecution.from_ssp_file` on the same file (its step from the file's annotation, 0.01 s), "
-            "in a process with libpython preloaded and numpy/scipy on PYTHONPATH (as tests/test_ssp.py runs it). "
+            "in a process without LD_PRELOAD or PYTHONPATH (as tests/test_ssp.py runs it). "
             "Timed: `execution.step(20000)`, one call for all steps (libcosim initialises the FMUs in the first "
             "step); loading (`from_ssp_file`: unzip, load, instantiate) apart. Ratio: libcosim's time over our "
             "whole `simulate` call (which includes instantiation) in the same repeat; also against our loop.")
@@ -515,12 +519,13 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("")
     add(whole_section(a.get("whole", {}), info["whole_rows"]))
     add("")
+    L.extend(fmi_calls.section(calls))
     add("## Raw data")
     add("")
     add("<details><summary>every worker's result (JSON)</summary>")
     add("")
     add("```json")
-    add(json.dumps({"main": main, "sweeps": sweeps, "whole": info["whole_rows"]}, indent=1))
+    add(json.dumps({"main": main, "sweeps": sweeps, "whole": info["whole_rows"], "fmi_calls": calls}, indent=1))
     add("```")
     add("")
     add("</details>")
@@ -606,7 +611,7 @@ def profile_section(prof: dict[str, Any]) -> str:
     return "\n".join(L)
 
 
-def print_summary(a: dict[str, Any], prof: dict[str, Any], path: Path) -> None:
+def print_summary(a: dict[str, Any], prof: dict[str, Any], calls: dict[str, Any], path: Path) -> None:
     from worker import GROUPS
 
     print(f"Results: {path.relative_to(REPO) if path.is_relative_to(REPO) else path}")
@@ -621,6 +626,9 @@ def print_summary(a: dict[str, Any], prof: dict[str, Any], path: Path) -> None:
         f"{label} {prof['groups_s'][k] / total:.0%}" for k, label in GROUPS.items()))
     for e in prof["top"][:5]:
         print(f"  {e['tottime_s']:.4f} s  {e['ncalls']:>6} calls  {e['group']:<8} {e['function']}")
+    print("One FMI call, MassSpringDamper, pythonfmu's binary / ours:")
+    for line in fmi_calls.summary(calls):
+        print(line)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -632,10 +640,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats-reference", type=int, default=5, help="repeats that also run the monolithic reference")
     parser.add_argument("--repeats-sweep", type=int, default=3, help="repeats of the scaling sweeps (item 4)")
     parser.add_argument("--repeats-whole", type=int, default=5, help="repeats of the whole-process comparison (item 6)")
+    parser.add_argument("--repeats-calls", type=int, default=5, help="repeats of item 7 (one FMI call, both binaries)")
     parser.add_argument("--quick", action="store_true", help="one repeat of everything (a smoke test)")
     args = parser.parse_args(argv)
     if args.quick:
         args.repeats = args.repeats_libcosim = args.repeats_reference = args.repeats_sweep = args.repeats_whole = 1
+        args.repeats_calls = 1
     if importlib.util.find_spec("libcosimpy") is None:
         print("benchmarks: libcosimpy is not installed; item 2 is skipped", file=sys.stderr)
         args.repeats_libcosim = 0
@@ -652,6 +662,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweeps = measure_sweeps(ssp, args.repeats_sweep, progress)
     prof = measure_profile(ssp, progress)
     whole_rows = measure_whole(ssp, args.build_dir, args.repeats_whole, args.repeats_libcosim > 0, progress)
+    calls = fmi_calls.measure(args.build_dir / "fmus" / "MassSpringDamper.fmu", args.repeats_calls, worker, rotated,
+                              progress)
     load_end = os.getloadavg()
     finished = datetime.datetime.now()
 
@@ -669,12 +681,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                            for p in fmus), default="?"),
         "ssp": ssp.relative_to(REPO) if ssp.is_relative_to(REPO) else ssp,
         "repeats": (f"item 1: {args.repeats}; item 2: {args.repeats_libcosim}; item 3: {args.repeats_reference}; "
-                    f"item 4: {args.repeats_sweep}; item 5: 1; item 6: {args.repeats_whole}"),
+                    f"item 4: {args.repeats_sweep}; item 5: 1; item 6: {args.repeats_whole}; "
+                    f"item 7: {args.repeats_calls}"),
         "whole_rows": whole_rows,
     }
     path = args.output or RESULTS / f"{info['date']}.md"
-    write_report(path, a, main_rows, sweeps, prof, info)
-    print_summary(a, prof, path)
+    write_report(path, a, main_rows, sweeps, prof, calls, info)
+    print_summary(a, prof, calls, path)
     return 0
 
 

@@ -576,8 +576,11 @@ def console() -> None:
 
 
 def user_error(error: Exception) -> bool:
-    """An error the user caused and can act on: the orchestrator's, or the physics' ModelError
-    (a value a model cannot take). The physics is imported only by the commands that use it,
-    and a ModelError can only come from there."""
+    """An error the user caused and can act on: the orchestrator's, the physics' ModelError
+    (a value a model cannot take), or a NativeBuildError (the FMUs' binary cannot be built).
+    Both modules are imported only by the commands that use them, and their errors can only
+    come from there."""
     physics = sys.modules.get("fmus.physics.errors")
-    return isinstance(error, OrchestratorError) or (physics is not None and isinstance(error, physics.ModelError))
+    native = sys.modules.get("fmus.native")  # building the FMUs: no C compiler, a compile error
+    return (isinstance(error, OrchestratorError) or (physics is not None and isinstance(error, physics.ModelError))
+            or (native is not None and isinstance(error, native.NativeBuildError)))

@@ -309,8 +309,9 @@ class FmuSlave(Slave):
     """An FMI 2.0 co-simulation FMU instantiated through FMPy's ``FMU2Slave``
     (``Fmu3Slave``: FMI 3.0); ``open_fmu`` picks the class for an FMU.
 
-    FMU log messages go to the ``orchestrator.fmu`` logger (warnings shown); when a call fails
-    the SlaveError carries the FMU's first error message, not FMPy's generic status text.
+    FMU log messages go to the ``orchestrator.fmu`` logger (warnings shown); a call fails when
+    its status is above fmi2Warning, and the SlaveError then carries the FMU's last error
+    message (the reason it logged), not FMPy's generic status text.
     """
 
     PREFIX = "fmi2"  #: of the binary's function names
@@ -328,7 +329,7 @@ class FmuSlave(Slave):
         unsupported = unsupported_variables(md)
         if unsupported:
             raise ConfigurationError(f"{self.fmu}: {unsupported}")
-        self.errors: list[str] = []
+        self.last_error: str | None = None  #: the latest error-status message, the reason of a failure
         self._unzip = _extracted(self.fmu)
         self.instance_name = _register_instance(name, self._on_log)
         try:
@@ -364,7 +365,7 @@ class FmuSlave(Slave):
 
     def _on_log(self, status: int, category: str, message: str) -> None:
         if status >= 3:  # error, fatal
-            self.errors.append(message)
+            self.last_error = message
             log.debug("%s [%s] %s", self.name, category, message)
         elif status in (1, 2):  # warning, discard
             log.warning("%s", message if message.startswith(f"{self.instance_name}:") else f"{self.name}: {message}")
@@ -372,25 +373,20 @@ class FmuSlave(Slave):
             log.debug("%s [%s] %s", self.name, category, message)
 
     def _call(self, action: Callable[[], Any], what: str) -> Any:
-        """Run one FMI call; a failed status, or an error logged during it, is a SlaveError.
-
-        Our FMUs report some failures only by an error-status log message with an OK status
-        (pythonfmu cannot return fmi2Error safely; see fmus/slave_base.py), so both count.
-        """
+        """Run one FMI call through FMPy's wrapper (which raises on a status above fmi2Warning);
+        a failure is a SlaveError."""
+        self.last_error = None
         try:
-            result = action()
+            return action()
         except Exception as error:
             if "(fatal)" in str(error):  # fmi2Fatal (FMPy says so in the text): no further call allowed
                 self._open = False
             raise SlaveError(self._failure(str(error), what)) from None
-        if self.errors:
-            raise SlaveError(self._failure("", what))
-        return result
 
     def _failure(self, status_text: str, what: str) -> str:
-        """The message of a failed call (the FMU's first error, if it logged one); resets the errors."""
-        detail = self.errors[0] if self.errors else status_text
-        self.errors.clear()
+        """The message of a failed call (the FMU's error message, if it logged one)."""
+        detail = self.last_error or status_text
+        self.last_error = None
         if not detail.startswith(f"{self.instance_name}:"):
             detail = f"{self.name}: {detail}"
         return f"{detail} (in {what})"
@@ -402,7 +398,7 @@ class FmuSlave(Slave):
             call = self._plan([var.ref])[0]
             call.values[0] = var.type.to_c(value)
             status = self._typed_set(call)
-            if status > 1 or self.errors:
+            if status > 1:
                 self._raise(status, f"set {var.name}")
         self._call(self._fmu.exitInitializationMode, "exitInitializationMode")
 
@@ -472,7 +468,7 @@ class FmuSlave(Slave):
 
     def _read(self, vr: Any, value: Any) -> list[float]:
         status = self._get_real(self._fmu.component, vr, len(vr), value)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, f"get{REAL.function}")
         return value[:]
 
@@ -480,7 +476,7 @@ class FmuSlave(Slave):
         read = []
         for call in plan:
             status = self._typed_get(call)
-            if status > 1 or self.errors:
+            if status > 1:
                 self._raise(status, f"get{call.type.function}")
             convert = call.type.from_c
             read.append(call.values[:] if call.type.family in (Family.REAL, Family.INTEGER, Family.ENUMERATION)
@@ -506,7 +502,7 @@ class FmuSlave(Slave):
     def _write(self, vr: Any, value: Any, values: Sequence[float]) -> None:
         value[:] = values
         status = self._set_real(self._fmu.component, vr, len(vr), value)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, f"set{REAL.function}")
 
     def _write_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]], values: Sequence[Any]) -> None:
@@ -514,11 +510,11 @@ class FmuSlave(Slave):
             plan[c].values[k] = plan[c].type.to_c(value)
         for call in plan:
             status = self._typed_set(call)
-            if status > 1 or self.errors:
+            if status > 1:
                 self._raise(status, f"set{call.type.function}")
 
     def _raise(self, status: int, what: str) -> None:
-        """The SlaveError of a call that returned above warning or logged an error."""
+        """The SlaveError of a call that returned above warning."""
         if status == 4:  # fatal: FMI allows no further call
             self._open = False
         label = ["ok", "warning", "discard", "error", "fatal", "pending"][status] if 0 <= status <= 5 else "?"
@@ -526,7 +522,7 @@ class FmuSlave(Slave):
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, 0 if self.may_roll_back else 1)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
     def get_state(self) -> Any:
@@ -596,7 +592,7 @@ class Fmu3Slave(FmuSlave):
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
-        if status > 1 or self.errors:
+        if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
         if self._event.value or self._terminate.value or self._early.value:
             what = ("asks for Event Mode (eventHandlingNeeded), which the master does not enter: FMUs that "

@@ -126,6 +126,9 @@ def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime)
                         target.writestr(item, source.read(item))
                 target.write(binary, f"binaries/linux64/{identifier}.so")
                 target.writestr(f"resources/{CONFIG_FILE}", config)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(partial, 0o666 & ~umask)  # NamedTemporaryFile makes 0600; an FMU is for others to read
             os.replace(partial, fmu)
         finally:
             partial.unlink(missing_ok=True)

@@ -190,6 +190,15 @@ def test_the_fmus_ship_only_the_project_binary(fmu_paths: dict[FmuName, Path]) -
         assert f"class = {name.value}" in config and "site_packages = " in config
 
 
+def test_the_built_fmus_get_the_usual_file_mode(fmu_paths: dict[FmuName, Path]) -> None:
+    """An FMU is for other users and tools to read: its mode follows the umask (0644 under the
+    usual 022), not the 0600 of the temporary file it is written through."""
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in fmu_paths.values():
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask, (path, oct(path.stat().st_mode))
+
+
 def test_an_environment_variable_overrides_the_recorded_libpython(c_host: Path,
                                                                   unpacked: dict[FmuName, Unpacked]) -> None:
     command = host_command(c_host, unpacked[WAVE], WAVE, "clean")

@@ -7,6 +7,7 @@ where the exit status, stderr or a signal matter).
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import signal
 import stat
@@ -136,28 +137,30 @@ def test_study_output_dir_that_is_a_file(capsys, build_dir, tmp_path, no_work):
 
 # --- help and options --------------------------------------------------------------------------------
 
-def test_help_imports_neither_scipy_nor_matplotlib_nor_the_physics():
-    code = ("import sys\nfrom orchestrator.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in ('scipy', 'scipy.signal', 'scipy.stats', 'matplotlib', 'fmus.physics')"
-            " if m in sys.modules))")
+def modules_loaded_by(call: str, modules: tuple[str, ...]) -> list[str]:
+    """Which of ``modules`` a fresh interpreter has loaded after ``from orchestrator.cli import
+    main`` and the statement ``call``."""
+    code = (f"import sys\nfrom orchestrator.cli import main\n{call}\n"
+            f"print(sorted(m for m in {modules!r} if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], env=subprocess_env(), capture_output=True, text=True,
-                          timeout=120)
+                          timeout=300)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines()[-1] == "[]"
+    return ast.literal_eval(done.stdout.splitlines()[-1])
+
+
+def test_help_imports_neither_scipy_nor_matplotlib_nor_the_physics():
+    call = "try:\n    main(['--help'])\nexcept SystemExit:\n    pass"
+    assert modules_loaded_by(call, ("scipy", "scipy.signal", "scipy.stats", "matplotlib", "fmus.physics")) == []
 
 
 def test_a_run_imports_only_what_it_needs(build_dir, tmp_path):
     """A plain run loads neither the references (scipy.integrate, the physics' solvers) nor
     matplotlib; nor do our FMUs load scipy.signal or scipy.stats (the start-up of every run)."""
-    code = ("import sys\nfrom orchestrator.cli import main\n"
-            f"assert main(['--build-dir', {str(build_dir)!r}, 'run', 'advection-msd', '--step', '0.1', "
-            f"'--stop', '1', '--output', {str(tmp_path / 'out.csv')!r}]) == 0\n"
-            "print(sorted(m for m in ('scipy.integrate', 'scipy.optimize', 'scipy.signal', 'scipy.stats', "
-            "'scipy.interpolate', 'matplotlib', 'orchestrator.references') if m in sys.modules))")
-    done = subprocess.run([sys.executable, "-c", code], env=subprocess_env(), capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines()[-1] == "[]"
+    call = (f"assert main(['--build-dir', {str(build_dir)!r}, 'run', 'advection-msd', '--step', '0.1', "
+            f"'--stop', '1', '--output', {str(tmp_path / 'out.csv')!r}]) == 0")
+    heavy = ("scipy.integrate", "scipy.optimize", "scipy.signal", "scipy.stats", "scipy.interpolate", "matplotlib",
+             "orchestrator.references")
+    assert modules_loaded_by(call, heavy) == []
 
 
 def test_top_level_help_lists_every_command_in_plain_text(capsys):

@@ -4,7 +4,9 @@ Every algorithm ends its step with the exchange at t1 and returns the outputs re
 FMI 2.0 FMUs hold the inputs constant over a step, so each input set is the step average of a
 polynomial (``extrapolation``); an input that has ``_der1``/``_der2`` inputs beside it (our
 FMUs) gets the polynomial itself instead, as value and derivatives at the step's start
-(``InputPolynomial``), which lifts the order cap of 2:
+(``InputPolynomial``), which lifts the order cap of 2. Only the continuous Real connections
+(the interface's signals) are extrapolated; held connections (discrete Reals, every other type)
+keep the value the exchange at the step's start set, in every scheme below:
 
 - Jacobi: every component steps with inputs from the order-k extrapolation of the past.
 - Gauss-Seidel: components step one after another in the given order; an input whose source
@@ -101,6 +103,10 @@ class Coupling:
         """Remember the signal values of the outputs exchanged at communication point t."""
         self.history.push(t, outputs[self.interface.signal_columns])
 
+    def signal_values(self, outputs: np.ndarray) -> np.ndarray:
+        """The signals' values among the outputs of an exchange, as floats."""
+        return np.asarray(outputs[self.interface.signal_columns], dtype=float)
+
     def step_size(self, t0: float, t1: float) -> float:
         """The H the FMUs get for the step from t0 to t1.
 
@@ -168,7 +174,7 @@ class GaussSeidel(MacroStep):
         self.own_signals = [np.nonzero(produced == i)[0] for i in range(len(itf.slaves))]
         # a slave's signals need its inputs at t1 first if one of them is feedthrough
         self.needs_inputs = [
-            any(itf.slaves[i].output_dependencies(itf.signals[k].endpoint.variable) for k in self.own_signals[i])
+            any(itf.slaves[i].output_dependencies(itf.signals[k].variable) for k in self.own_signals[i])
             for i in range(len(itf.slaves))
         ]
 
@@ -199,7 +205,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
         outputs = base.step(t0, t1)
         degree = max(c.order, 1)
         for count in range(1, iteration.max_iterations + 1):
-            end = outputs[c.interface.signal_columns]
+            end = c.signal_values(outputs)
             change = float(np.max(np.abs(end - assumed))) if end.size else 0.0
             if change <= iteration.tolerance:
                 break

@@ -11,13 +11,12 @@ from __future__ import annotations
 import argparse
 import atexit
 import logging
-import math
 import os
 import sys
 import time
 from enum import Enum
 from pathlib import Path
-from typing import Callable, Mapping, Sequence, TypeVar
+from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
@@ -31,32 +30,36 @@ from .fmu_store import DEFAULT_BUILD_DIR
 from .reference_models import ReferenceModel, as_model
 from .results import atomic_paths, check_outputs, plot_motion, read_csv_column, write_csv
 from .system import BuiltinSystem, Endpoint, System
+from .variable_types import REAL, parse_number
 
 log = logging.getLogger("orchestrator")
 T = TypeVar("T")
 
-def parse_number(text: str, what: str) -> float | int:
-    """A finite int or float from the command line (ConfigurationError naming ``what``)."""
-    try:
-        value: float | int = int(text)
-    except ValueError:
-        try:
-            value = float(text)
-        except ValueError:
-            raise ConfigurationError(f"{what} = {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ConfigurationError(f"{what} = {text!r} is not a finite number")
-    return value
-
-
-def parse_assignments(items: Sequence[str]) -> dict[str, float | int]:
-    """``name=value`` pairs from repeated --set options."""
-    result: dict[str, float | int] = {}
+def parse_assignments(items: Sequence[str], as_text: bool = False) -> dict[str, Any]:
+    """``name=value`` pairs from repeated --set options: numbers, or with ``as_text`` the
+    text after ``=`` as given (the FMU variable's type reads it: ``variable_types``)."""
+    result: dict[str, Any] = {}
     for item in items:
         name, eq, text = item.partition("=")
-        if not eq or not name:
+        if not eq or not name.strip():
             raise ConfigurationError(f"--set {item!r} is not of the form name=value")
-        result[name.strip()] = parse_number(text.strip(), f"--set {name.strip()}")
+        result[name.strip()] = text if as_text else parse_number(text.strip(), f"--set {name.strip()}")
+    return result
+
+
+def typed_overrides(system: System, texts: Mapping[str, str]) -> dict[Endpoint, Any]:
+    """``--set component.variable=text`` values read by each variable's type in the component's
+    FMU (a number, 0/1 for a Boolean, the text for a String; ``check_parameter``)."""
+    from .components import check_parameter, describe
+
+    described = {}
+    result = {}
+    for key, text in texts.items():
+        end = Endpoint.parse(key)
+        component = system.component(end.component)
+        if component.name not in described:
+            described[component.name] = describe(component.name, component.fmu)
+        result[end] = check_parameter(described[component.name], end.variable, text)[1]
     return result
 
 
@@ -156,8 +159,7 @@ def command_run(args: argparse.Namespace) -> int:
     options = master_options(args, control)
     check_outputs(output_options(args))
     system = resolve_system(args.system, Path(args.build_dir))
-    overrides = {Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()}
-    system = system.with_parameters(overrides)
+    system = system.with_parameters(typed_overrides(system, parse_assignments(args.set, as_text=True)))
     choice = _run_reference_choice(args, system)
     clock = interrupt.Clock()
     try:
@@ -167,6 +169,7 @@ def command_run(args: argparse.Namespace) -> int:
         raise interrupt.Interrupted(clock.where()) from None
     rec = result.recorder
     header, columns = ["time", *rec.columns], [rec.times, *rec.values.T]
+    types = [REAL, *result.column_types]
     errors_text = ""
     if choice is not None:
         from .run_reference import reference_at
@@ -177,9 +180,10 @@ def command_run(args: argparse.Namespace) -> int:
         values, limit = reference_at(choice, system, rec.times, finest, options.order)
         parts = []
         for output in choice.compare:
-            difference = rec.column(output) - values[output]
+            difference = np.asarray(rec.column(output), dtype=float) - values[output]
             header += [f"reference[{output}]", f"error[{output}]"]
             columns += [values[output], difference]
+            types += [REAL, REAL]
             parts.append(f"{output} max {np.max(np.abs(difference)):.3g}, rms {np.sqrt(np.mean(difference ** 2)):.3g}")
         errors_text = f"; error against {choice.label}: " + "; ".join(parts)
         if limit is not None:
@@ -195,12 +199,14 @@ def command_run(args: argparse.Namespace) -> int:
         header.append("step")
         steps = result.adaptive.steps if result.adaptive is not None else np.diff(times)
         columns.append(np.concatenate([[0.0], steps]))
+        types.append(REAL)
     residuals = result.balance_residuals()
     for name, residual in residuals.items():  # per step, 0 at the start
         header.append(name)
         columns.append(residual)
+        types.append(REAL)
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
-        write_csv(csv_tmp, header, columns)
+        write_csv(csv_tmp, header, columns, types)
         if png_tmp:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
                         f"{system.name}: {options.algorithm.value}, {step_text}, "

@@ -14,8 +14,11 @@ against the FMUs' model descriptions; every problem is a ``Problem`` naming the 
 and the element, and ``read_ssp`` raises the first as a ``ConfigurationError``.
 ``orchestrator.validate`` adds the SSP 1.0 schema to the same checks.
 
-The supported subset: one flat system of FMI 2.0 co-simulation FMUs stored in the archive,
-Real connections between component connectors, Real and Integer parameters.
+The supported subset: one flat system of FMI 2.0 and FMI 3.0 co-simulation FMUs stored in the
+archive; connections between component connectors of equal types, or Integer, Enumeration or
+Boolean to Real (``variable_types.connect_problem``; FMI 3.0 arrays to arrays of one shape);
+Real, Integer, Boolean, String and Enumeration parameters (an Enumeration by item name or
+value). docs/master-support.md has the table.
 """
 
 from __future__ import annotations
@@ -38,7 +41,9 @@ from typing import Any, Iterable, Sequence
 
 from lxml import etree
 
+from .components import description_problem, unsupported_variables
 from .errors import ConfigurationError
+from .variable_types import Family, ValueType, connect_problem, value_type
 from .system import Balance, Component, Connection, Endpoint, ParameterValue, System
 
 log = logging.getLogger("orchestrator")
@@ -67,6 +72,8 @@ ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 CONNECTOR_KINDS = ("input", "output", "parameter", "calculatedParameter", "inout")
 TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+#: The parameter types of an SSV parameter set the orchestrator sets (an Enumeration by item name).
+SSV_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 INT32 = (-2**31, 2**31 - 1)
 
 _DOUBLE = re.compile(r"\s*[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?\s*|\s*(-?INF|NaN)\s*")
@@ -581,11 +588,17 @@ def _parse_experiment(report: _Report, node: Any, doc: SsdDocument) -> None:
 
 @dataclass(frozen=True)
 class FmuVariable:
+    """A variable of a component's FMU as the checks need it."""
+
     name: str
     causality: str
     variability: str
-    type: str
+    type: ValueType
     start: Any
+    shape: tuple[int, ...] = ()
+    items: dict[str, int] = field(default_factory=dict)  #: an enumeration's item names and values
+    #: an output's inputs at the same instant (ModelStructure); None: not given, so every input
+    dependencies: tuple[str, ...] | None = ()
 
 
 @dataclass
@@ -635,6 +648,7 @@ def check_ssp(path: Path | str) -> CheckedSsp:
     _check_connections(report, doc, by_name, variables)
     parameters = _merge_parameters(report, doc, by_name, variables)
     _check_inputs(report, doc, variables)
+    _check_loops(report, doc, variables)
     _check_balances(report, doc, variables)
     return CheckedSsp(archive, doc, fmus, variables, parameters, report.problems)
 
@@ -650,10 +664,11 @@ def _check_connectors(report: _Report, c: SsdComponent, fmu_vars: dict[str, FmuV
         if conn.kind != var.causality:
             report.add(SSD_FILE, conn.node, label,
                        f"kind {conn.kind!r} does not match the FMU variable's causality {var.causality!r}")
+        ssc = var.type.family.value  # the SSP 1.0 connector type of the FMU type (Float64: Real)
         if conn.type is None:
             report.add(SSD_FILE, conn.node, label,
-                       f"has no type (the FMU says {var.type}; libcosim needs <ssc:{var.type}/>)", warning=True)
-        elif conn.type != var.type:
+                       f"has no type (the FMU says {var.type}; libcosim needs <ssc:{ssc}/>)", warning=True)
+        elif conn.type != ssc:
             report.add(SSD_FILE, conn.node, label, f"type ssc:{conn.type} does not match the FMU variable's type {var.type}")
 
 
@@ -668,7 +683,7 @@ def _check_balances(report: _Report, doc: SsdDocument, variables: dict[str, dict
                     report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"no component {end.component!r}")
                 continue
             var = fmu_vars.get(end.variable)
-            if var is None or var.causality != "output" or var.type != "Real":
+            if var is None or var.causality != "output" or var.type.family is not Family.REAL or var.shape:
                 report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"{end} is not a Real output of the FMU "
                            f"({_known(fmu_vars, ('output',))})")
             for name in balance.shared:
@@ -717,11 +732,15 @@ def _check_connections(report: _Report, doc: SsdDocument, by_name: dict[str, Ssd
                            "connection goes from an output to an input")
                 ok = False
                 continue
-            var = variables.get(element, {}).get(connector)
-            vtype = var.type if var is not None else declared.type
-            if vtype is not None and vtype != "Real":
-                report.add(SSD_FILE, conn.node, label, f"{element}.{connector} is of type {vtype}: only Real "
-                           "connections are supported")
+        if ok:
+            source = variables.get(str(conn.start_element), {}).get(conn.start_connector)
+            target = variables.get(str(conn.end_element), {}).get(conn.end_connector)
+            problem = None if source is None or target is None else connect_problem(source, target, conn.factor,
+                                                                                      conn.offset)
+            if problem:
+                report.add(SSD_FILE, conn.node, label, f"{conn.start_element}.{conn.start_connector} "
+                           f"({source.type}) -> {conn.end_element}.{conn.end_connector} "  # type: ignore[union-attr]
+                           f"({target.type}): {problem}")  # type: ignore[union-attr]
                 ok = False
         if ok:
             key = (conn.end_element or "", conn.end_connector)
@@ -757,8 +776,8 @@ def _merge_parameters(report: _Report, doc: SsdDocument, by_name: dict[str, SsdC
 def _parameter_value(report: _Report, p: Parameter, component: str, name: str,
                      fmu_vars: dict[str, FmuVariable] | None) -> ParameterValue | None:
     label = f"Parameter {p.name!r} (bound to {component!r})"
-    if p.type not in ("Real", "Integer"):
-        report.add(p.part, p.node, label, f"ssv:{p.type} parameters are not supported (Real and Integer only)")
+    if p.type not in SSV_TYPES:
+        report.add(p.part, p.node, label, f"ssv:{p.type} parameters are not supported ({', '.join(SSV_TYPES)})")
         return None
     if fmu_vars is None:  # the component's FMU is missing: reported there
         return None
@@ -771,15 +790,32 @@ def _parameter_value(report: _Report, p: Parameter, component: str, name: str,
         report.add(p.part, p.node, label, f"{component}.{name} is a {var.variability} {var.causality}, not a "
                    "parameter (the orchestrator sets parameters only)")
         return None
-    if var.type == "Real":
-        return float(p.value)
-    if var.type == "Integer":
-        if p.type != "Integer":
-            report.add(p.part, p.node, label, f"{component}.{name} is an Integer: give <ssv:Integer value=.../>")
+    family = var.type.family
+    if var.shape or not var.type.supported:
+        what = "an array" if var.shape else f"a {var.type} parameter"
+        report.add(p.part, p.node, label, f"{component}.{name} is {what}: the orchestrator cannot set it")
+        return None
+    accepted = {Family.REAL: ("Real", "Integer"), Family.ENUMERATION: ("Enumeration", "Integer")}.get(family,
+                                                                                                  (family.value,))
+    if p.type not in accepted:
+        article = "an" if var.type.name[0] in "AEIO" else "a"
+        report.add(p.part, p.node, label, f"{component}.{name} is {article} {var.type}: give "
+                   f"<ssv:{accepted[0]} value=.../>")
+        return None
+    value = p.value
+    if p.type == "Enumeration":
+        if value not in var.items:
+            known = ", ".join(var.items) or "none"
+            report.add(p.part, p.node, label, f"{value!r} is not an item of {component}.{name}'s enumeration "
+                       f"(items: {known})")
             return None
-        return int(p.value)
-    report.add(p.part, p.node, label, f"{component}.{name} is of type {var.type} (Real and Integer only)")
-    return None
+        value = var.items[value]
+    try:
+        parsed = var.type.parse(value, f"{component}.{name}")
+    except ConfigurationError as error:
+        report.add(p.part, p.node, label, str(error))
+        return None
+    return float(parsed) if family is Family.REAL else parsed
 
 
 def _check_inputs(report: _Report, doc: SsdDocument, variables: dict[str, dict[str, FmuVariable]]) -> None:
@@ -789,6 +825,39 @@ def _check_inputs(report: _Report, doc: SsdDocument, variables: dict[str, dict[s
             if var.causality == "input" and (c.name, var.name) not in connected and var.start is None:
                 report.add(SSD_FILE, c.node, f"Component {c.name!r}",
                            f"input {var.name!r} is not connected and has no start value")
+
+
+def _check_loops(report: _Report, doc: SsdDocument, variables: dict[str, dict[str, FmuVariable]]) -> None:
+    """A warning for an algebraic loop: a cycle of feedthrough outputs through the connections
+    (``run`` refuses it unless ``--iterate`` resolves it)."""
+    feeds: dict[tuple[str, str], list[tuple[str, str]]] = {}  # output -> the outputs it reaches at once
+    for conn in doc.connections:
+        target = variables.get(str(conn.end_element), {})
+        for out in target.values():
+            if out.causality == "output" and (out.dependencies is None or conn.end_connector in out.dependencies):
+                feeds.setdefault((str(conn.start_element), conn.start_connector), []).append(
+                    (str(conn.end_element), out.name))
+    done: set[tuple[str, str]] = set()
+
+    def cycle_from(node: tuple[str, str], path: list[tuple[str, str]]) -> list[tuple[str, str]] | None:
+        if node in path:
+            return path[path.index(node):] + [node]
+        if node in done:
+            return None
+        for nxt in feeds.get(node, []):
+            found = cycle_from(nxt, path + [node])
+            if found:
+                return found
+        done.add(node)
+        return None
+
+    for start in list(feeds):
+        loop = cycle_from(start, [])
+        if loop:
+            names = " -> ".join(f"{c}.{v}" for c, v in loop)
+            report.add(SSD_FILE, doc.connections[0].node, "Connections", f"algebraic loop between feedthrough "
+                       f"outputs: {names} (run needs --iterate)", warning=True)
+            return
 
 
 #: FMU bytes (sha256) -> the file extracted from an .ssp; one per process and content, so that
@@ -814,19 +883,24 @@ def _cached_fmu(archive: SspArchive, member: str) -> Path:
 
 
 def _fmu_variables(fmu: Path) -> dict[str, FmuVariable]:
-    """The variables of an FMI 2.0 co-simulation FMU (ConfigurationError if it is not one)."""
+    """The variables of an FMI 2.0 or 3.0 co-simulation FMU the master can run (ConfigurationError
+    saying why if it cannot: the same checks as ``components.open_fmu``)."""
     from fmpy import read_model_description
 
     try:
         md = read_model_description(str(fmu), validate=False)
     except Exception as error:  # fmpy raises assorted errors for damaged FMUs
         raise ConfigurationError(f"not a readable FMU ({error})") from None
-    if md.fmiVersion != "2.0":
-        raise ConfigurationError(f"FMI {md.fmiVersion} is not supported (FMI 2.0 only)")
-    if md.coSimulation is None:
-        raise ConfigurationError("the FMU has no co-simulation interface")
+    problem = description_problem(md) or unsupported_variables(md)
+    if problem:
+        raise ConfigurationError(problem)
+    deps = {u.variable.name: None if u.dependencies is None else tuple(d.name for d in u.dependencies)
+            for u in md.outputs}
     return {v.name: FmuVariable(v.name, v.causality or "local", v.variability or "continuous",
-                                v.type, v.start) for v in md.modelVariables}
+                                value_type(v.type, md.fmiVersion), v.start, tuple(int(n) for n in (v.shape or ())),
+                                {item.name: int(item.value) for item in getattr(v.declaredType, "items", None) or []},
+                                deps.get(v.name, None) if v.causality == "output" else ())
+            for v in md.modelVariables}
 
 
 # --- reading ---------------------------------------------------------------------------------

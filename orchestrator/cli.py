@@ -404,7 +404,7 @@ def _reference_options(p: argparse.ArgumentParser, run: bool = False) -> None:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="orchestrator", formatter_class=HelpFormatter,
-        description="Co-simulate FMI 2.0 co-simulation FMUs (the paper's PDE-ODE systems, or any system in an "
+        description="Co-simulate FMI 2.0 and 3.0 co-simulation FMUs (the paper's PDE-ODE systems, or any system in an "
                     ".ssp file), solve the monolithic reference models, and study the coupling error.",
         epilog="'orchestrator COMMAND --help' lists a command's options with their defaults. The global "
                "options --build-dir and -v may also follow the command.")

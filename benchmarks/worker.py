@@ -38,9 +38,8 @@ MARK = "BENCH-RESULT "
 # --- helpers -------------------------------------------------------------------------------------
 
 def _system(spec: dict[str, Any]) -> Any:
-    from orchestrator.components import import_scipy_first
-
-    import_scipy_first()  # before any FMU imports scipy (see there)
+    import scipy.linalg  # noqa: F401  (our FMUs import these two when they load: untimed here,
+    import scipy.special  # noqa: F401  as for every contender)
     from orchestrator.ssp import read_ssp
     from orchestrator.system import Endpoint
 

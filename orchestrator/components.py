@@ -193,23 +193,6 @@ def parameter_values(slave: Slave, parameters: Mapping[str, ParameterInput]) -> 
 
 
 # ---------------------------------------------------------------------------------------
-@functools.cache
-def import_scipy_first() -> None:
-    """Import in the host the parts of scipy our FMUs import when they load, before the first
-    FMU is loaded.
-
-    A pythonfmu FMU that is the first to import scipy in a process makes the process abort at
-    exit in 5-40 % of runs (measured here); importing them in the host first avoided it in 100
-    of 100 runs. Harmless for FMUs that do not use scipy. Done on the first FMU, not on import,
-    so that commands which load no FMU (``--help``, ``reference``) do not pay for it. Our FMUs
-    import scipy.linalg and scipy.special when they load; scipy.integrate, scipy.sparse and
-    scipy.signal only in the step that needs them (fmus/physics/advection.py, LAZY_SCIPY), when
-    scipy itself is long loaded.
-    """
-    import scipy.linalg  # noqa: F401
-    import scipy.special  # noqa: F401
-
-
 def read_description(name: str, fmu: Path) -> Any:
     """The model description of a co-simulation FMU the master can run (FMI 2.0 or 3.0).
 
@@ -319,7 +302,6 @@ class FmuSlave(Slave):
     FAST_REAL = True  #: whether an all-Real read or write takes the fmi2GetReal/SetReal path
 
     def __init__(self, name: str, fmu: Path, md: Any = None) -> None:
-        import_scipy_first()
         self.name = name
         self.fmu = Path(fmu)
         md = md if md is not None else read_description(name, self.fmu)

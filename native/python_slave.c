@@ -103,6 +103,24 @@ static SlaveResult finish(PythonSlave *slave, PyObject *result, const char *what
     return SLAVE_OK;
 }
 
+/* slave.<name>(arg), or slave.<name>() when arg is NULL: a new reference, or NULL with the
+ * Python error set. Called with the GIL held. */
+static PyObject *call_method(PythonSlave *slave, const char *name, PyObject *arg) {
+    const PythonApi *py = slave->py;
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, name);
+    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, arg, NULL) : NULL;
+    release(py, &method);
+    return result;
+}
+
+/* `result` (a new reference or NULL) kept as an FMU state handle in *state. */
+static SlaveResult keep_state(PythonSlave *slave, PyObject *result, const char *what, void **state) {
+    if (!result) return fail(slave, what);
+    drain_log(slave);
+    *state = result; /* owned by the handle until slave_free_state */
+    return SLAVE_OK;
+}
+
 static PyObject *vr_list(const PythonApi *py, const unsigned int *vr, size_t n) {
     PyObject *list = py->PyList_New((Py_ssize_t)n);
     for (size_t i = 0; list && i < n; i++) {
@@ -258,10 +276,7 @@ SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_sto
 SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = py->PyObject_GetAttrString(slave->instance, method_name);
-    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
-    release(py, &method);
-    SlaveResult outcome = finish(slave, result, method_name);
+    SlaveResult outcome = finish(slave, call_method(slave, method_name, NULL), method_name);
     py->PyGILState_Release(gil);
     return outcome;
 }
@@ -419,14 +434,8 @@ SlaveResult slave_set_string(PythonSlave *slave, const unsigned int *vr, size_t 
 SlaveResult slave_get_state(PythonSlave *slave, void **state) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_get_fmu_state");
-    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
-    release(py, &method);
-    SlaveResult outcome = result ? SLAVE_OK : fail(slave, "_get_fmu_state failed");
-    if (result) {
-        drain_log(slave);
-        *state = result; /* owned by the handle until slave_free_state */
-    }
+    SlaveResult outcome = keep_state(slave, call_method(slave, "_get_fmu_state", NULL), "_get_fmu_state failed",
+                                     state);
     py->PyGILState_Release(gil);
     return outcome;
 }
@@ -434,10 +443,8 @@ SlaveResult slave_get_state(PythonSlave *slave, void **state) {
 SlaveResult slave_set_state(PythonSlave *slave, void *state) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_set_fmu_state");
-    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, (PyObject *)state, NULL) : NULL;
-    release(py, &method);
-    SlaveResult outcome = finish(slave, result, "_set_fmu_state failed");
+    SlaveResult outcome = finish(slave, call_method(slave, "_set_fmu_state", (PyObject *)state),
+                                 "_set_fmu_state failed");
     py->PyGILState_Release(gil);
     return outcome;
 }
@@ -452,9 +459,7 @@ void slave_free_state(PythonSlave *slave, void *state) {
 SlaveResult slave_serialize_state(PythonSlave *slave, void *state, const char **bytes, size_t *size) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_fmu_state_to_bytes");
-    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, (PyObject *)state, NULL) : NULL;
-    release(py, &method);
+    PyObject *result = call_method(slave, "_fmu_state_to_bytes", (PyObject *)state);
     char *buffer = NULL;
     Py_ssize_t length = 0;
     SlaveResult outcome;
@@ -476,16 +481,10 @@ SlaveResult slave_serialize_state(PythonSlave *slave, void *state, const char **
 SlaveResult slave_deserialize_state(PythonSlave *slave, const char *bytes, size_t size, void **state) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = py->PyObject_GetAttrString(slave->instance, "_fmu_state_from_bytes");
     PyObject *data = py->PyBytes_FromStringAndSize(bytes, (Py_ssize_t)size);
-    PyObject *result = method && data ? py->PyObject_CallFunctionObjArgs(method, data, NULL) : NULL;
-    release(py, &method);
+    PyObject *result = data ? call_method(slave, "_fmu_state_from_bytes", data) : NULL;
     release(py, &data);
-    SlaveResult outcome = result ? SLAVE_OK : fail(slave, "_fmu_state_from_bytes failed");
-    if (result) {
-        drain_log(slave);
-        *state = result;
-    }
+    SlaveResult outcome = keep_state(slave, result, "_fmu_state_from_bytes failed", state);
     py->PyGILState_Release(gil);
     return outcome;
 }

@@ -22,8 +22,8 @@ build: $(FMUS) $(SSPS)
 $(FMUS) &: $(STAMP) $(SOURCES)
 	$(PY) -m fmus.build build/fmus
 
-$(SSPS) &: $(FMUS) $(wildcard ssp/*/SystemStructure.ssd ssp/*/resources/*.ssv) orchestrator/ssp.py
-	$(PY) -m orchestrator.ssp build/fmus build/ssp
+$(SSPS) &: $(FMUS) $(wildcard ssp/*/SystemStructure.ssd ssp/*/resources/*.ssv) orchestrator/systems/ssp.py
+	$(PY) -m orchestrator.systems.ssp build/fmus build/ssp
 
 demo: build
 	$(PY) -m orchestrator paper --output-dir build/paper

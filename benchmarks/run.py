@@ -7,12 +7,12 @@ the contenders interleaved within each repeat and their order rotated from repea
 so that load from elsewhere hits all of them alike; every ratio is computed within a repeat,
 then its median taken):
 
-1. the master (``orchestrator.execution.simulate``, H = 0.01 s, 200 s: 20,000 steps) on
+1. the master (``orchestrator.master.execution.simulate``, H = 0.01 s, 200 s: 20,000 steps) on
    advection-msd read from its .ssp, against a minimal hand-written FMPy loop over the same two
    FMUs: time per macro step and the ratio (target <= 1.2);
 2. libcosim (libcosimpy) on the same .ssp, in a process with libpython preloaded: the ratio
    libcosim / ours (target >= 4);
-3. the monolithic ``pde-ode`` reference (``orchestrator.references.solve``) over the same 200 s;
+3. the monolithic ``pde-ode`` reference (``orchestrator.references.models.solve``) over the same 200 s;
 4. cost against the number of steps (H = 0.1 ... 0.001 over 30 s) and against the fluid's n
    (20, 200, 2000; H = 0.01, 30 s), and the fluid FMU's doStep alone for each n, with the
    exponent of its cost in n (target: not faster than linear, exponent <= 1);
@@ -430,7 +430,7 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("## 1. The master against a minimal FMPy loop")
     add("")
     add(f"advection-msd from `{info['ssp']}`, H = {H_MAIN} s, 0 to {STOP_MAIN:g} s ({a['steps']} steps). The master: "
-        "`orchestrator.execution.simulate(system, MasterOptions(step=0.01), stop=200)` (Jacobi, ordered exchange, "
+        "`orchestrator.master.execution.simulate(system, MasterOptions(step=0.01), stop=200)` (Jacobi, ordered exchange, "
         "zero-order hold, every output recorded). The minimal loop (benchmarks/worker.py `run_minimal`): FMPy "
         "`FMU2Slave` per FMU, per step `fluid.setReal(q, body.getReal(q))`, `body.setReal(u, fluid.getReal(u_q))`, "
         "`doStep` both, nothing recorded. Loop: from the end of initialisation to the last step; whole: "
@@ -475,7 +475,7 @@ def write_report(path: Path, a: dict[str, Any], main: list[dict[str, Any]], swee
     add("## 3. The monolithic reference")
     add("")
     if "reference_ratio" in a:
-        add(f"`orchestrator.references.solve('pde-ode', stop=200)` (DOP853, rtol 1e-10, atol 1e-12, restarted at "
+        add(f"`orchestrator.references.models.solve('pde-ode', stop=200)` (DOP853, rtol 1e-10, atol 1e-12, restarted at "
             f"every kink of the field): {a['reference_total_s']:.3f} s (median of {a['reference_repeats']}; the "
             f"integration alone {a['reference_solve_s']:.3f} s, {a['reference_nfev']} right-hand-side "
             f"evaluations); {a['reference_ratio']:.2f}x our co-simulation's whole run in the same repeat "
@@ -652,7 +652,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.repeats_libcosim = min(args.repeats_libcosim, args.repeats)
     args.repeats_reference = min(args.repeats_reference, args.repeats)
 
-    from orchestrator.ssp import builtin_ssp  # packs the .ssp if it is missing or stale
+    from orchestrator.systems.ssp import builtin_ssp  # packs the .ssp if it is missing or stale
 
     started = datetime.datetime.now()
     load_start = os.getloadavg()

@@ -10,13 +10,13 @@ not.
 
 Kinds:
 
-- ``master``: ``orchestrator.execution.simulate`` on the system read from the .ssp;
+- ``master``: ``orchestrator.master.execution.simulate`` on the system read from the .ssp;
 - ``minimal``: a hand-written FMPy loop over the same two FMUs (FMU2Slave: get body.q, set
   fluid.q, get fluid.u_q, set body.u, doStep both), the same sequence of FMI calls the master's
   ordered Jacobi exchange with zero-order hold needs;
 - ``libcosim``: libcosimpy's ``CosimExecution.from_ssp_file`` on the same .ssp;
 - ``fmpy-ssp``: FMPy's ``simulate_ssp`` on the same .ssp;
-- ``reference``: the monolithic ``pde-ode`` model (``orchestrator.references.solve``);
+- ``reference``: the monolithic ``pde-ode`` model (``orchestrator.references.models.solve``);
 - ``dostep``: the fluid FMU alone, ``FMU2Slave.doStep`` in a loop, for several n;
 - ``profile``: cProfile of one ``simulate`` run, grouped (see ``group_profile``);
 - ``fmi_calls``: one extracted MassSpringDamper alone, fmi2SetReal(u), fmi2DoStep,
@@ -40,8 +40,8 @@ MARK = "BENCH-RESULT "
 def _system(spec: dict[str, Any]) -> Any:
     import scipy.linalg  # noqa: F401  (our FMUs import these two when they load: untimed here,
     import scipy.special  # noqa: F401  as for every contender)
-    from orchestrator.ssp import read_ssp
-    from orchestrator.system import Endpoint
+    from orchestrator.systems.ssp import read_ssp
+    from orchestrator.systems.system import Endpoint
 
     system = read_ssp(Path(spec["ssp"]))
     if spec.get("n") is not None:
@@ -50,7 +50,7 @@ def _system(spec: dict[str, Any]) -> Any:
 
 
 def _steps(spec: dict[str, Any]) -> int:
-    from orchestrator.execution import step_count
+    from orchestrator.master.execution import step_count
 
     return step_count(0.0, float(spec["stop"]), float(spec["step"]))
 
@@ -106,7 +106,7 @@ class Fmu:
 
     def close(self) -> None:
         # fmi2FreeInstance without FMPy's freeLibrary: unloading pythonfmu binaries is not safe
-        # (the orchestrator does the same, orchestrator/components.py FmuSlave.close).
+        # (the orchestrator does the same, orchestrator/master/components.py FmuSlave.close).
         self.slave.terminate()
         self.slave.fmi2FreeInstance(self.slave.component)
 
@@ -115,7 +115,7 @@ class Fmu:
 
 def run_master(spec: dict[str, Any]) -> dict[str, Any]:
     """simulate(system, MasterOptions(step=H), stop=T): timed whole and its stepping loop."""
-    from orchestrator.execution import MasterOptions, simulate
+    from orchestrator.master.execution import MasterOptions, simulate
 
     system = _system(spec)
     clock = LoopClock()
@@ -129,7 +129,7 @@ def run_master(spec: dict[str, Any]) -> dict[str, Any]:
 
 def run_minimal(spec: dict[str, Any]) -> dict[str, Any]:
     """The minimal FMPy loop, timed whole (instantiate to terminate) and its stepping loop."""
-    from orchestrator.system import Endpoint
+    from orchestrator.systems.system import Endpoint
 
     system = _system(spec)
     H, stop, start, steps = float(spec["step"]), float(spec["stop"]), 0.0, _steps(spec)
@@ -202,7 +202,7 @@ def run_fmpy_ssp(spec: dict[str, Any]) -> dict[str, Any]:
 
 def run_reference(spec: dict[str, Any]) -> dict[str, Any]:
     """solve('pde-ode', stop=T) with the default tolerances (DOP853, rtol 1e-10, atol 1e-12)."""
-    from orchestrator.references import solve
+    from orchestrator.references.models import solve
 
     overrides = {"n": int(spec["n"])} if spec.get("n") is not None else None
     began = time.perf_counter()
@@ -275,7 +275,7 @@ def run_profile(spec: dict[str, Any]) -> dict[str, Any]:
     import cProfile
     import pstats
 
-    from orchestrator.execution import MasterOptions, simulate
+    from orchestrator.master.execution import MasterOptions, simulate
 
     system = _system(spec)
     _probe_fmi_functions()

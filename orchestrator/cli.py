@@ -20,17 +20,17 @@ from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
-from . import interrupt
-from .adaptive import ErrorPer, Estimator, SmoothEstimate, StepControl
-from .algorithms import Algorithm, Iteration
 from .errors import ConfigurationError, OrchestratorError
-from .exchange import ExchangeMode, InputPolynomial
-from .execution import MasterOptions, RunResult, check_step_times, simulate, step_count
-from .fmu_store import DEFAULT_BUILD_DIR
-from .reference_models import ReferenceModel, as_model
+from .master import interrupt
+from .master.adaptive import ErrorPer, Estimator, SmoothEstimate, StepControl
+from .master.algorithms import Algorithm, Iteration
+from .master.exchange import ExchangeMode, InputPolynomial
+from .master.execution import MasterOptions, RunResult, check_step_times, simulate, step_count
+from .master.variable_types import REAL, parse_number
+from .references.names import ReferenceModel, as_model
 from .results import atomic_paths, check_outputs, plot_motion, read_csv_column, write_csv
-from .system import BuiltinSystem, Endpoint, System
-from .variable_types import REAL, parse_number
+from .systems.fmu_store import DEFAULT_BUILD_DIR
+from .systems.system import BuiltinSystem, Endpoint, System
 
 log = logging.getLogger("orchestrator")
 T = TypeVar("T")
@@ -50,7 +50,7 @@ def parse_assignments(items: Sequence[str], as_text: bool = False) -> dict[str, 
 def typed_overrides(system: System, texts: Mapping[str, str]) -> dict[Endpoint, Any]:
     """``--set component.variable=text`` values read by each variable's type in the component's
     FMU (a number, 0/1 for a Boolean, the text for a String; ``check_parameter``)."""
-    from .components import check_parameter, describe
+    from .master.components import check_parameter, describe
 
     described = {}
     result = {}
@@ -65,7 +65,7 @@ def typed_overrides(system: System, texts: Mapping[str, str]) -> dict[Endpoint, 
 
 def resolve_system(name: str, build_dir: Path) -> System:
     """A built-in system by name (read from its packed ``BUILD_DIR/ssp/<name>.ssp``) or an .ssp by path."""
-    from .ssp import builtin_ssp, read_ssp
+    from .systems.ssp import builtin_ssp, read_ssp
 
     try:
         builtin = BuiltinSystem(name)
@@ -118,7 +118,7 @@ def master_options(args: argparse.Namespace, control: StepControl | None = None)
 def command_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
 
-    from .ssp import pack_all
+    from .systems.ssp import pack_all
 
     build_dir = Path(args.build_dir)
     for path in build_all(build_dir / "fmus"):
@@ -130,8 +130,8 @@ def command_build(args: argparse.Namespace) -> int:
 
 def command_validate(args: argparse.Namespace) -> int:
     """Check an .ssp (or a built-in system's packed one): each problem on a line, then a summary."""
-    from .ssp import builtin_ssp
-    from .validate import validate_ssp
+    from .systems.ssp import builtin_ssp
+    from .systems.validate import validate_ssp
 
     builtin = args.file in {s.value for s in BuiltinSystem}
     path = builtin_ssp(args.file, Path(args.build_dir)) if builtin else Path(args.file)
@@ -172,7 +172,7 @@ def command_run(args: argparse.Namespace) -> int:
     types = [REAL, *result.column_types]
     errors_text = ""
     if choice is not None:
-        from .run_reference import reference_at
+        from .references.for_run import reference_at
 
         if choice.forced:
             log.warning("reference forced: %s is not this system's model: %s", choice.label, "; ".join(choice.forced))
@@ -229,7 +229,7 @@ def _run_reference_choice(args: argparse.Namespace, system: System):  # type: ig
         if given:
             raise ConfigurationError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} --reference")
         return None
-    from .reference_choice import choose  # scipy and the references: only a run that compares needs them
+    from .references.choice import choose  # scipy and the references: only a run that compares needs them
 
     return choose(system, args.reference, args.compare, args.force_reference, args.self_halvings)
 
@@ -252,7 +252,7 @@ def summary(result: RunResult, output: Path, residuals: Mapping[str, np.ndarray]
 
 
 def command_reference(args: argparse.Namespace) -> int:
-    from . import references
+    from .references import models as references
 
     model = as_model(args.model)
     start = args.start
@@ -298,10 +298,10 @@ def parse_numbers(text: str, option: str) -> list[float]:
 
 
 def command_study(args: argparse.Namespace) -> int:
-    from .runners import DaskRunner, LocalRunner
-    from .reference_choice import choose
-    from .study import StudyConfig, run_study, schemes
-    from .study_report import OUTPUT_NAMES, write_study
+    from .references.choice import choose
+    from .studies.report import OUTPUT_NAMES, write_study
+    from .studies.runners import DaskRunner, LocalRunner
+    from .studies.study import StudyConfig, run_study, schemes
 
     system = resolve_system(args.system, Path(args.build_dir))
     system = system.with_parameters({Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()})
@@ -336,7 +336,7 @@ def command_study(args: argparse.Namespace) -> int:
 def _budget_ns(text: str | None, system: System, reference: object) -> tuple[int, ...]:
     """The budget's grid sizes: as given, or by default 20, 40, 80, 160 where the budget applies
     (the pde-ode reference of linear advection; skipped with a log line for Burgers)."""
-    from .study import fluid_equation
+    from .studies.study import fluid_equation
 
     if text is not None:
         return tuple(parse_list(text, "--budget-n", int)) if text else ()
@@ -357,7 +357,7 @@ def _extrapolation_order(text: str) -> int:
 
 
 def command_paper(args: argparse.Namespace) -> int:
-    from .paper import run_paper
+    from .studies.paper import run_paper
 
     return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step)
 

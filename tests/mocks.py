@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from orchestrator.components import MockSlave
-from orchestrator.system import Connection, Endpoint
+from orchestrator.master.components import MockSlave
+from orchestrator.systems.system import Connection, Endpoint
 
 
 def exact_x(t: np.ndarray) -> np.ndarray:

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator import references
-from orchestrator.adaptive import ErrorPer, PIController, RippleFilter, SmoothEstimate, StepControl, StepSizeError
 from orchestrator.cli import main
-from orchestrator.compare import error_against
 from orchestrator.errors import ConfigurationError
-from orchestrator.execution import Execution, MasterOptions, Recorder, simulate
-from orchestrator.system import BuiltinSystem
+from orchestrator.master.adaptive import ErrorPer, PIController, RippleFilter, SmoothEstimate, StepControl, StepSizeError
+from orchestrator.master.execution import Execution, MasterOptions, Recorder, simulate
+from orchestrator.references import models as references
+from orchestrator.references.compare import error_against
+from orchestrator.systems.system import BuiltinSystem
 
 from . import mocks
 
@@ -92,7 +92,7 @@ def test_the_step_never_falls_below_the_minimum_after_an_accepted_step():
         def after_accept(self, error: float) -> float:
             return self.SHRINK_MAX
 
-    import orchestrator.execution as execution_module
+    import orchestrator.master.execution as execution_module
 
     original = execution_module.PIController
     execution_module.PIController = Shrinking
@@ -178,7 +178,7 @@ def test_a_rejected_trial_leaves_the_memory_as_it_was():
 
 def test_smooth_companions_are_found_and_used_from_k_2_on(fmu_dir):
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
-    from orchestrator.execution import opened
+    from orchestrator.master.execution import opened
     with opened(system) as slaves:
         for slave, component in zip(slaves, system.components):
             slave.initialize(0.0, 1.0, component.parameters)

@@ -3,7 +3,7 @@ per-step residual the master records, and the adaptive step's second estimator.
 
 The fluid's ``impulse`` output is int h u(q(s), s) ds along the q it was given, the body's
 int h u ds over the inputs it was given; the master's ``momentum_residual`` is the difference
-of their increments per step (``orchestrator.balance``). Checked against independent
+of their increments per step (``orchestrator.master.balance``). Checked against independent
 quadrature and ODE solves, and for its order in H in co-simulation.
 """
 
@@ -23,12 +23,12 @@ from .test_two_way import PARAMS as TWO_WAY_PARAMS
 from .test_two_way import two_way_rhs
 from fmus.build import FmuName
 from fmus.physics import advection, body
-from orchestrator.adaptive import ErrorPer, Estimator, StepControl
-from orchestrator.balance import balance_columns, residuals, step_residual
 from orchestrator.errors import ConfigurationError
-from orchestrator.execution import MasterOptions, simulate
-from orchestrator.ssp import SSD_FILE, check_ssp, pack_all, read_ssp
-from orchestrator.system import MOMENTUM_BALANCE, BuiltinSystem, Endpoint
+from orchestrator.master.adaptive import ErrorPer, Estimator, StepControl
+from orchestrator.master.balance import balance_columns, residuals, step_residual
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.systems.ssp import SSD_FILE, check_ssp, pack_all, read_ssp
+from orchestrator.systems.system import MOMENTUM_BALANCE, BuiltinSystem, Endpoint
 
 OpenFmu = Callable[..., Fmu]
 

@@ -35,8 +35,7 @@ from fmus.physics.advection import (
 )
 from fmus.physics.burgers import BurgersMOL, godunov_flux
 from fmus.physics.errors import ModelError
-from orchestrator import references
-
+from orchestrator.references import models as references
 FLUID = FmuName.ADVECTION_MOL
 OpenFmu = Callable[..., Fmu]
 NAN = float("nan")

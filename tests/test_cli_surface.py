@@ -19,13 +19,13 @@ from pathlib import Path
 import pytest
 
 import orchestrator.cli
-import orchestrator.paper
-import orchestrator.study
-from orchestrator.algorithms import Algorithm
+import orchestrator.studies.paper
+import orchestrator.studies.study
 from orchestrator.cli import HelpFormatter, parser
-from orchestrator.exchange import ExchangeMode
-from orchestrator.study import AdaptiveRow, BudgetRow, RunRow, Scheme, StudyConfig, StudyResult
-from orchestrator.system import BuiltinSystem
+from orchestrator.master.algorithms import Algorithm
+from orchestrator.master.exchange import ExchangeMode
+from orchestrator.studies.study import AdaptiveRow, BudgetRow, RunRow, Scheme, StudyConfig, StudyResult
+from orchestrator.systems.system import BuiltinSystem
 
 from .test_cli import (Outcome, assert_empty, assert_one_error, build_dir, cli, orchestrator_command,  # noqa: F401
                        read_csv, subprocess_env)
@@ -40,8 +40,8 @@ def no_work(monkeypatch: pytest.MonkeyPatch) -> None:
         raise AssertionError("the work started before the outputs were checked")
 
     monkeypatch.setattr(orchestrator.cli, "simulate", forbidden)
-    monkeypatch.setattr(orchestrator.study, "run_study", forbidden)
-    monkeypatch.setattr(orchestrator.paper, "solve_all", forbidden)
+    monkeypatch.setattr(orchestrator.studies.study, "run_study", forbidden)
+    monkeypatch.setattr(orchestrator.studies.paper, "solve_all", forbidden)
 
 
 # --- safe outputs ----------------------------------------------------------------------------------
@@ -120,9 +120,9 @@ def test_a_read_only_file_is_not_replaced(capsys, build_dir, tmp_path, no_work):
     ["paper", "--output-dir", "/sys/paper"],
 ], ids=["run", "run-not-a-folder", "reference", "study", "paper"])
 def test_an_unwritable_place_is_found_before_the_work(capsys, build_dir, no_work, monkeypatch, command):
-    import orchestrator.references
+    import orchestrator.references.models
 
-    monkeypatch.setattr(orchestrator.references, "solve", lambda *a, **k: pytest.fail("solved first"))
+    monkeypatch.setattr(orchestrator.references.models, "solve", lambda *a, **k: pytest.fail("solved first"))
     outcome = cli(capsys, build_dir, *command)
     assert_one_error(outcome, "/sys" if "/sys" in " ".join(command) else "not a folder")
 
@@ -159,7 +159,7 @@ def test_a_run_imports_only_what_it_needs(build_dir, tmp_path):
     call = (f"assert main(['--build-dir', {str(build_dir)!r}, 'run', 'advection-msd', '--step', '0.1', "
             f"'--stop', '1', '--output', {str(tmp_path / 'out.csv')!r}]) == 0")
     heavy = ("scipy.integrate", "scipy.optimize", "scipy.signal", "scipy.stats", "scipy.interpolate", "matplotlib",
-             "orchestrator.references")
+             "orchestrator.references.models")
     assert modules_loaded_by(call, heavy) == []
 
 
@@ -269,7 +269,7 @@ def test_study_counts_every_run():
     scheme = Scheme(Algorithm.JACOBI, 1, ExchangeMode.ORDERED)
     system = BuiltinSystem.ADVECTION_MSD.build(Path("fmus"))
     config = StudyConfig(system=system, steps=(0.1, 0.05), schemes=(scheme,),
-                         reference=orchestrator.study.ReferenceModel.PDE_ODE, budget_ns=(20, 40),
+                         reference=orchestrator.studies.study.ReferenceModel.PDE_ODE, budget_ns=(20, 40),
                          adaptive_tolerances=(1e-3,))
     rows = [RunRow(scheme, 0.1), RunRow(scheme, 0.05, failure="SlaveError: x")]
     budget = [BudgetRow(n, scheme, h, 0.0, 0.0, 0.0) for n in (20, 40) for h in (0.1, 0.05)]

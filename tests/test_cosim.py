@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import references
-from orchestrator.algorithms import Algorithm, Iteration
-from orchestrator.compare import error_against, fitted_order
 from orchestrator.errors import SlaveError
 from orchestrator.errors import ConfigurationError
-from orchestrator.exchange import ExchangeMode, InputPolynomial
-from orchestrator.execution import MasterOptions, simulate
-from orchestrator.system import BuiltinSystem, Endpoint
+from orchestrator.master.algorithms import Algorithm, Iteration
+from orchestrator.master.exchange import ExchangeMode, InputPolynomial
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.references import models as references
+from orchestrator.references.compare import error_against, fitted_order
+from orchestrator.systems.system import BuiltinSystem, Endpoint
 
 STOP = 50.0
 STEPS = (0.2, 0.1, 0.05)

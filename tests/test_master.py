@@ -11,13 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchestrator.algorithms import Algorithm, Iteration
-from orchestrator.compare import fitted_order
 from orchestrator.errors import AlgebraicLoopError, ConfigurationError
-from orchestrator.exchange import Exchange, ExchangeMode, InputPolynomial, Interface
-from orchestrator.execution import Execution, MasterOptions, Recorder, fixed_step_times, step_count
-from orchestrator.extrapolation import History, average_weights, point_weights, taylor_weights
-from orchestrator.system import Connection, Endpoint
+from orchestrator.master.algorithms import Algorithm, Iteration
+from orchestrator.master.exchange import Exchange, ExchangeMode, InputPolynomial, Interface
+from orchestrator.master.execution import Execution, MasterOptions, Recorder, fixed_step_times, step_count
+from orchestrator.master.extrapolation import History, average_weights, point_weights, taylor_weights
+from orchestrator.references.compare import fitted_order
+from orchestrator.systems.system import Connection, Endpoint
 
 from . import mocks
 

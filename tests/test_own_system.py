@@ -13,18 +13,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.algorithms import Algorithm
-from orchestrator.builtin_match import builtin_reference, differences
 from orchestrator.cli import main
 from orchestrator.errors import ConfigurationError
-from orchestrator.exchange import ExchangeMode
-from orchestrator.reference_choice import choose
-from orchestrator.references import ReferenceModel
-from orchestrator.runners import LocalRunner
-from orchestrator.self_reference import Level, SelfRefinement, self_reference
-from orchestrator.ssp import pack_ssp, read_ssp
-from orchestrator.study import StudyConfig, run_study, schemes
-from orchestrator.system import BuiltinSystem, Endpoint
+from orchestrator.master.algorithms import Algorithm
+from orchestrator.master.exchange import ExchangeMode
+from orchestrator.references.builtin_match import builtin_reference, differences
+from orchestrator.references.choice import choose
+from orchestrator.references.models import ReferenceModel
+from orchestrator.references.self_reference import Level, SelfRefinement, self_reference
+from orchestrator.studies.runners import LocalRunner
+from orchestrator.studies.study import StudyConfig, run_study, schemes
+from orchestrator.systems.ssp import pack_ssp, read_ssp
+from orchestrator.systems.system import BuiltinSystem, Endpoint
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "wave-two-bodies"
 
@@ -72,7 +72,7 @@ def transformed_wave_msd(tmp_path: Path, build_dir: Path, factor: str = "2", nam
 @pytest.fixture(scope="module")
 def build_dir(fmu_dir: Path) -> Path:
     """A build folder with the session's FMUs and the packed built-in systems."""
-    from orchestrator.ssp import pack_all
+    from orchestrator.systems.ssp import pack_all
 
     pack_all(fmu_dir, fmu_dir.parent / "ssp")
     return fmu_dir.parent

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.future_work import EXTENSIONS, ORDERS, draw, figure_names, report_section, solve_extension
-from orchestrator.paper import FIGURES, steady_state
-from orchestrator import references
-from orchestrator.system import BuiltinSystem
+from orchestrator.references import models as references
+from orchestrator.studies.future_work import EXTENSIONS, ORDERS, draw, figure_names, report_section, solve_extension
+from orchestrator.studies.paper import FIGURES, steady_state
+from orchestrator.systems.system import BuiltinSystem
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -24,16 +24,16 @@ def test_steady_state_fit_recovers_a_sinusoid():
 
 @pytest.mark.slow
 def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys, monkeypatch):
-    import orchestrator.runners
+    import orchestrator.studies.runners
 
     bars = []
 
-    class Progress(orchestrator.runners.Progress):  # the progress bar: as many steps as it announces
+    class Progress(orchestrator.studies.runners.Progress):  # the progress bar: as many steps as it announces
         def __init__(self, total: int, label: str) -> None:
             super().__init__(total, label)
             bars.append(self)
 
-    monkeypatch.setattr(orchestrator.runners, "Progress", Progress)
+    monkeypatch.setattr(orchestrator.studies.runners, "Progress", Progress)
     out_dir = tmp_path / "paper"
     assert main(["--build-dir", str(fmu_dir.parent), "paper", "--output-dir", str(out_dir), "--step", "0.1"]) == 0
     assert len(bars) == 1 and bars[0].done == bars[0].total > 30

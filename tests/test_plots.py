@@ -8,16 +8,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from orchestrator.adaptive import Estimator
-from orchestrator.algorithms import Algorithm
-from orchestrator.exchange import ExchangeMode, InputPolynomial
-from orchestrator.references import ReferenceModel
-from orchestrator.study import AdaptiveRow, RunRow, StepClock, StudyConfig, StudyResult, schemes
+from orchestrator.master.adaptive import Estimator
+from orchestrator.master.algorithms import Algorithm
+from orchestrator.master.exchange import ExchangeMode, InputPolynomial
+from orchestrator.references.models import ReferenceModel
 from orchestrator.results import new_figure, save_figure
-from orchestrator.study_report import (ErrorMeasure, output_measure, plot_error_vs_cost, plot_error_vs_step,
+from orchestrator.studies.study import AdaptiveRow, RunRow, StepClock, StudyConfig, StudyResult, schemes
+from orchestrator.studies.report import (ErrorMeasure, output_measure, plot_error_vs_cost, plot_error_vs_step,
                                        series_styles)
-from orchestrator.styles import scheme_style
-from orchestrator.system import BuiltinSystem
+from orchestrator.studies.styles import scheme_style
+from orchestrator.systems.system import BuiltinSystem
 
 DEMO_STEPS = (0.2, 0.1, 0.05)
 
@@ -90,7 +90,7 @@ def test_step_clock_leaves_out_the_warm_up_and_a_disturbed_block():
 
 
 def test_step_clock_times_every_macro_step(fmu_dir):
-    from orchestrator.study import CosimTask, Scheme
+    from orchestrator.studies.study import CosimTask, Scheme
 
     task = CosimTask(BuiltinSystem.WAVE_MSD.build(fmu_dir), Scheme(Algorithm.JACOBI, 0, ExchangeMode.ORDERED),
                      0.1, 0.0, 5.0)

@@ -18,7 +18,7 @@ from scipy import integrate
 from fmus.physics import advection, body
 from fmus.physics.errors import ModelError
 from orchestrator.errors import ConfigurationError
-from orchestrator.references import (
+from orchestrator.references.models import (
     ReferenceModel,
     ReferenceSolution,
     UnknownParameter,

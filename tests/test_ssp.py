@@ -30,12 +30,12 @@ from lxml import etree
 
 from orchestrator.cli import main
 from orchestrator.errors import ConfigurationError
-from orchestrator.exchange import ExchangeMode
-from orchestrator.execution import MasterOptions, simulate
-from orchestrator.ssp import (SOURCE_DIR, SSC_NS, SSD_FILE, SSD_NS, SSV_NS, ZIP_TIME, builtin_names,
+from orchestrator.master.exchange import ExchangeMode
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.systems.ssp import (SOURCE_DIR, SSC_NS, SSD_FILE, SSD_NS, SSV_NS, ZIP_TIME, builtin_names,
                               pack_all, pack_ssp, read_ssp)
-from orchestrator.system import BuiltinSystem, Component, Connection, Endpoint, System
-from orchestrator.validate import validate_ssp
+from orchestrator.systems.system import BuiltinSystem, Component, Connection, Endpoint, System
+from orchestrator.systems.validate import validate_ssp
 
 REPO = Path(__file__).resolve().parents[1]
 

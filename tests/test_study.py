@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.adaptive import Estimator, SmoothEstimate
-from orchestrator.algorithms import Algorithm
 from orchestrator.errors import ConfigurationError
-from orchestrator.exchange import ExchangeMode
-from orchestrator.references import ReferenceModel
-from orchestrator.runners import LocalRunner, TaskFailure, run_task
-from orchestrator.study import (CosimTask, Scheme, StudyConfig, asymptotic_fit, reference_overrides, run_study,
+from orchestrator.master.adaptive import Estimator, SmoothEstimate
+from orchestrator.master.algorithms import Algorithm
+from orchestrator.master.exchange import ExchangeMode
+from orchestrator.references.models import ReferenceModel
+from orchestrator.studies.runners import LocalRunner, TaskFailure, run_task
+from orchestrator.studies.study import (CosimTask, Scheme, StudyConfig, asymptotic_fit, reference_overrides, run_study,
                                  schemes)
-from orchestrator.study_report import write_study
-from orchestrator.system import BuiltinSystem, Endpoint
+from orchestrator.studies.report import write_study
+from orchestrator.systems.system import BuiltinSystem, Endpoint
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 STEPS = (0.2, 0.1, 0.05)
@@ -144,8 +144,8 @@ DASK_SCRIPT = """
 import sys
 from pathlib import Path
 import distributed
-from orchestrator.runners import DaskRunner, LocalRunner
-from orchestrator.study import run_study
+from orchestrator.studies.runners import DaskRunner, LocalRunner
+from orchestrator.studies.study import run_study
 from tests.test_study import config
 
 cfg = config(Path(sys.argv[1]), steps=(0.2, 0.1), budget_ns=(), stop=10.0)

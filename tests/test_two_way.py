@@ -26,11 +26,11 @@ from fmus.build import FmuName
 from fmus.physics import advection
 from fmus.physics import fluid as fluid_models
 from fmus.physics.errors import ModelError
-from orchestrator import references
-from orchestrator.algorithms import Algorithm
-from orchestrator.compare import error_against, fitted_order
-from orchestrator.execution import MasterOptions, simulate
-from orchestrator.system import BuiltinSystem, Endpoint
+from orchestrator.master.algorithms import Algorithm
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.references import models as references
+from orchestrator.references.compare import error_against, fitted_order
+from orchestrator.systems.system import BuiltinSystem, Endpoint
 
 FLUID = FmuName.ADVECTION_MOL
 OpenFmu = Callable[..., Fmu]

@@ -30,10 +30,10 @@ from fmus.physics import advection, burgers, fluid
 from fmus.physics.advection import AdvectionParams, nodes_with_inflow
 from fmus.physics.burgers import BurgersMOL
 from fmus.physics.errors import ModelError
-from orchestrator import references
-from orchestrator.compare import error_against
-from orchestrator.execution import MasterOptions, simulate
-from orchestrator.system import BuiltinSystem, Endpoint
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.references import models as references
+from orchestrator.references.compare import error_against
+from orchestrator.systems.system import BuiltinSystem, Endpoint
 
 FLUID = FmuName.ADVECTION_MOL
 OpenFmu = Callable[..., Fmu]

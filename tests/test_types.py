@@ -19,15 +19,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.adaptive import StepControl
-from orchestrator.algorithms import Algorithm, Iteration
-from orchestrator.components import open_fmu
 from orchestrator.errors import AlgebraicLoopError, ConfigurationError, SlaveError
-from orchestrator.execution import MasterOptions, simulate
-from orchestrator.exchange import ExchangeMode
-from orchestrator.ssp import read_ssp
-from orchestrator.validate import validate_ssp
-from orchestrator.variable_types import connection_problem, value_type
+from orchestrator.master.adaptive import StepControl
+from orchestrator.master.algorithms import Algorithm, Iteration
+from orchestrator.master.components import open_fmu
+from orchestrator.master.exchange import ExchangeMode
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.master.variable_types import connection_problem, value_type
+from orchestrator.systems.ssp import read_ssp
+from orchestrator.systems.validate import validate_ssp
 
 from .test_ssp import cli
 from .type_fmus.build import LEVELS, build_types_fmus

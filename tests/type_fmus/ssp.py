@@ -9,7 +9,7 @@ from xml.sax.saxutils import quoteattr
 
 from fmpy import read_model_description
 
-from orchestrator.variable_types import value_type
+from orchestrator.master.variable_types import value_type
 
 #: ``component -> {parameter: (ssv type, value text)}``
 Parameters = Mapping[str, Mapping[str, tuple[str, str]]]

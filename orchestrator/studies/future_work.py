@@ -6,7 +6,7 @@ our FMUs and solved monolithically by ``pde-ode`` with the same values
 (``study.reference_overrides``). For each: positions and velocities (monolithic and
 co-simulated, with their difference), the monolithic field as a space-time picture with the body's path on it, and
 the coupling error's order in H for the hold and linear extrapolation; for two-way coupling
-also the momentum the coupling creates or destroys (``orchestrator.balance``).
+also the momentum the coupling creates or destroys (``orchestrator.master.balance``).
 """
 
 from __future__ import annotations
@@ -17,15 +17,15 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import references
-from .compare import error_against
-from .exchange import InputPolynomial
-from .execution import MasterOptions, RunResult, simulate
-from .references import ReferenceModel, ReferenceSolution
-from .results import POSITION, VELOCITY, Curve, plot_comparison, plot_space_time
+from ..master.exchange import InputPolynomial
+from ..master.execution import MasterOptions, RunResult, simulate
+from ..references import models as references
+from ..references.compare import error_against
+from ..references.models import ReferenceModel, ReferenceSolution
+from ..results import POSITION, VELOCITY, Curve, plot_comparison, plot_space_time
+from ..systems.system import Endpoint, System
 from .study import asymptotic_fit, captured_warnings, reference_overrides
 from .styles import series_colour
-from .system import Endpoint, System
 
 #: Interval (s) of the extensions' runs, and the macro steps of their order fits.
 STOP = 50.0

@@ -65,7 +65,7 @@ from fmus.physics import advection, body, burgers, wave
 from fmus.physics import fluid as fluid_models
 from fmus.physics.errors import ModelError, require_finite
 from orchestrator.errors import ConfigurationError
-from orchestrator.reference_models import ReferenceModel, as_model
+from orchestrator.references.names import ReferenceModel, as_model
 
 __all__ = [
     "METHODS",

@@ -9,7 +9,7 @@ from pathlib import Path
 log = logging.getLogger("orchestrator")
 
 #: Where ``orchestrator build`` puts the FMUs (``fmus/``), beside the source tree.
-DEFAULT_BUILD_DIR = Path(__file__).resolve().parent.parent / "build"
+DEFAULT_BUILD_DIR = Path(__file__).resolve().parents[2] / "build"
 
 
 def fmu_dir(build_dir: Path = DEFAULT_BUILD_DIR) -> Path:

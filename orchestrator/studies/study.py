@@ -25,19 +25,19 @@ from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from . import references
-from .algorithms import Algorithm
-from .errors import ConfigurationError
-from .exchange import ExchangeMode, InputPolynomial
-from .adaptive import Estimator, SmoothEstimate, StepControl
-from .compare import Error, error_of
-from .execution import MasterOptions, RunResult, simulate, step_count
-from .reference_choice import ReferenceSource, label_of, monolithic_variable
-from .references import ReferenceModel
+from ..errors import ConfigurationError
+from ..master.adaptive import Estimator, SmoothEstimate, StepControl
+from ..master.algorithms import Algorithm
+from ..master.exchange import ExchangeMode, InputPolynomial
+from ..master.execution import MasterOptions, RunResult, simulate, step_count
+from ..references import models as references
+from ..references.choice import ReferenceSource, label_of, monolithic_variable
+from ..references.compare import Error, error_of
+from ..references.models import ReferenceModel
+from ..references.self_reference import Level, SelfReference, SelfRefinement, refinement_steps, self_reference
+from ..references.tabulated import Trajectory
+from ..systems.system import Component, Endpoint, System
 from .runners import Runner, TaskFailure
-from .self_reference import Level, SelfReference, SelfRefinement, refinement_steps, self_reference
-from .tabulated import Trajectory
-from .system import Component, Endpoint, System
 
 #: Grid (s) on which the budget compares the two references with each other.
 BUDGET_GRID = 0.01
@@ -135,7 +135,7 @@ class CosimOutcome:
 
 @dataclass(frozen=True)
 class BalanceSummary:
-    """A run's balance residual (``orchestrator.balance``): largest per step and the sum."""
+    """A run's balance residual (``orchestrator.master.balance``): largest per step and the sum."""
 
     name: str
     largest: float

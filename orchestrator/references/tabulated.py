@@ -19,7 +19,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 
 #: Relative slack on times (s) when checking a table's coverage and sampling.
 TIME_SLACK = 1e-9

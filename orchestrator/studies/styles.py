@@ -21,8 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .algorithms import Algorithm
-from .exchange import ExchangeMode, InputPolynomial
+from ..master.algorithms import Algorithm
+from ..master.exchange import ExchangeMode, InputPolynomial
 
 if TYPE_CHECKING:
     from .study import Scheme

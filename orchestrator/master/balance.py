@@ -20,8 +20,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConfigurationError
-from .system import Balance, ParameterValue
+from ..errors import ConfigurationError
+from ..systems.system import Balance, ParameterValue
 
 
 def balance_columns(balance: Balance, columns: Sequence[str]) -> tuple[int, int]:

@@ -14,12 +14,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
+from ..errors import ConfigurationError
+from ..master.exchange import is_companion
+from ..systems.system import System
 from .builtin_match import body_of, builtin_reference, differences, identity
-from .errors import ConfigurationError
-from .exchange import is_companion
-from .references import ReferenceModel
+from .models import ReferenceModel
 from .self_reference import SelfRefinement
-from .system import System
 from .tabulated import Trajectory, pick_outputs, read_trajectory
 
 #: The outputs a monolithic model gives, by variable name: the body's q and qdot, the field's u_q.

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Protocol
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 
 
 class Family(Enum):

@@ -3,7 +3,7 @@
 The schema is FMPy's copy of the SSP 1.0 XSDs (``fmpy/ssp/schema``; FMPy is a run-time
 dependency already): ``SystemStructure.ssd`` against SystemStructureDescription.xsd, every
 ``.ssv`` in the archive and every inline ``ssv:ParameterSet`` against
-SystemStructureParameterValues.xsd. Then ``orchestrator.ssp.check_ssp``: connectors, connections
+SystemStructureParameterValues.xsd. Then ``orchestrator.systems.ssp.check_ssp``: connectors, connections
 and parameters against the FMUs' model descriptions, unconnected inputs without a start value.
 """
 
@@ -17,7 +17,7 @@ from typing import Any
 
 from lxml import etree
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 from .ssp import SSD_FILE, SSV_NS, CheckedSsp, Problem, SspArchive, check_ssp, one_line
 
 SSD_SCHEMA = "SystemStructureDescription.xsd"

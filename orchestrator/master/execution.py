@@ -18,12 +18,12 @@ import numpy as np
 
 from .adaptive import (AdaptiveStats, CompanionHistory, Estimator, PIController, RippleFilter, StepControl,
                        StepSizeError, step_error)
-from .balance import balance_columns, check_shared, residuals
+from ..errors import ConfigurationError
+from ..systems.system import Balance, Connection, System
 from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
+from .balance import balance_columns, check_shared, residuals
 from .components import Slave, open_fmu, parameter_values
-from .errors import ConfigurationError
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
-from .system import Balance, Connection, System
 from .variable_types import ValueType
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.

@@ -8,12 +8,12 @@ from typing import Mapping
 
 import numpy as np
 
-from . import references
-from .reference_choice import ReferenceChoice, monolithic_variable
-from .references import ReferenceModel
+from . import models as references
+from ..studies.study import SELF_SCHEME, CosimTask, reference_overrides
+from ..systems.system import System
+from .choice import ReferenceChoice, monolithic_variable
+from .models import ReferenceModel
 from .self_reference import Level, SelfReference, SelfRefinement, refinement_steps, self_reference
-from .study import SELF_SCHEME, CosimTask, reference_overrides
-from .system import System
 
 
 def uniform_step(start: float, stop: float, finest: float) -> float:

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
-from . import references
-from .references import ReferenceModel
-from .system import Component, System
+from . import models as references
+from ..systems.system import Component, System
+from .models import ReferenceModel
 
 #: The author our FMUs declare (part of their build identity).
 PROJECT_AUTHOR = "cosim-pde-ode project"

@@ -16,11 +16,11 @@ from datetime import date
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .algorithms import Algorithm
-from .exchange import ExchangeMode
-from .results import atomic_paths, new_figure, plot_motion, plot_space_time, save_figure
-from .adaptive import SmoothEstimate
-from .self_reference import RATIO_MATCH, SAFETY_FACTOR
+from ..master.adaptive import SmoothEstimate
+from ..master.algorithms import Algorithm
+from ..master.exchange import ExchangeMode
+from ..references.self_reference import RATIO_MATCH, SAFETY_FACTOR
+from ..results import atomic_paths, new_figure, plot_motion, plot_space_time, save_figure
 from .study import (BUDGET_GRID, PICTURE_STEP, AdaptiveRow, BudgetRow, RunRow, Scheme, StudyResult,
                     asymptotic_fit)
 from .styles import FIELD_UNIT, Style, adaptive_style, scheme_style

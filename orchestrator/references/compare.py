@@ -7,8 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .execution import RunResult
-from .references import ReferenceSolution
+from ..master.execution import RunResult
+from .models import ReferenceSolution
 
 
 @dataclass(frozen=True)

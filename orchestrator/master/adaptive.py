@@ -12,7 +12,7 @@ step is not a smooth function of H of the assumed order (the exchange order and 
 inputs add terms of lower order; design.md section 2), and it doubles the cost.
 
 The second, ``balance`` (the idea of libcosim's energy-conserving ECCO, applied to a quantity
-both sides count, ``orchestrator.balance``), needs a system that declares a balance
+both sides count, ``orchestrator.master.balance``), needs a system that declares a balance
 (advection-msd: the momentum the fluid hands the body) and takes the step's residual r: the
 two sides' input mismatch integrated over the step. It sees only what crosses the balance: an
 error in the q the fluid was given shows only through u(q).
@@ -83,9 +83,9 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import ConfigurationError, OrchestratorError
 from .algorithms import MacroStep
 from .balance import step_residual
-from .errors import ConfigurationError, OrchestratorError
 from .extrapolation import History
 
 

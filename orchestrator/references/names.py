@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 
 
 class ReferenceModel(Enum):

@@ -28,7 +28,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import ConfigurationError, SlaveError
+from ..errors import ConfigurationError, SlaveError
 from .exchange import Exchange, InputPolynomial, Interface, LinkGroup
 from .extrapolation import MAX_ORDER, History, StepPolynomial, through_end
 

@@ -26,9 +26,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..errors import AlgebraicLoopError, ConfigurationError
+from ..systems.system import Connection, Endpoint
 from .components import Causality, Slave
-from .errors import AlgebraicLoopError, ConfigurationError
-from .system import Connection, Endpoint
 from .variable_types import REAL, Family, ValueType, connect_problem, needs_objects
 
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol, Sequence
 
-from .errors import ConfigurationError
-from .interrupt import ignore_in_worker
+from ..errors import ConfigurationError
+from ..master.interrupt import ignore_in_worker
 
 
 class Task(Protocol):

@@ -12,7 +12,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Mapping
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 
 ParameterValue = float | int | str  #: a number, or text the variable's type reads (a Boolean, a String)
 
@@ -89,7 +89,7 @@ class System:
     start: float = 0.0
     stop: float | None = None
     step: float | None = None
-    #: quantities handed between components that the coupling should conserve (``orchestrator.balance``)
+    #: quantities handed between components that the coupling should conserve (``orchestrator.master.balance``)
     balances: tuple[Balance, ...] = ()
 
     def component(self, name: str) -> Component:

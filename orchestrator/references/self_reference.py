@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 from .tabulated import Trajectory
 
 #: Successive ratios must match 2^p this closely for the asymptotic range.

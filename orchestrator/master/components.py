@@ -25,7 +25,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from fmpy.fmi2 import fmi2ValueReference
 
-from .errors import ConfigurationError, SlaveError
+from ..errors import ConfigurationError, SlaveError
 from .interrupt import callback
 from .variable_types import REAL, Family, ValueType, value_type
 

@@ -21,16 +21,18 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import future_work, references
-from .compare import error_of
-from .errors import ConfigurationError
-from .execution import MasterOptions, simulate, step_count
-from .fmu_store import fmu_dir
-from .references import ReferenceModel
-from .results import FIELD, POSITION, VELOCITY, Curve, Quantity, atomic_paths, plot_comparison
-from .styles import series_colour
+from . import future_work
+
+from ..errors import ConfigurationError
+from ..master.execution import MasterOptions, simulate, step_count
+from ..references import models as references
+from ..references.compare import error_of
+from ..references.models import ReferenceModel
+from ..results import FIELD, POSITION, VELOCITY, Curve, Quantity, atomic_paths, plot_comparison
+from ..systems.fmu_store import fmu_dir
+from ..systems.system import BuiltinSystem, Endpoint
 from .study import captured_warnings, grid
-from .system import BuiltinSystem, Endpoint
+from .styles import series_colour
 
 STOP = 200.0
 TRANSIENT = (0.0, 30.0)
@@ -266,7 +268,7 @@ def _dividing_step(step: float) -> float:
 
 def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
     """Solve every model, write the figures and the report into ``out_dir``."""
-    from .results import check_outputs
+    from ..results import check_outputs
     from .runners import Progress
 
     check_step(step)  # before any work, as the output files

@@ -12,7 +12,7 @@ values from SSV files and inline ``ParameterValues``, the default experiment and
 of the ``com.opensimulationplatform`` annotation (libcosim's). Reading checks the description
 against the FMUs' model descriptions; every problem is a ``Problem`` naming the file, the line
 and the element, and ``read_ssp`` raises the first as a ``ConfigurationError``.
-``orchestrator.validate`` adds the SSP 1.0 schema to the same checks.
+``orchestrator.systems.validate`` adds the SSP 1.0 schema to the same checks.
 
 The supported subset: one flat system of FMI 2.0 and FMI 3.0 co-simulation FMUs stored in the
 archive; connections between component connectors of equal types, or Integer, Enumeration or
@@ -41,9 +41,9 @@ from typing import Any, Iterable, Sequence
 
 from lxml import etree
 
-from .components import description_problem, unsupported_variables
-from .errors import ConfigurationError
-from .variable_types import Family, ValueType, connect_problem, value_type
+from ..errors import ConfigurationError
+from ..master.components import description_problem, unsupported_variables
+from ..master.variable_types import Family, ValueType, connect_problem, value_type
 from .system import Balance, Component, Connection, Endpoint, ParameterValue, System
 
 log = logging.getLogger("orchestrator")
@@ -65,7 +65,7 @@ PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 OSP_ANNOTATION = "com.opensimulationplatform"
 
 #: The sources of the project's systems: ``ssp/<system>/SystemStructure.ssd`` + ``resources/*.ssv``.
-SOURCE_DIR = Path(__file__).resolve().parent.parent / "ssp"
+SOURCE_DIR = Path(__file__).resolve().parents[2] / "ssp"
 
 #: Every zip entry of a packed .ssp gets this time stamp (the earliest a zip can hold).
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
@@ -1017,7 +1017,7 @@ def builtin_ssp(name: str, build_dir: Path) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m orchestrator.ssp [FMU_DIR [DEST_DIR]]``: pack every system (default build/fmus, build/ssp)."""
+    """``python -m orchestrator.systems.ssp [FMU_DIR [DEST_DIR]]``: pack every system (default build/fmus, build/ssp)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     fmu_folder = Path(argv[0]) if argv else Path("build/fmus")
     dest = Path(argv[1]) if len(argv) > 1 else Path("build/ssp")
@@ -1025,7 +1025,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for path in pack_all(fmu_folder, dest):
             print(path)
     except ConfigurationError as error:
-        print(f"orchestrator.ssp: error: {error}", file=sys.stderr)
+        print(f"orchestrator.systems.ssp: error: {error}", file=sys.stderr)
         return 1
     return 0
 

@@ -14,7 +14,7 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigurationError
-from .master.variable_types import ValueType
+from .master.variable_types import REAL_CSV, Family, ValueType
 from .studies.styles import COSIMULATION, COSIMULATION_MARKERS, FIELD_UNIT, MONOLITHIC, Style, series_colour
 
 
@@ -157,13 +157,21 @@ def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray],
     """
     if types is None:
         data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
-        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=REAL_CSV)
         return
-    formats = [t.csv for t in types]
+    # One printf format per row formats the Real fields; the others are CSV text already.
+    row = ",".join(REAL_CSV if t.family is Family.REAL else "%s" for t in types) + "\n"
+    cells = [_cells(t, c) for t, c in zip(types, columns)]
     with open(path, "w", newline="", encoding="utf-8") as f:
         f.write(",".join(_header_field(h) for h in header) + "\n")
-        for row in zip(*columns):
-            f.write(",".join(fmt(v) for fmt, v in zip(formats, row)) + "\n")
+        f.writelines(row % values for values in zip(*cells))
+
+
+def _cells(vtype: ValueType, column: Sequence[Any]) -> list[Any]:
+    """A column as ``write_csv``'s row format takes it: Real values as numbers, others as CSV text."""
+    if vtype.family is Family.REAL:
+        return column.tolist() if isinstance(column, np.ndarray) else list(column)
+    return [vtype.csv(v) for v in column]
 
 
 def _header_field(name: str) -> str:

@@ -36,6 +36,10 @@ class Family(Enum):
     CLOCK = "Clock"
 
 
+#: The printf format of a Real CSV field: 17 significant digits, which give the float back exactly.
+REAL_CSV = "%.17g"
+
+
 @dataclass(frozen=True)
 class ValueType:
     """One FMI variable type (``name`` as the model description spells it)."""
@@ -82,7 +86,7 @@ class ValueType:
         always quoted with inner quotes doubled (RFC 4180)."""
         family = self.family
         if family is Family.REAL:
-            return "%.17g" % value
+            return REAL_CSV % value
         if family is Family.STRING:
             return '"' + str(value).replace('"', '""') + '"'
         return str(int(value))

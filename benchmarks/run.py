@@ -164,7 +164,7 @@ def timed(command: list[str], env: dict[str, str] | None = None) -> tuple[float,
 
 def whole_commands(ssp: Path, build_dir: Path, output: Path) -> dict[str, tuple[list[str], dict[str, str] | None]]:
     """Item 6's contenders: each a command and its environment (None: ours)."""
-    spec = {"ssp": str(ssp), "step": H_MAIN, "stop": STOP_MAIN}
+    spec = {"ssp": str(ssp), "step": H_MAIN, "stop": STOP_MAIN, "whole": True}  # no untimed pre-imports
     return {
         "orchestrator run": ([sys.executable, "-m", "orchestrator", "--build-dir", str(build_dir), "run", SYSTEM,
                               "--step", str(H_MAIN), "--stop", f"{STOP_MAIN:g}", "--output", str(output)], None),

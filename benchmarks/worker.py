@@ -458,11 +458,13 @@ KINDS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
 
 def main() -> None:
     spec = json.loads(sys.argv[1])
-    # The FMUs import scipy when they are instantiated, inside the timed part of some kinds
-    # (the master's whole run) and outside it in others (libcosim's loading): import it first,
-    # untimed, so that its one-off import (1 to 2 s here) is in no contender's time.
-    import scipy.integrate  # noqa: F401
-    import scipy.linalg  # noqa: F401
+    if not spec.get("whole"):
+        # The FMUs import scipy when they are instantiated, inside the timed part of some kinds
+        # (the master's whole run) and outside it in others (libcosim's loading): import it first,
+        # untimed, so that its one-off import is in no contender's time. A whole process timed
+        # from outside (``"whole": true``, item 6) imports only what its contender needs.
+        import scipy.integrate  # noqa: F401
+        import scipy.linalg  # noqa: F401
     result = KINDS[spec["kind"]](spec)
     sys.stdout.write(MARK + json.dumps(result) + "\n")
     sys.stdout.flush()

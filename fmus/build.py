@@ -15,6 +15,8 @@ import tempfile
 from enum import Enum
 from pathlib import Path
 
+from pythonfmu.builder import FmuBuilder
+
 from .native import NativeBuildError, PythonRuntime, compile_binary, install_binary
 
 SOURCE = Path(__file__).resolve().parent
@@ -45,8 +47,6 @@ def build_fmu(name: FmuName, dest: Path, binary: Path, runtime: PythonRuntime) -
 
     The FMU is finished in a staging folder and moved to ``dest`` only when complete.
     """
-    from pythonfmu.builder import FmuBuilder  # here, not at the top: ``FmuName`` alone is cheap to import
-
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"stage_{name.value}_") as tmp:
         stage = Path(tmp) / "src"

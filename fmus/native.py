@@ -1,10 +1,13 @@
-"""The project's FMI 2.0 binary (``native/``): compiled here and put into each FMU.
+"""The project's FMI binaries (``native/``): compiled here and put into each FMU.
 
-``compile_binary`` builds ``native/`` with the system C compiler against the FMI 2.0 headers
-FMPy installs (``fmpy/c-code``); ``install_binary`` replaces the binaries pythonfmu packed
-into an FMU by that one library (linux64 only) and records in ``resources/native.cfg`` what
-the library needs in a host without Python: the slave's module and class, the FMU's GUID, the
-build's interpreter, its shared libpython and the site-packages holding numpy and scipy.
+One C code base, two editions (``FmiVersion``): the FMI 2.0 binary exports the ``fmi2*``
+functions, the FMI 3.0 binary the ``fmi3*`` ones. ``compile_binary`` builds an edition with the
+system C compiler against the headers FMPy installs (``fmpy/c-code``); ``install_binary``
+replaces the binaries pythonfmu or pythonfmu3 packed into an FMU by that one library (Linux
+x86-64 only: ``binaries/linux64/`` in FMI 2.0, ``binaries/x86_64-linux/`` in FMI 3.0) and
+records in ``resources/native.cfg`` what the library needs in a host without Python: the
+slave's module and class, the FMU's GUID or instantiationToken, the build's interpreter, its
+shared libpython and the site-packages holding numpy and scipy.
 """
 
 from __future__ import annotations
@@ -18,15 +21,20 @@ import sysconfig
 import tempfile
 import zipfile
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 from xml.etree import ElementTree
 
 NATIVE = Path(__file__).resolve().parent.parent / "native"
 
-#: The FMI-version-independent C files and the FMI 2.0 entry points.
-SOURCES = ("python_runtime.c", "python_slave.c", "fmi2/fmi2_functions.c")
+#: The FMI-version-independent C files (each edition adds its entry points).
+COMMON_SOURCES = ("python_runtime.c", "python_slave.c", "fmu_instance.c")
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared", "-fvisibility=hidden")
+
+#: What install_binary drops from an FMU: the packer's binaries (every platform) and the sources
+#: of pythonfmu3's binary (its C++; the FMU's binary is ours).
+REPLACED = ("binaries/", "sources/")
 
 #: What the binary reads from resources/native.cfg; environment variables override the last three.
 CONFIG_FILE = "native.cfg"
@@ -36,14 +44,52 @@ class NativeBuildError(RuntimeError):
     """The binary cannot be built (no C compiler, no FMI headers, a compile error)."""
 
 
-def fmi2_headers() -> Path:
-    """The folder of FMPy's ``fmi2Functions.h``."""
+class FmiVersion(Enum):
+    """The FMI editions of the binary, by the modelDescription's ``fmiVersion``."""
+
+    FMI2 = "2.0"
+    FMI3 = "3.0"
+
+    @property
+    def entry_points(self) -> str:
+        """The C file of this edition's entry points, in native/."""
+        return {FmiVersion.FMI2: "fmi2/fmi2_functions.c", FmiVersion.FMI3: "fmi3/fmi3_functions.c"}[self]
+
+    @property
+    def header(self) -> str:
+        """FMPy's header the entry points are compiled against."""
+        return {FmiVersion.FMI2: "fmi2Functions.h", FmiVersion.FMI3: "fmi3Functions.h"}[self]
+
+    @property
+    def platform(self) -> str:
+        """The folder under binaries/ for Linux x86-64 (FMI 2.0: linux64, FMI 3.0: x86_64-linux)."""
+        return {FmiVersion.FMI2: "linux64", FmiVersion.FMI3: "x86_64-linux"}[self]
+
+    @property
+    def token_attribute(self) -> str:
+        """The modelDescription attribute the host passes to instantiate (checked by the binary)."""
+        return {FmiVersion.FMI2: "guid", FmiVersion.FMI3: "instantiationToken"}[self]
+
+    @property
+    def probe(self) -> bytes:
+        """A symbol only this edition's binary exports (install_binary checks for it)."""
+        return {FmiVersion.FMI2: b"fmi2DoStep", FmiVersion.FMI3: b"fmi3DoStep"}[self]
+
+
+def fmi_headers(version: FmiVersion) -> Path:
+    """The folder of FMPy's headers of ``version``."""
     import fmpy
 
     folder = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (folder / "fmi2Functions.h").is_file():
-        raise NativeBuildError(f"FMPy's FMI 2.0 headers are missing ({folder}/fmi2Functions.h): reinstall fmpy")
+    if not (folder / version.header).is_file():
+        raise NativeBuildError(f"FMPy's FMI {version.value} headers are missing ({folder}/{version.header}): "
+                               "reinstall fmpy")
     return folder
+
+
+def fmi2_headers() -> Path:
+    """The folder of FMPy's ``fmi2Functions.h``."""
+    return fmi_headers(FmiVersion.FMI2)
 
 
 def c_compiler() -> list[str]:
@@ -56,19 +102,21 @@ def c_compiler() -> list[str]:
     raise NativeBuildError("no C compiler found: install one (Debian/Ubuntu: apt-get install gcc) or set CC")
 
 
-def compile_binary(output: Path) -> Path:
-    """Compile ``native/`` into the shared library ``output`` (linux64) and return its path."""
+def compile_binary(output: Path, version: FmiVersion = FmiVersion.FMI2) -> Path:
+    """Compile the ``version`` edition of ``native/`` into the shared library ``output`` (Linux)
+    and return its path."""
     if not sys.platform.startswith("linux"):
         raise NativeBuildError(f"the FMU binary is built for Linux only, not {sys.platform}")
     output.parent.mkdir(parents=True, exist_ok=True)
-    command = [*c_compiler(), *CFLAGS, f"-I{fmi2_headers()}", *(str(NATIVE / s) for s in SOURCES),
+    sources = (*COMMON_SOURCES, version.entry_points)
+    command = [*c_compiler(), *CFLAGS, f"-I{fmi_headers(version)}", *(str(NATIVE / s) for s in sources),
                "-o", str(output), "-ldl", "-lpthread"]
     try:
         done = subprocess.run(command, capture_output=True, text=True)
     except OSError as error:
         raise NativeBuildError(f"cannot run the C compiler {command[0]!r}: {error}") from None
     if done.returncode != 0:
-        raise NativeBuildError(f"compiling native/ failed:\n{done.stderr.strip()}")
+        raise NativeBuildError(f"compiling native/ (FMI {version.value}) failed:\n{done.stderr.strip()}")
     return output
 
 
@@ -82,16 +130,18 @@ class PythonRuntime:
 
     @classmethod
     def of_this_process(cls) -> PythonRuntime:
-        """The building interpreter, its libpython and the folders of numpy, scipy and pythonfmu."""
+        """The building interpreter, its libpython and the folders of numpy, scipy, pythonfmu and
+        pythonfmu3."""
         import numpy
         import pythonfmu
+        import pythonfmu3
         import scipy
 
         libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
         library = Path(libdir or "", soname or "")
         shared = bool(sysconfig.get_config_var("Py_ENABLE_SHARED")) and soname and library.is_file()
         folders = [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
-        folders += [str(Path(m.__file__).resolve().parent.parent) for m in (numpy, scipy, pythonfmu)]
+        folders += [str(Path(m.__file__).resolve().parent.parent) for m in (numpy, scipy, pythonfmu, pythonfmu3)]
         unique = tuple(dict.fromkeys(str(Path(f).resolve()) for f in folders))
         return cls(sys.executable, str(library) if shared else None, unique)
 
@@ -112,19 +162,27 @@ def config_text(module: str, slave_class: str, guid: str, runtime: PythonRuntime
 
 
 def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime) -> None:
-    """Rewrite ``fmu`` with ``binary`` as its only binary and a native.cfg in its resources."""
+    """Rewrite ``fmu`` with ``binary`` as its only binary and a native.cfg in its resources.
+
+    The FMU's modelDescription says its FMI version; ``binary`` must be that edition (from
+    ``compile_binary(..., version)``). Every binary pythonfmu or pythonfmu3 packed (all platforms)
+    and pythonfmu3's ``sources/`` are dropped.
+    """
     with zipfile.ZipFile(fmu) as source:
         description = ElementTree.fromstring(source.read("modelDescription.xml"))
+        version = FmiVersion(description.get("fmiVersion"))
+        if version.probe not in binary.read_bytes():
+            raise NativeBuildError(f"{binary} is no FMI {version.value} binary, as {fmu.name} needs")
         identifier = description.find("CoSimulation").get("modelIdentifier")
-        config = config_text(module, identifier, description.get("guid"), runtime)
+        config = config_text(module, identifier, description.get(version.token_attribute), runtime)
         with tempfile.NamedTemporaryFile(dir=fmu.parent, prefix=f".{fmu.name}.", delete=False) as handle:
             partial = Path(handle.name)
         try:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as target:
                 for item in source.infolist():
-                    if not item.filename.startswith("binaries/"):
+                    if not item.filename.startswith(REPLACED):
                         target.writestr(item, source.read(item))
-                target.write(binary, f"binaries/linux64/{identifier}.so")
+                target.write(binary, f"binaries/{version.platform}/{identifier}.so")
                 target.writestr(f"resources/{CONFIG_FILE}", config)
             umask = os.umask(0)
             os.umask(umask)

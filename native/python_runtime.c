@@ -92,6 +92,10 @@ static int resolve_all(void *scope, char *error, size_t error_size) {
     RESOLVE(PyLong_FromLong);
     RESOLVE(PyLong_FromUnsignedLong);
     RESOLVE(PyLong_AsLong);
+    RESOLVE(PyLong_FromLongLong);
+    RESOLVE(PyLong_FromUnsignedLongLong);
+    RESOLVE(PyLong_AsLongLong);
+    RESOLVE(PyLong_AsUnsignedLongLong);
     RESOLVE(PyBool_FromLong);
     RESOLVE(PyUnicode_FromString);
     RESOLVE(PyUnicode_AsUTF8);

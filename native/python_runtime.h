@@ -11,7 +11,7 @@
  * An interpreter started here is never finalised: extension modules (numpy, scipy) do not
  * survive Py_Finalize, and the process's exit needs no Python clean-up.
  *
- * Version-independent: shared by the FMI 2.0 entry points and any later FMI version.
+ * Version-independent: shared by the FMI 2.0 and FMI 3.0 entry points.
  */
 #ifndef COSIM_PYTHON_RUNTIME_H
 #define COSIM_PYTHON_RUNTIME_H
@@ -53,6 +53,10 @@ typedef struct {
     PyObject *(*PyLong_FromLong)(long);
     PyObject *(*PyLong_FromUnsignedLong)(unsigned long);
     long (*PyLong_AsLong)(PyObject *);
+    PyObject *(*PyLong_FromLongLong)(long long);
+    PyObject *(*PyLong_FromUnsignedLongLong)(unsigned long long);
+    long long (*PyLong_AsLongLong)(PyObject *);
+    unsigned long long (*PyLong_AsUnsignedLongLong)(PyObject *);
     PyObject *(*PyBool_FromLong)(long);
     PyObject *(*PyUnicode_FromString)(const char *);
     const char *(*PyUnicode_AsUTF8)(PyObject *);

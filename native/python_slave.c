@@ -1,4 +1,4 @@
-/* One pythonfmu slave object driven from C (see python_slave.h). */
+/* One pythonfmu or pythonfmu3 slave object driven from C (see python_slave.h). */
 #include "python_slave.h"
 
 #include <stdio.h>
@@ -7,6 +7,7 @@
 
 struct PythonSlave {
     const PythonApi *py;
+    FmiVersion version;
     char *resources_dir;
     char *instance_name;
     int visible;
@@ -15,7 +16,7 @@ struct PythonSlave {
     PyObject *slave_class;
     PyObject *instance;
     PyObject *log_queue;        /* the slave's list of pending LogMsg objects */
-    PyObject *get_real, *set_real, *do_step; /* bound methods of the hot path, looked up once */
+    PyObject *get_float, *set_float, *do_step; /* bound methods of the hot path, looked up once */
     PyObject *strings;          /* the last get_string result (keeps its UTF-8 buffers alive) */
     PyObject *serialized;       /* the last serialised state */
 };
@@ -51,11 +52,11 @@ static void drain_log(PythonSlave *slave) {
         PyObject *category = entry ? py->PyObject_GetAttrString(entry, "category") : NULL;
         PyObject *message = entry ? py->PyObject_GetAttrString(entry, "msg") : NULL;
         PyObject *message_text = message ? py->PyObject_Str(message) : NULL;
-        long level = status ? py->PyLong_AsLong(status) : LOG_ERROR;
+        long level = status ? py->PyLong_AsLong(status) : STATUS_ERROR;
         const char *category_text = category && category != py->None ? py->PyUnicode_AsUTF8(category) : NULL;
         const char *text = message_text ? py->PyUnicode_AsUTF8(message_text) : NULL;
         if (py->PyErr_Occurred()) py->PyErr_Clear();
-        if (level < LOG_OK || level > LOG_FATAL) level = LOG_ERROR;
+        if (level < STATUS_OK || level > STATUS_FATAL) level = STATUS_ERROR;
         slave->log(slave->log_context, (int)level, category_text, text ? text : "(unreadable log message)");
         if (status) py->Py_DecRef(status);
         if (category) py->Py_DecRef(category);
@@ -73,7 +74,7 @@ static SlaveResult fail(PythonSlave *slave, const char *what) {
     char message[4096];
     if (!py->PyErr_Occurred()) {
         snprintf(message, sizeof message, "%s: %s", slave->instance_name, what);
-        slave_log(slave, LOG_ERROR, message);
+        slave_log(slave, STATUS_ERROR, message);
         return SLAVE_FAILED;
     }
     PyObject *type = NULL, *value = NULL, *traceback = NULL;
@@ -91,7 +92,7 @@ static SlaveResult fail(PythonSlave *slave, const char *what) {
     release(py, &type);
     release(py, &value);
     release(py, &traceback);
-    slave_log(slave, LOG_ERROR, message);
+    slave_log(slave, STATUS_ERROR, message);
     return SLAVE_FAILED;
 }
 
@@ -121,6 +122,18 @@ static SlaveResult keep_state(PythonSlave *slave, PyObject *result, const char *
     return SLAVE_OK;
 }
 
+/* The method name of `type`'s getter (prefix "get_") or setter ("set_") in the slave's package:
+ * 0, or -1 if that FMI version has no such type. */
+static int accessor_name(const PythonSlave *slave, const char *prefix, ValueType type, char *name, size_t size) {
+    static const char *const fmi2[VALUE_TYPE_COUNT] = {"real", "integer", NULL, NULL, "boolean", "boolean", "string"};
+    static const char *const fmi3[VALUE_TYPE_COUNT] = {"float64", "int32", "int64", "uint64", "boolean", "boolean",
+                                                       "string"};
+    const char *suffix = (slave->version == FMI_VERSION_2 ? fmi2 : fmi3)[type];
+    if (!suffix) return -1;
+    snprintf(name, size, "%s%s", prefix, suffix);
+    return 0;
+}
+
 static PyObject *vr_list(const PythonApi *py, const unsigned int *vr, size_t n) {
     PyObject *list = py->PyList_New((Py_ssize_t)n);
     for (size_t i = 0; list && i < n; i++) {
@@ -141,7 +154,8 @@ static int instantiate(PythonSlave *slave) {
     if (arguments && keywords && name && resources && visible
         && py->PyDict_SetItemString(keywords, "instance_name", name) == 0
         && py->PyDict_SetItemString(keywords, "resources", resources) == 0
-        && py->PyDict_SetItemString(keywords, "visible", visible) == 0) {
+        && py->PyDict_SetItemString(keywords, "visible", visible) == 0
+        && py->PyDict_SetItemString(keywords, "logger", py->None) == 0) {
         slave->instance = py->PyObject_Call(slave->slave_class, arguments, keywords);
     }
     release(py, &arguments);
@@ -153,16 +167,19 @@ static int instantiate(PythonSlave *slave) {
     PyObject *queue_getter = py->PyObject_GetAttrString(slave->instance, "_get_log_queue");
     slave->log_queue = queue_getter ? py->PyObject_CallFunctionObjArgs(queue_getter, NULL) : NULL;
     release(py, &queue_getter);
-    slave->get_real = py->PyObject_GetAttrString(slave->instance, "get_real");
-    slave->set_real = py->PyObject_GetAttrString(slave->instance, "set_real");
+    char get_name[32], set_name[32];
+    accessor_name(slave, "get_", VALUE_FLOAT64, get_name, sizeof get_name);
+    accessor_name(slave, "set_", VALUE_FLOAT64, set_name, sizeof set_name);
+    slave->get_float = py->PyObject_GetAttrString(slave->instance, get_name);
+    slave->set_float = py->PyObject_GetAttrString(slave->instance, set_name);
     slave->do_step = py->PyObject_GetAttrString(slave->instance, "do_step");
-    return slave->log_queue && slave->get_real && slave->set_real && slave->do_step ? 0 : -1;
+    return slave->log_queue && slave->get_float && slave->set_float && slave->do_step ? 0 : -1;
 }
 
 static void release_instance(PythonSlave *slave) {
     const PythonApi *py = slave->py;
-    release(py, &slave->get_real);
-    release(py, &slave->set_real);
+    release(py, &slave->get_float);
+    release(py, &slave->set_float);
     release(py, &slave->do_step);
     release(py, &slave->strings);
     release(py, &slave->serialized);
@@ -190,8 +207,8 @@ static PyObject *load_class(PythonSlave *slave, const char *module_name, const c
     return slave_class;
 }
 
-PythonSlave *slave_new(const char *resources_dir, const char *instance_name, int visible, slave_log_fn log,
-                       void *log_context, char *error, size_t error_size) {
+PythonSlave *slave_new(FmiVersion version, const char *resources_dir, const char *instance_name, int visible,
+                       slave_log_fn log, void *log_context, char *error, size_t error_size) {
     char module_name[256], class_name[256];
     if (native_config(resources_dir, "module", module_name, sizeof module_name) != 0
         || native_config(resources_dir, "class", class_name, sizeof class_name) != 0) {
@@ -205,6 +222,7 @@ PythonSlave *slave_new(const char *resources_dir, const char *instance_name, int
         return NULL;
     }
     slave->py = python_api();
+    slave->version = version;
     slave->resources_dir = copy_text(resources_dir);
     slave->instance_name = copy_text(instance_name);
     slave->visible = visible;
@@ -254,20 +272,31 @@ SlaveResult slave_reset(PythonSlave *slave) {
     return result;
 }
 
+static PyObject *float_or_none(const PythonApi *py, int defined, double value) {
+    if (defined) return py->PyFloat_FromDouble(value);
+    py->Py_IncRef(py->None);
+    return py->None;
+}
+
 SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_stop, double stop,
                                    int has_tolerance, double tolerance) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
     PyObject *method = py->PyObject_GetAttrString(slave->instance, "setup_experiment");
     PyObject *start_value = py->PyFloat_FromDouble(start);
-    PyObject *stop_value = has_stop ? py->PyFloat_FromDouble(stop) : (py->Py_IncRef(py->None), py->None);
-    PyObject *tolerance_value = has_tolerance ? py->PyFloat_FromDouble(tolerance) : (py->Py_IncRef(py->None), py->None);
-    PyObject *result = method && start_value && stop_value && tolerance_value
-        ? py->PyObject_CallFunctionObjArgs(method, start_value, stop_value, tolerance_value, NULL) : NULL;
+    PyObject *result = NULL;
+    if (slave->version == FMI_VERSION_3) { /* pythonfmu3: setup_experiment(start_time) */
+        result = method && start_value ? py->PyObject_CallFunctionObjArgs(method, start_value, NULL) : NULL;
+    } else {
+        PyObject *stop_value = float_or_none(py, has_stop, stop);
+        PyObject *tolerance_value = float_or_none(py, has_tolerance, tolerance);
+        result = method && start_value && stop_value && tolerance_value
+            ? py->PyObject_CallFunctionObjArgs(method, start_value, stop_value, tolerance_value, NULL) : NULL;
+        release(py, &stop_value);
+        release(py, &tolerance_value);
+    }
     release(py, &method);
     release(py, &start_value);
-    release(py, &stop_value);
-    release(py, &tolerance_value);
     SlaveResult outcome = finish(slave, result, "setup_experiment failed");
     py->PyGILState_Release(gil);
     return outcome;
@@ -281,7 +310,58 @@ SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
     return outcome;
 }
 
-SlaveResult slave_do_step(PythonSlave *slave, double t, double h) {
+SlaveResult slave_call_if_defined(PythonSlave *slave, const char *method_name) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, method_name);
+    if (!method) py->PyErr_Clear(); /* no such method: nothing to do */
+    PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
+    SlaveResult outcome = method ? finish(slave, result, method_name) : SLAVE_OK;
+    release(py, &method);
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+/* The attribute `name` of `object` as a long; `absent` if it has none. -1 with an exception set
+ * if it is no integer. */
+static int int_attribute(const PythonApi *py, PyObject *object, const char *name, long absent, long *value) {
+    PyObject *attribute = py->PyObject_GetAttrString(object, name);
+    if (!attribute) {
+        py->PyErr_Clear();
+        *value = absent;
+        return 0;
+    }
+    *value = py->PyLong_AsLong(attribute);
+    py->Py_DecRef(attribute);
+    return *value == -1 && py->PyErr_Occurred() ? -1 : 0;
+}
+
+/* What do_step's `result` says: a result object by its status (pythonfmu3's Fmi3StepResult,
+ * 0 ok, 1 warning, 2 discard, 3 error, 4 fatal), anything else by its truth value. */
+static SlaveResult step_outcome(PythonSlave *slave, PyObject *result, int *terminate) {
+    const PythonApi *py = slave->py;
+    long status, terminate_value;
+    if (int_attribute(py, result, "status", -1, &status) != 0
+        || int_attribute(py, result, "terminateSimulation", 0, &terminate_value) != 0) {
+        return fail(slave, "do_step returned a result without an integer status");
+    }
+    *terminate = terminate_value != 0;
+    if (status < 0) { /* a plain value */
+        int accepted = py->PyObject_IsTrue(result);
+        if (accepted < 0) return fail(slave, "do_step returned no truth value");
+        drain_log(slave);
+        return accepted ? SLAVE_OK : SLAVE_REFUSED;
+    }
+    if (status >= STATUS_ERROR) {
+        char what[128];
+        snprintf(what, sizeof what, "do_step returned status %ld (error)", status);
+        return fail(slave, what);
+    }
+    drain_log(slave);
+    return status == STATUS_OK ? SLAVE_OK : status == STATUS_WARNING ? SLAVE_WARNING : SLAVE_REFUSED;
+}
+
+SlaveResult slave_do_step(PythonSlave *slave, double t, double h, int *terminate) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
     PyObject *t_value = py->PyFloat_FromDouble(t);
@@ -290,50 +370,19 @@ SlaveResult slave_do_step(PythonSlave *slave, double t, double h) {
                                           : NULL;
     release(py, &t_value);
     release(py, &h_value);
-    SlaveResult outcome;
-    int accepted = result ? py->PyObject_IsTrue(result) : -1;
-    if (!result || accepted < 0) {
-        release(py, &result);
-        outcome = fail(slave, "do_step failed");
-    } else {
-        release(py, &result);
-        drain_log(slave);
-        outcome = accepted ? SLAVE_OK : SLAVE_REFUSED;
-    }
+    *terminate = 0;
+    SlaveResult outcome = result ? step_outcome(slave, result, terminate) : fail(slave, "do_step failed");
+    release(py, &result);
     py->PyGILState_Release(gil);
     return outcome;
 }
 
-/* Call getter(vrs) and hand each item of the returned list to convert(item, i). */
+/* ---- values: one converter each way per ValueType ------------------------------------------ */
+
+/* Item i of the C array `values` from the Python object: 0, or -1 with an exception set. */
 typedef int (*convert_fn)(const PythonApi *py, PyObject *item, size_t i, void *values);
-
-static SlaveResult get_values(PythonSlave *slave, PyObject *getter, const char *name, const unsigned int *vr,
-                              size_t n, convert_fn convert, void *values, PyObject **keep) {
-    const PythonApi *py = slave->py;
-    PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = getter ? (py->Py_IncRef(getter), getter) : py->PyObject_GetAttrString(slave->instance, name);
-    PyObject *vrs = vr_list(py, vr, n);
-    PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, NULL) : NULL;
-    release(py, &method);
-    release(py, &vrs);
-    int ok = result && py->PyList_Size(result) == (Py_ssize_t)n;
-    for (size_t i = 0; ok && i < n; i++) ok = convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) == 0;
-    SlaveResult outcome = SLAVE_OK;
-    if (!ok) {
-        char what[128];
-        snprintf(what, sizeof what, "%s returned no list of %zu values", name, n);
-        outcome = fail(slave, what);
-    }
-    if (outcome == SLAVE_OK) drain_log(slave);
-    if (keep && outcome == SLAVE_OK) {
-        release(py, keep);
-        *keep = result;
-    } else {
-        release(py, &result);
-    }
-    py->PyGILState_Release(gil);
-    return outcome;
-}
+/* The Python object for item i of the C array `values` (a new reference). */
+typedef PyObject *(*make_fn)(const PythonApi *py, size_t i, const void *values);
 
 static int to_double(const PythonApi *py, PyObject *item, size_t i, void *values) {
     double value = py->PyFloat_AsDouble(item);
@@ -341,15 +390,37 @@ static int to_double(const PythonApi *py, PyObject *item, size_t i, void *values
     return value == -1.0 && py->PyErr_Occurred() ? -1 : 0;
 }
 
-static int to_int(const PythonApi *py, PyObject *item, size_t i, void *values) {
-    long value = py->PyLong_AsLong(item);
-    ((int *)values)[i] = (int)value;
+static int to_int32(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    long long value = py->PyLong_AsLongLong(item);
+    ((int32_t *)values)[i] = (int32_t)value;
+    return (value == -1 && py->PyErr_Occurred()) || value < INT32_MIN || value > INT32_MAX ? -1 : 0;
+}
+
+static int to_int64(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    long long value = py->PyLong_AsLongLong(item);
+    ((int64_t *)values)[i] = (int64_t)value;
     return value == -1 && py->PyErr_Occurred() ? -1 : 0;
+}
+
+/* An int, or pythonfmu3's ctypes.c_uint64 (its .value). */
+static int to_uint64(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    PyObject *wrapped = py->PyObject_GetAttrString(item, "value");
+    if (!wrapped) py->PyErr_Clear();
+    unsigned long long value = py->PyLong_AsUnsignedLongLong(wrapped ? wrapped : item);
+    if (wrapped) py->Py_DecRef(wrapped);
+    ((uint64_t *)values)[i] = (uint64_t)value;
+    return value == (unsigned long long)-1 && py->PyErr_Occurred() ? -1 : 0;
+}
+
+static int to_int_bool(const PythonApi *py, PyObject *item, size_t i, void *values) {
+    int value = py->PyObject_IsTrue(item);
+    ((int *)values)[i] = value > 0;
+    return value < 0 ? -1 : 0;
 }
 
 static int to_bool(const PythonApi *py, PyObject *item, size_t i, void *values) {
     int value = py->PyObject_IsTrue(item);
-    ((int *)values)[i] = value > 0;
+    ((_Bool *)values)[i] = value > 0;
     return value < 0 ? -1 : 0;
 }
 
@@ -359,55 +430,28 @@ static int to_text(const PythonApi *py, PyObject *item, size_t i, void *values) 
     return text ? 0 : -1;
 }
 
-SlaveResult slave_get_real(PythonSlave *slave, const unsigned int *vr, size_t n, double *values) {
-    return get_values(slave, slave->get_real, "get_real", vr, n, to_double, values, NULL);
-}
-
-SlaveResult slave_get_integer(PythonSlave *slave, const unsigned int *vr, size_t n, int *values) {
-    return get_values(slave, NULL, "get_integer", vr, n, to_int, values, NULL);
-}
-
-SlaveResult slave_get_boolean(PythonSlave *slave, const unsigned int *vr, size_t n, int *values) {
-    return get_values(slave, NULL, "get_boolean", vr, n, to_bool, values, NULL);
-}
-
-SlaveResult slave_get_string(PythonSlave *slave, const unsigned int *vr, size_t n, const char **values) {
-    return get_values(slave, NULL, "get_string", vr, n, to_text, (void *)values, &slave->strings);
-}
-
-/* Build the list of values for setter(vrs, values): make(i) is item i (a new reference). */
-typedef PyObject *(*make_fn)(const PythonApi *py, size_t i, const void *values);
-
-static SlaveResult set_values(PythonSlave *slave, PyObject *setter, const char *name, const unsigned int *vr,
-                              size_t n, make_fn make, const void *values) {
-    const PythonApi *py = slave->py;
-    PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = setter ? (py->Py_IncRef(setter), setter) : py->PyObject_GetAttrString(slave->instance, name);
-    PyObject *vrs = vr_list(py, vr, n);
-    PyObject *list = py->PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; list && i < n; i++) {
-        PyObject *item = make(py, i, values);
-        if (!item || py->PyList_SetItem(list, (Py_ssize_t)i, item) != 0) release(py, &list);
-    }
-    PyObject *result = method && vrs && list ? py->PyObject_CallFunctionObjArgs(method, vrs, list, NULL) : NULL;
-    release(py, &method);
-    release(py, &vrs);
-    release(py, &list);
-    SlaveResult outcome = finish(slave, result, name);
-    py->PyGILState_Release(gil);
-    return outcome;
-}
-
 static PyObject *from_double(const PythonApi *py, size_t i, const void *values) {
     return py->PyFloat_FromDouble(((const double *)values)[i]);
 }
 
-static PyObject *from_int(const PythonApi *py, size_t i, const void *values) {
-    return py->PyLong_FromLong(((const int *)values)[i]);
+static PyObject *from_int32(const PythonApi *py, size_t i, const void *values) {
+    return py->PyLong_FromLong(((const int32_t *)values)[i]);
+}
+
+static PyObject *from_int64(const PythonApi *py, size_t i, const void *values) {
+    return py->PyLong_FromLongLong(((const int64_t *)values)[i]);
+}
+
+static PyObject *from_uint64(const PythonApi *py, size_t i, const void *values) {
+    return py->PyLong_FromUnsignedLongLong(((const uint64_t *)values)[i]);
+}
+
+static PyObject *from_int_bool(const PythonApi *py, size_t i, const void *values) {
+    return py->PyBool_FromLong(((const int *)values)[i] != 0);
 }
 
 static PyObject *from_bool(const PythonApi *py, size_t i, const void *values) {
-    return py->PyBool_FromLong(((const int *)values)[i] != 0);
+    return py->PyBool_FromLong(((const _Bool *)values)[i]);
 }
 
 static PyObject *from_text(const PythonApi *py, size_t i, const void *values) {
@@ -415,20 +459,114 @@ static PyObject *from_text(const PythonApi *py, size_t i, const void *values) {
     return py->PyUnicode_FromString(text ? text : "");
 }
 
-SlaveResult slave_set_real(PythonSlave *slave, const unsigned int *vr, size_t n, const double *values) {
-    return set_values(slave, slave->set_real, "set_real", vr, n, from_double, values);
+static const convert_fn converters[VALUE_TYPE_COUNT] = {to_double, to_int32, to_int64, to_uint64,
+                                                        to_int_bool, to_bool, to_text};
+static const make_fn makers[VALUE_TYPE_COUNT] = {from_double, from_int32, from_int64, from_uint64,
+                                                 from_int_bool, from_bool, from_text};
+
+/* The method `name` (a new reference): `cached` if given, else looked up; NULL with a Python
+ * error set, or (name NULL: the FMI version has no such type) without one. */
+static PyObject *method_of(PythonSlave *slave, PyObject *cached, const char *name) {
+    const PythonApi *py = slave->py;
+    if (cached) {
+        py->Py_IncRef(cached);
+        return cached;
+    }
+    return name ? py->PyObject_GetAttrString(slave->instance, name) : NULL;
 }
 
-SlaveResult slave_set_integer(PythonSlave *slave, const unsigned int *vr, size_t n, const int *values) {
-    return set_values(slave, NULL, "set_integer", vr, n, from_int, values);
+/* Call method(vrs[, extra]) and convert the n_values items of the returned list into values.
+ * With `keep`, the list is kept there (its items own what the values point to). */
+static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *name, const unsigned int *vr,
+                              size_t n_vr, PyObject *extra, convert_fn convert, void *values, size_t n_values,
+                              PyObject **keep) {
+    const PythonApi *py = slave->py;
+    PyObject *vrs = vr_list(py, vr, n_vr);
+    PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, extra, NULL) : NULL;
+    release(py, &vrs);
+    if (!result) return fail(slave, "no such method for this FMI version");
+    Py_ssize_t count = py->PyList_Size(result);
+    char what[256] = "";
+    if (count < 0) {
+        py->PyErr_Clear();
+        snprintf(what, sizeof what, "%s returned no list", name);
+    } else if ((size_t)count != n_values) {
+        snprintf(what, sizeof what, "%s returned %zd values for %zu value references, not the %zu asked for "
+                 "(nValues)", name, count, n_vr, n_values);
+    }
+    for (size_t i = 0; !*what && i < n_values; i++) {
+        if (convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) != 0) {
+            snprintf(what, sizeof what, "%s returned a value (number %zu) of the wrong type or out of range",
+                     name, i + 1);
+        }
+    }
+    if (*what) {
+        release(py, &result);
+        return fail(slave, what);
+    }
+    drain_log(slave);
+    if (keep) {
+        release(py, keep);
+        *keep = result;
+    } else {
+        release(py, &result);
+    }
+    return SLAVE_OK;
 }
 
-SlaveResult slave_set_boolean(PythonSlave *slave, const unsigned int *vr, size_t n, const int *values) {
-    return set_values(slave, NULL, "set_boolean", vr, n, from_bool, values);
+SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, void *values,
+                      size_t n_values) {
+    const PythonApi *py = slave->py;
+    char name[32];
+    int known = accessor_name(slave, "get_", type, name, sizeof name) == 0;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = method_of(slave, type == VALUE_FLOAT64 ? slave->get_float : NULL, known ? name : NULL);
+    SlaveResult outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
+                                     type == VALUE_STRING ? &slave->strings : NULL);
+    release(py, &method);
+    py->PyGILState_Release(gil);
+    return outcome;
 }
 
-SlaveResult slave_set_string(PythonSlave *slave, const unsigned int *vr, size_t n, const char *const *values) {
-    return set_values(slave, NULL, "set_string", vr, n, from_text, (const void *)values);
+SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, const void *values,
+                      size_t n_values) {
+    const PythonApi *py = slave->py;
+    char name[32];
+    int known = accessor_name(slave, "set_", type, name, sizeof name) == 0;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = method_of(slave, type == VALUE_FLOAT64 ? slave->set_float : NULL, known ? name : NULL);
+    PyObject *vrs = vr_list(py, vr, n_vr);
+    PyObject *list = py->PyList_New((Py_ssize_t)n_values);
+    for (size_t i = 0; list && i < n_values; i++) {
+        PyObject *item = makers[type](py, i, values);
+        if (!item || py->PyList_SetItem(list, (Py_ssize_t)i, item) != 0) release(py, &list);
+    }
+    PyObject *result = method && vrs && list ? py->PyObject_CallFunctionObjArgs(method, vrs, list, NULL) : NULL;
+    release(py, &method);
+    release(py, &vrs);
+    release(py, &list);
+    SlaveResult outcome = finish(slave, result, known ? name : "no such method for this FMI version");
+    py->PyGILState_Release(gil);
+    return outcome;
+}
+
+SlaveResult slave_get_output_derivatives(PythonSlave *slave, const unsigned int *vr, size_t n_vr,
+                                         const int32_t *orders, double *values, size_t n_values) {
+    const PythonApi *py = slave->py;
+    PyGILState_STATE gil = py->PyGILState_Ensure();
+    PyObject *method = py->PyObject_GetAttrString(slave->instance, "get_output_derivatives");
+    PyObject *order_list = py->PyList_New((Py_ssize_t)n_vr);
+    for (size_t i = 0; order_list && i < n_vr; i++) {
+        PyObject *item = from_int32(py, i, orders);
+        if (!item || py->PyList_SetItem(order_list, (Py_ssize_t)i, item) != 0) release(py, &order_list);
+    }
+    SlaveResult outcome = order_list ? get_values(slave, method, "get_output_derivatives", vr, n_vr, order_list,
+                                                  to_double, values, n_values, NULL)
+                                     : fail(slave, "out of memory");
+    release(py, &order_list);
+    release(py, &method);
+    py->PyGILState_Release(gil);
+    return outcome;
 }
 
 SlaveResult slave_get_state(PythonSlave *slave, void **state) {

@@ -44,36 +44,32 @@ class NativeBuildError(RuntimeError):
     """The binary cannot be built (no C compiler, no FMI headers, a compile error)."""
 
 
+@dataclass(frozen=True)
+class Edition:
+    """What one FMI edition of the binary is made of and where it goes in an FMU."""
+
+    fmi_version: str  #: the modelDescription's fmiVersion
+    entry_points: str  #: the C file of its entry points, in native/
+    header: str  #: FMPy's header the entry points are compiled against
+    platform: str  #: the folder under binaries/ for Linux x86-64
+    token_attribute: str  #: the modelDescription attribute the host passes to instantiate (checked)
+    probe: bytes  #: a symbol only this edition's binary exports (install_binary checks for it)
+
+
 class FmiVersion(Enum):
-    """The FMI editions of the binary, by the modelDescription's ``fmiVersion``."""
+    """The FMI editions of the binary."""
 
-    FMI2 = "2.0"
-    FMI3 = "3.0"
+    FMI2 = Edition("2.0", "fmi2/fmi2_functions.c", "fmi2Functions.h", "linux64", "guid", b"fmi2DoStep")
+    FMI3 = Edition("3.0", "fmi3/fmi3_functions.c", "fmi3Functions.h", "x86_64-linux", "instantiationToken",
+                   b"fmi3DoStep")
 
-    @property
-    def entry_points(self) -> str:
-        """The C file of this edition's entry points, in native/."""
-        return {FmiVersion.FMI2: "fmi2/fmi2_functions.c", FmiVersion.FMI3: "fmi3/fmi3_functions.c"}[self]
-
-    @property
-    def header(self) -> str:
-        """FMPy's header the entry points are compiled against."""
-        return {FmiVersion.FMI2: "fmi2Functions.h", FmiVersion.FMI3: "fmi3Functions.h"}[self]
-
-    @property
-    def platform(self) -> str:
-        """The folder under binaries/ for Linux x86-64 (FMI 2.0: linux64, FMI 3.0: x86_64-linux)."""
-        return {FmiVersion.FMI2: "linux64", FmiVersion.FMI3: "x86_64-linux"}[self]
-
-    @property
-    def token_attribute(self) -> str:
-        """The modelDescription attribute the host passes to instantiate (checked by the binary)."""
-        return {FmiVersion.FMI2: "guid", FmiVersion.FMI3: "instantiationToken"}[self]
-
-    @property
-    def probe(self) -> bytes:
-        """A symbol only this edition's binary exports (install_binary checks for it)."""
-        return {FmiVersion.FMI2: b"fmi2DoStep", FmiVersion.FMI3: b"fmi3DoStep"}[self]
+    @classmethod
+    def of(cls, fmi_version: str | None) -> FmiVersion:
+        """The edition of a modelDescription's ``fmiVersion``."""
+        for version in cls:
+            if version.value.fmi_version == fmi_version:
+                return version
+        raise NativeBuildError(f"no binary for fmiVersion {fmi_version!r} (2.0 and 3.0 are built)")
 
 
 def fmi_headers(version: FmiVersion) -> Path:
@@ -81,9 +77,9 @@ def fmi_headers(version: FmiVersion) -> Path:
     import fmpy
 
     folder = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (folder / version.header).is_file():
-        raise NativeBuildError(f"FMPy's FMI {version.value} headers are missing ({folder}/{version.header}): "
-                               "reinstall fmpy")
+    if not (folder / version.value.header).is_file():
+        raise NativeBuildError(f"FMPy's FMI {version.value.fmi_version} headers are missing "
+                               f"({folder}/{version.value.header}): reinstall fmpy")
     return folder
 
 
@@ -108,7 +104,7 @@ def compile_binary(output: Path, version: FmiVersion = FmiVersion.FMI2) -> Path:
     if not sys.platform.startswith("linux"):
         raise NativeBuildError(f"the FMU binary is built for Linux only, not {sys.platform}")
     output.parent.mkdir(parents=True, exist_ok=True)
-    sources = (*COMMON_SOURCES, version.entry_points)
+    sources = (*COMMON_SOURCES, version.value.entry_points)
     command = [*c_compiler(), *CFLAGS, f"-I{fmi_headers(version)}", *(str(NATIVE / s) for s in sources),
                "-o", str(output), "-ldl", "-lpthread"]
     try:
@@ -116,7 +112,7 @@ def compile_binary(output: Path, version: FmiVersion = FmiVersion.FMI2) -> Path:
     except OSError as error:
         raise NativeBuildError(f"cannot run the C compiler {command[0]!r}: {error}") from None
     if done.returncode != 0:
-        raise NativeBuildError(f"compiling native/ (FMI {version.value}) failed:\n{done.stderr.strip()}")
+        raise NativeBuildError(f"compiling native/ (FMI {version.value.fmi_version}) failed:\n{done.stderr.strip()}")
     return output
 
 
@@ -170,11 +166,11 @@ def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime)
     """
     with zipfile.ZipFile(fmu) as source:
         description = ElementTree.fromstring(source.read("modelDescription.xml"))
-        version = FmiVersion(description.get("fmiVersion"))
-        if version.probe not in binary.read_bytes():
-            raise NativeBuildError(f"{binary} is no FMI {version.value} binary, as {fmu.name} needs")
+        edition = FmiVersion.of(description.get("fmiVersion")).value
+        if edition.probe not in binary.read_bytes():
+            raise NativeBuildError(f"{binary} is no FMI {edition.fmi_version} binary, as {fmu.name} needs")
         identifier = description.find("CoSimulation").get("modelIdentifier")
-        config = config_text(module, identifier, description.get(version.token_attribute), runtime)
+        config = config_text(module, identifier, description.get(edition.token_attribute), runtime)
         with tempfile.NamedTemporaryFile(dir=fmu.parent, prefix=f".{fmu.name}.", delete=False) as handle:
             partial = Path(handle.name)
         try:
@@ -182,7 +178,7 @@ def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime)
                 for item in source.infolist():
                     if not item.filename.startswith(REPLACED):
                         target.writestr(item, source.read(item))
-                target.write(binary, f"binaries/{version.platform}/{identifier}.so")
+                target.write(binary, f"binaries/{edition.platform}/{identifier}.so")
                 target.writestr(f"resources/{CONFIG_FILE}", config)
             umask = os.umask(0)
             os.umask(umask)

@@ -97,6 +97,26 @@ COSIM_HIDDEN int instance_serialize(void *handle, const char *function, void *st
 COSIM_HIDDEN int instance_deserialize(void *handle, const char *function, const void *bytes, size_t size,
                                       void **state);
 
+/* The six FMU-state entry points of an edition, by their names in it: e.g.
+ * FMU_STATE_FUNCTIONS(fmi3Status, fmi3Byte, fmi3GetFMUState, fmi3SetFMUState, ...). */
+#define FMU_STATE_FUNCTIONS(status_type, byte_type, get, set, free_state, size, serialize, deserialize)           \
+    status_type get(void *instance, void **state) {                                                         \
+        return (status_type)instance_get_state(instance, #get, state);                                      \
+    }                                                                                                       \
+    status_type set(void *instance, void *state) { return (status_type)instance_set_state(instance, #set, state); } \
+    status_type free_state(void *instance, void **state) {                                                  \
+        return (status_type)instance_free_state(instance, state);                                           \
+    }                                                                                                       \
+    status_type size(void *instance, void *state, size_t *bytes) {                                          \
+        return (status_type)instance_serialized_size(instance, #size, state, bytes);                        \
+    }                                                                                                       \
+    status_type serialize(void *instance, void *state, byte_type serialized[], size_t bytes) {              \
+        return (status_type)instance_serialize(instance, #serialize, state, serialized, bytes);             \
+    }                                                                                                       \
+    status_type deserialize(void *instance, const byte_type serialized[], size_t bytes, void **state) {     \
+        return (status_type)instance_deserialize(instance, #deserialize, serialized, bytes, state);         \
+    }
+
 /* STATUS_ERROR, with "<instance>: <function> is not supported[: <why>]" logged. */
 COSIM_HIDDEN int instance_unsupported(void *handle, const char *function, const char *why);
 

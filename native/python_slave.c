@@ -464,15 +464,18 @@ static const convert_fn converters[VALUE_TYPE_COUNT] = {to_double, to_int32, to_
 static const make_fn makers[VALUE_TYPE_COUNT] = {from_double, from_int32, from_int64, from_uint64,
                                                  from_int_bool, from_bool, from_text};
 
-/* The method `name` (a new reference): `cached` if given, else looked up; NULL with a Python
- * error set, or (name NULL: the FMI version has no such type) without one. */
-static PyObject *method_of(PythonSlave *slave, PyObject *cached, const char *name) {
-    const PythonApi *py = slave->py;
-    if (cached) {
-        py->Py_IncRef(cached);
-        return cached;
+/* The getter (prefix "get_") or setter ("set_") of `type`, a new reference: `float_method` for
+ * VALUE_FLOAT64 (looked up once), else looked up now; NULL with a Python error set, or without
+ * one if the FMI version has no such type. Its name, or why there is none, in `name`. */
+static PyObject *accessor(PythonSlave *slave, const char *prefix, ValueType type, PyObject *float_method, char *name,
+                          size_t size) {
+    if (accessor_name(slave, prefix, type, name, size) != 0) {
+        snprintf(name, size, "no %svalue of this type", prefix);
+        return NULL;
     }
-    return name ? py->PyObject_GetAttrString(slave->instance, name) : NULL;
+    if (type != VALUE_FLOAT64) return slave->py->PyObject_GetAttrString(slave->instance, name);
+    slave->py->Py_IncRef(float_method);
+    return float_method;
 }
 
 /* Call method(vrs[, extra]) and convert the n_values items of the returned list into values.
@@ -484,7 +487,7 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *
     PyObject *vrs = vr_list(py, vr, n_vr);
     PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, extra, NULL) : NULL;
     release(py, &vrs);
-    if (!result) return fail(slave, "no such method for this FMI version");
+    if (!result) return fail(slave, name);
     Py_ssize_t count = py->PyList_Size(result);
     char what[256] = "";
     if (count < 0) {
@@ -517,10 +520,9 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *
 SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, void *values,
                       size_t n_values) {
     const PythonApi *py = slave->py;
-    char name[32];
-    int known = accessor_name(slave, "get_", type, name, sizeof name) == 0;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = method_of(slave, type == VALUE_FLOAT64 ? slave->get_float : NULL, known ? name : NULL);
+    char name[32];
+    PyObject *method = accessor(slave, "get_", type, slave->get_float, name, sizeof name);
     SlaveResult outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
                                      type == VALUE_STRING ? &slave->strings : NULL);
     release(py, &method);
@@ -531,10 +533,9 @@ SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr
 SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, const void *values,
                       size_t n_values) {
     const PythonApi *py = slave->py;
-    char name[32];
-    int known = accessor_name(slave, "set_", type, name, sizeof name) == 0;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    PyObject *method = method_of(slave, type == VALUE_FLOAT64 ? slave->set_float : NULL, known ? name : NULL);
+    char name[32];
+    PyObject *method = accessor(slave, "set_", type, slave->set_float, name, sizeof name);
     PyObject *vrs = vr_list(py, vr, n_vr);
     PyObject *list = py->PyList_New((Py_ssize_t)n_values);
     for (size_t i = 0; list && i < n_values; i++) {
@@ -545,7 +546,7 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
     release(py, &method);
     release(py, &vrs);
     release(py, &list);
-    SlaveResult outcome = finish(slave, result, known ? name : "no such method for this FMI version");
+    SlaveResult outcome = finish(slave, result, name);
     py->PyGILState_Release(gil);
     return outcome;
 }

@@ -96,6 +96,15 @@ def run_host(command: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(command, capture_output=True, text=True, env=c_host_environment(), timeout=300)
 
 
+def run_in_100_processes(command: list[str]) -> list[subprocess.CompletedProcess[str]]:
+    """``command`` in 100 processes, two at a time; asserts that every one exits with status 0."""
+    with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
+        runs = list(pool.map(lambda _: run_host(command), range(100)))
+    failed = [r for r in runs if r.returncode != 0]
+    assert not failed, f"{len(failed)} of 100 failed; first: {failed[0].returncode} {failed[0].stderr[-1500:]}"
+    return runs
+
+
 def check_run(done: subprocess.CompletedProcess[str], name: FmuName, scenario: str) -> None:
     assert done.returncode == 0, (done.returncode, done.stdout[-1500:], done.stderr[-1500:])
     assert f"fmu_host: {scenario} passed" in done.stdout
@@ -121,37 +130,37 @@ def test_c_host_exits_cleanly_in_100_of_100_processes(c_host: Path, unpacked: di
     # pythonfmu's own binary crashed at exit in 9 of 10 such processes (MassSpringDamper, clean
     # run). About 1 s of CPU per process (Python, numpy and scipy start in each): 900
     # processes, two at a time on a 2-core machine, take about 8 minutes when it is quiet.
-    command = host_command(c_host, unpacked[name], name, scenario)
-    with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
-        runs = list(pool.map(lambda _: run_host(command), range(100)))
-    failed = [r for r in runs if r.returncode != 0]
-    assert not failed, f"{len(failed)} of 100 failed; first: {failed[0].returncode} {failed[0].stderr[-1500:]}"
-    for done in runs:
+    for done in run_in_100_processes(host_command(c_host, unpacked[name], name, scenario)):
         check_run(done, name, scenario)
+
+
+def run_under_memcheck(command: list[str], log: Path) -> tuple[subprocess.CompletedProcess[str], list[str]]:
+    """``command`` under valgrind memcheck: the process, and the reports in our code.
+
+    CPython's allocator is off so that memcheck sees every block. Counted: invalid reads and
+    writes, invalid or mismatched frees, except glibc's dynamic loader reading past a string
+    while it resolves a library's rpath (ld.so's strncmp: a memcheck false positive on this
+    system). CPython's interpreter loop has "uninitialised value" reports of its own without
+    its suppression file; those are not counted.
+    """
+    done = subprocess.run(["valgrind", "--tool=memcheck", "--errors-for-leak-kinds=none", f"--log-file={log}",
+                           *command], capture_output=True, text=True, timeout=900,
+                          env=dict(c_host_environment(), PYTHONMALLOC="malloc"))
+    lines = [re.sub(r"^==\d+== ?", "", line) for line in log.read_text().splitlines()]
+    assert "ERROR SUMMARY" in lines[-1]
+    blocks = "\n".join(lines).split("\n\n")  # memcheck separates its reports by an empty line
+    bad = [b for b in blocks if re.match(r"(Invalid (read|write|free)|Mismatched free)", b.strip())]
+    return done, [b for b in bad if "dl-load.c" not in b]
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 def test_valgrind_finds_no_invalid_access_or_free(c_host: Path, unpacked: dict[FmuName, Unpacked],
                                                    tmp_path: Path) -> None:
-    # The failing-step scenario (an exception-free refusal, save/restore, free) under memcheck,
-    # with CPython's allocator off so that memcheck sees every block. Counted: invalid reads and
-    # writes, invalid or mismatched frees, except glibc's dynamic loader reading past a string
-    # while it resolves a library's rpath (ld.so's strncmp: a memcheck false positive on this
-    # system). CPython's interpreter loop has "uninitialised value" reports of its own without
-    # its suppression file; those are not counted.
-    log = tmp_path / "memcheck.log"
-    command = ["valgrind", "--tool=memcheck", "--errors-for-leak-kinds=none", f"--log-file={log}",
-               *host_command(c_host, unpacked[BODY], BODY, "fail")]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=900,
-                          env=dict(c_host_environment(), PYTHONMALLOC="malloc"))
+    # The failing-step scenario (an exception-free refusal, save/restore, free) under memcheck.
+    done, problems = run_under_memcheck(host_command(c_host, unpacked[BODY], BODY, "fail"), tmp_path / "memcheck.log")
     check_run(done, BODY, "fail")
-    lines = [re.sub(r"^==\d+== ?", "", line) for line in log.read_text().splitlines()]
-    blocks = "\n".join(lines).split("\n\n")  # memcheck separates its reports by an empty line
-    bad = [b for b in blocks if re.match(r"(Invalid (read|write|free)|Mismatched free)", b.strip())]
-    real = [b for b in bad if "dl-load.c" not in b]
-    assert not real, "\n\n".join(real[:3])
-    assert "ERROR SUMMARY" in lines[-1]
+    assert not problems, "\n\n".join(problems[:3])
 
 
 @pytest.mark.parametrize("name", list(FmuName))

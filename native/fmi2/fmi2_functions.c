@@ -97,23 +97,19 @@ fmi2Status fmi2Reset(fmi2Component c) { return (fmi2Status)instance_reset(c); }
 
 /* ---- variables ---------------------------------------------------------------------------- */
 
-#define GETTER(function, type, value_type)                                                                   \
-    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, type value[]) {         \
-        return (fmi2Status)instance_get(c, #function, value_type, vr, nvr, value, nvr);                     \
-    }
-#define SETTER(function, type, value_type)                                                                   \
-    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const type value[]) {   \
-        return (fmi2Status)instance_set(c, #function, value_type, vr, nvr, value, nvr);                     \
+#define ACCESSORS(type_name, c_type, value_type)                                                              \
+    fmi2Status fmi2Get##type_name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, c_type value[]) { \
+        return (fmi2Status)instance_get(c, "fmi2Get" #type_name, value_type, vr, nvr, value, nvr);            \
+    }                                                                                                         \
+    fmi2Status fmi2Set##type_name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,                \
+                                  const c_type value[]) {                                                     \
+        return (fmi2Status)instance_set(c, "fmi2Set" #type_name, value_type, vr, nvr, value, nvr);            \
     }
 
-GETTER(fmi2GetReal, fmi2Real, VALUE_FLOAT64)
-GETTER(fmi2GetInteger, fmi2Integer, VALUE_INT32)
-GETTER(fmi2GetBoolean, fmi2Boolean, VALUE_INT_BOOL)
-GETTER(fmi2GetString, fmi2String, VALUE_STRING)
-SETTER(fmi2SetReal, fmi2Real, VALUE_FLOAT64)
-SETTER(fmi2SetInteger, fmi2Integer, VALUE_INT32)
-SETTER(fmi2SetBoolean, fmi2Boolean, VALUE_INT_BOOL)
-SETTER(fmi2SetString, fmi2String, VALUE_STRING)
+ACCESSORS(Real, fmi2Real, VALUE_FLOAT64)
+ACCESSORS(Integer, fmi2Integer, VALUE_INT32)
+ACCESSORS(Boolean, fmi2Boolean, VALUE_INT_BOOL)
+ACCESSORS(String, fmi2String, VALUE_STRING)
 
 /* The slave's get_output_derivatives(vrs, orders): one value per value reference. */
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -124,30 +120,8 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 
 /* ---- FMU state ---------------------------------------------------------------------------- */
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    return (fmi2Status)instance_get_state(c, "fmi2GetFMUstate", FMUstate);
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    return (fmi2Status)instance_set_state(c, "fmi2SetFMUstate", FMUstate);
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    return (fmi2Status)instance_free_state(c, FMUstate);
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    return (fmi2Status)instance_serialized_size(c, "fmi2SerializedFMUstateSize", FMUstate, size);
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
-    return (fmi2Status)instance_serialize(c, "fmi2SerializeFMUstate", FMUstate, serializedState, size);
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
-                                   fmi2FMUstate *FMUstate) {
-    return (fmi2Status)instance_deserialize(c, "fmi2DeSerializeFMUstate", serializedState, size, FMUstate);
-}
+FMU_STATE_FUNCTIONS(fmi2Status, fmi2Byte, fmi2GetFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate,
+                    fmi2SerializedFMUstateSize, fmi2SerializeFMUstate, fmi2DeSerializeFMUstate)
 
 /* ---- what these FMUs do not offer (the modelDescription says so) --------------------------- */
 

@@ -178,31 +178,8 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueRefere
 
 /* ---- FMU state ---------------------------------------------------------------------------- */
 
-fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    return status(instance_get_state(instance, "fmi3GetFMUState", FMUState));
-}
-
-fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    return status(instance_set_state(instance, "fmi3SetFMUState", FMUState));
-}
-
-fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    return status(instance_free_state(instance, FMUState));
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    return status(instance_serialized_size(instance, "fmi3SerializedFMUStateSize", FMUState, size));
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
-                                 size_t size) {
-    return status(instance_serialize(instance, "fmi3SerializeFMUState", FMUState, serializedState, size));
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
-                                   fmi3FMUState *FMUState) {
-    return status(instance_deserialize(instance, "fmi3DeserializeFMUState", serializedState, size, FMUState));
-}
+FMU_STATE_FUNCTIONS(fmi3Status, fmi3Byte, fmi3GetFMUState, fmi3SetFMUState, fmi3FreeFMUState,
+                    fmi3SerializedFMUStateSize, fmi3SerializeFMUState, fmi3DeserializeFMUState)
 
 /* ---- the rest of fmi3Functions.h: fmi3Error, "<function> is not supported" ----------------- */
 

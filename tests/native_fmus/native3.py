@@ -1,13 +1,14 @@
 """Native3: a small FMI 3.0 co-simulation FMU (pythonfmu3) for testing the project's FMI 3.0
 binary (native/fmi3) on its own, with every behaviour the binary maps:
 
-- the state x follows x' = -k x + u, stepped exactly for a constant input u over the step:
-  x(t + h) = u/k + (x - u/k) exp(-k h); ``get_output_derivatives`` gives x' and x'' there;
+- the state x follows ``decay.py`` (x' = -k x + u); ``get_output_derivatives`` gives x' and x'';
 - ``n`` is a structural parameter (UInt64, changeable in Configuration Mode): the input array
   ``w`` and the output array ``a`` (a_i = (i + 1) x + w_i) have n elements;
 - a bad parameter (k not finite or <= 0) raises from ``exit_initialization_mode`` naming it;
-- a step with a non-finite u is refused (one error-status message, Fmi3StepResult of status
-  discard), the state unchanged; the output ``r`` = 1/u raises ZeroDivisionError at u = 0;
+- a step with a NaN or +inf u is refused (one error-status message, Fmi3StepResult of status
+  discard), the state unchanged; u = -inf gives a result of status error; a step longer than
+  1 s logs a warning; the output ``r`` = 1/u raises ZeroDivisionError at u = 0;
+- exit_initialization_mode logs one status-OK message ("initialised with n = ...");
 - Int32, Int64, UInt64, Boolean and String inputs, each with an output derived from it.
 
 Works around pythonfmu3 0.3.4: the array setter is our own (its default calls np.reshape with
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+import decay
 import numpy as np
 from pythonfmu3 import Boolean, Dimension, Fmi3Causality, Fmi3Slave, Fmi3Variability, Float64, Int32, Int64, String
 from pythonfmu3 import UInt64
@@ -27,10 +29,6 @@ from pythonfmu3.fmi3slave import Fmi3StepResult
 
 #: The FMU state: these attributes, as plain Python values.
 STATE = ("n", "k", "u", "x", "w", "i32_in", "i64_in", "u64_in", "b_in", "s_in")
-
-
-class ModelError(ValueError):
-    """A value the model refuses."""
 
 
 class Native3(Fmi3Slave):
@@ -72,29 +70,27 @@ class Native3(Fmi3Slave):
 
     def exit_configuration_mode(self):
         if self.n < 1:
-            raise ModelError(f"n = {self.n} must be >= 1")
+            raise decay.ModelError(f"n = {self.n} must be >= 1")
         if self.w.size != self.n:
             self.w = np.zeros(self.n)
 
     def exit_initialization_mode(self):
-        if not (math.isfinite(self.k) and self.k > 0):
-            raise ModelError(f"k = {self.k} must be a finite number > 0")
+        decay.check_rate(self.k)
+        self.log(f"{self.instance_name}: initialised with n = {self.n}")
 
     def do_step(self, current_time, step_size):
+        if self.u == -math.inf:
+            return Fmi3StepResult(status=Fmi3Status.error)
         if not math.isfinite(self.u):
             self.log(f"{self.instance_name}: ModelError: u = {self.u} is not a finite number", Fmi3Status.error)
             return Fmi3StepResult(status=Fmi3Status.discard)
-        rest = self.u / self.k
-        self.x = rest + (self.x - rest) * math.exp(-self.k * step_size)
+        if step_size > 1.0:
+            self.log(f"{self.instance_name}: a step of {step_size} s is long for this model", Fmi3Status.warning)
+        self.x = decay.step(self.x, self.u, self.k, step_size)
         return Fmi3StepResult()
 
     def get_output_derivatives(self, vrs, orders):
-        """x' = -k x + u and x'' = -k x' of the output x (u held); nothing else has any."""
-        first = -self.k * self.x + self.u
-        derivatives = {1: first, 2: -self.k * first}
-        if any(vr != self.vars_by_name("x") or order not in derivatives for vr, order in zip(vrs, orders)):
-            raise ModelError(f"output derivatives are offered for x of order 1 and 2 only, not {list(zip(vrs, orders))}")
-        return [derivatives[order] for order in orders]
+        return decay.output_derivatives(vrs, orders, self.vars_by_name("x"), self.x, self.u, self.k)
 
     def _get_fmu_state(self):
         return {name: (self.w.tolist() if name == "w" else getattr(self, name)) for name in STATE}

@@ -481,3 +481,27 @@ def test_an_algebraic_loop_is_a_warning_of_validate_and_runs_with_iterate(tmp_pa
     with pytest.raises(AlgebraicLoopError):
         run(path)
     assert run(path, iteration=Iteration(tolerance=1e-9)).recorder.times[-1] == 1.0
+
+
+# --- capabilities ------------------------------------------------------------------------------
+
+
+def test_fixed_step_only_fmu_refuses_unequal_steps(tmp_path, fmus):
+    """An FMU declaring canHandleVariableCommunicationStepSize="false" runs at a fixed step, and
+    an adaptive run or unequal --step-times is refused before any step, naming the component."""
+    fixed_only = tmp_path / "FixedOnly.fmu"
+    with zipfile.ZipFile(fmus["Types3"]) as source, zipfile.ZipFile(fixed_only, "w") as copy:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'canHandleVariableCommunicationStepSize="true"',
+                                    b'canHandleVariableCommunicationStepSize="false"')
+                assert b'canHandleVariableCommunicationStepSize="false"' in data
+            copy.writestr(item, data)
+    path = system(tmp_path, {"FixedOnly": fixed_only}, {"a": "FixedOnly"}, [])
+    assert len(run(path).recorder.times) == 11
+    needs = 'varies the macro step, which the FMU of a does not allow .canHandleVariableCommunicationStepSize="false"'
+    with pytest.raises(ConfigurationError, match="--adaptive " + needs):
+        run(path, control=StepControl(tolerance=1e-3, initial_step=0.05))
+    with pytest.raises(ConfigurationError, match="--step-times with unequal steps " + needs):
+        simulate(read_ssp(path), MasterOptions(step=0.1), times=[0.0, 0.1, 0.3])

@@ -307,6 +307,7 @@ class FmuSlave(Slave):
         md = md if md is not None else read_description(name, self.fmu)
         self.model_description = md
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
+        self.variable_step = bool(md.coSimulation.canHandleVariableCommunicationStepSize)  #: steps may differ
         self.variables = variables_of(md)
         unsupported = unsupported_variables(md)
         if unsupported:

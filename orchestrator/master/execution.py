@@ -94,6 +94,25 @@ def check_step_times(times: Sequence[float], source: str) -> list[float]:
     return values
 
 
+#: Why a run with unequal macro steps is refused (FMI: canHandleVariableCommunicationStepSize).
+VARIABLE_STEP = ('{option} varies the macro step, which the FMU of {{names}} does not allow '
+                 '(canHandleVariableCommunicationStepSize="false"): use a fixed --step')
+
+
+def require(slaves: Sequence[Slave], capability: str, message: str) -> None:
+    """ConfigurationError ``message`` (with ``{names}``: the components whose FMU lacks
+    ``capability``, a Slave attribute; components without the attribute, e.g. mocks, have it)."""
+    missing = [s.name for s in slaves if not getattr(s, capability, True)]
+    if missing:
+        raise ConfigurationError(message.format(names=", ".join(missing)))
+
+
+def evenly_spaced(times: Sequence[float]) -> bool:
+    """Whether the communication points are start + i H up to rounding (relative 1e-9 of H)."""
+    steps = np.diff(np.asarray(times, dtype=float))
+    return bool(np.all(np.abs(steps - steps[0]) <= 1e-9 * steps[0]))
+
+
 class Observer(Protocol):
     """Receives the outputs at every communication point."""
 
@@ -175,9 +194,7 @@ class Execution:
         self.interface = Interface(slaves, connections, companions)
         self.balances = tuple(balances)
         if options.iteration is not None:
-            missing = [s.name for s in slaves if not getattr(s, "can_rollback", True)]
-            if missing:
-                raise ConfigurationError(f"--iterate needs get/setFMUstate, which {', '.join(missing)} lacks")
+            require(slaves, "can_rollback", "--iterate needs get/setFMUstate, which {names} lacks")
             for s in slaves:
                 s.may_roll_back = True
         self.exchange = Exchange(self.interface, options.exchange, allow_loops=options.iteration is not None)
@@ -189,6 +206,9 @@ class Execution:
         """Exchange at times[0], then one macro step to each later time; every point goes to
         every observer. ``nominal_step``: the step H if the times are start + i H (fixed step)."""
         self.coupling.nominal_step = nominal_step
+        if nominal_step is None and not evenly_spaced(times):
+            require(self.interface.slaves, "variable_step",
+                    VARIABLE_STEP.format(option="--step-times with unequal steps"))
         for o in observers:
             o.start(self.interface.columns, len(times))
         outputs = self._initial_exchange()
@@ -214,9 +234,8 @@ class Execution:
         """
         if self.options.iteration is not None:
             raise ConfigurationError("--adaptive and --iterate cannot be combined (both use --tolerance)")
-        missing = [s.name for s in self.interface.slaves if not getattr(s, "can_rollback", True)]
-        if missing:
-            raise ConfigurationError(f"--adaptive needs get/setFMUstate, which {', '.join(missing)} lacks")
+        require(self.interface.slaves, "can_rollback", "--adaptive needs get/setFMUstate, which {names} lacks")
+        require(self.interface.slaves, "variable_step", VARIABLE_STEP.format(option="--adaptive"))
         for s in self.interface.slaves:
             s.may_roll_back = True
         H, h_min, h_max = control.steps_for(start, stop)

@@ -4,10 +4,11 @@ feedthrough (``l_out = l_in + count``, ``u_out = u_in + count``, ``a_out = a_in 
 With the parameter ``stop_at`` >= 0, a step that reaches it asks to terminate the simulation
 (pythonfmu3 0.3.4 passes terminateSimulation on, not eventHandlingNeeded).
 
-Works around three limits of pythonfmu3 0.3.4: its default array setter calls
+Works around four limits of pythonfmu3 0.3.4: its default array setter calls
 ``np.reshape(newshape=...)``, which numpy >= 2.4 refuses (each array gets its own setter here);
-it writes no ModelStructure dependencies (``to_xml`` adds them); a Python exception leaving an
-FMI call frees the slave twice (nothing here raises).
+it writes no ModelStructure dependencies and canHandleVariableCommunicationStepSize="false"
+(``to_xml`` adds the first and sets the second true); a Python exception leaving an FMI call
+frees the slave twice (nothing here raises).
 """
 
 from __future__ import annotations
@@ -88,4 +89,5 @@ class Types3(Fmi3Slave):
         root = super().to_xml(model_options)
         vr = {v.name: str(v.value_reference) for v in self.vars.values()}
         model.add_dependencies(root.iter("Output"), "valueReference", vr, DEPENDENCIES)
+        root.find("CoSimulation").set("canHandleVariableCommunicationStepSize", "true")  # its step takes any H
         return root

@@ -25,7 +25,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from fmpy.fmi2 import fmi2ValueReference
 
-from .errors import ConfigurationError, SlaveError
+from ..errors import ConfigurationError, SlaveError
 from .interrupt import callback
 from .variable_types import REAL, Family, ValueType, value_type
 
@@ -307,6 +307,7 @@ class FmuSlave(Slave):
         md = md if md is not None else read_description(name, self.fmu)
         self.model_description = md
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
+        self.variable_step = bool(md.coSimulation.canHandleVariableCommunicationStepSize)  #: steps may differ
         self.variables = variables_of(md)
         unsupported = unsupported_variables(md)
         if unsupported:

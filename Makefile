@@ -4,7 +4,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SOURCES := $(wildcard fmus/*.py fmus/physics/*.py native/*.c native/*.h native/*/*.c)
-FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu
+FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu \
+	build/fmus/fmi3/AdvectionMOL.fmu build/fmus/fmi3/TravellingWave.fmu build/fmus/fmi3/MassSpringDamper.fmu
 SSPS := build/ssp/advection-msd.ssp build/ssp/wave-msd.ssp build/ssp/wave-underwater-msd.ssp
 
 .PHONY: setup build demo test test-fast bench clean

@@ -11,29 +11,32 @@ the CFL bound; the impulse integral rides along as one more state). With ``two_w
 the body's momentum is taken out of the fluid at q (``physics.fluid.two_way``, for every
 equation and U0): for linear advection exactly for a held q, by Radau at rtol 1e-12 when
 ``q_der1``/``q_der2`` move q inside the step; for Burgers inside the same DOP853 step.
+
+The FMI 3.0 edition adds the field ``u`` and the grid ``x`` as arrays of the structural
+parameter ``n``. Output derivatives (inputs held, ``physics.fluid.field_derivative``): u_q and
+u_q_smooth of orders 1 and 2 for linear advection, 1 for Burgers; u_in and impulse of orders
+1 and 2 (impulse' = h u_q).
 """
 
-import importlib
+from __future__ import annotations
 
-# The support package travels inside the FMU under a name unique to it (fmus/build.py).
-_support = importlib.import_module(f"{__name__}_support")
-advection = _support.physics.advection
-fluid = _support.physics.fluid
-require_finite = _support.physics.errors.require_finite
+import numpy as np
+
+from .model_base import Causality, Model
+from .physics import advection, fluid
+from .physics.errors import require_finite
 
 
-class AdvectionMOL(_support.slave_base.ProjectSlave):
+class AdvectionMOLModel(Model):
     """MOL fluid on [0, L], inflow U(t) = U0 + A sin(-omega t) at x = 0: u_t = -v u_x (equation 0),
     u_t + (u^2/2)_x = 0 (1) or u_t + (u^2/2)_x = nu u_xx (2)."""
 
-    author = "cosim-pde-ode project"
     description = ("Linear advection u_t = -v u_x or Burgers u_t + (u^2/2)_x = nu u_xx by the method of lines; "
                    "u_q = u(q, t) by linear interpolation")
-    output_dependencies = {"u_q": ("q",), "u_q_smooth": ("q",), "u_in": (), "impulse": ()}
+    output_dependencies = {"u_q": ("q",), "u_q_smooth": ("q",), "u_in": (), "impulse": (), "u": ()}
     saved_attributes = ("field", "impulse")
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+    def declare(self) -> None:
         defaults = advection.AdvectionParams()
         self.field = defaults.initial_states()
         self.impulse = 0.0
@@ -55,7 +58,7 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
                        "2 = viscous Burgers u_t + (u^2/2)_x = nu u_xx (Burgers needs U0 > |A|)")
         self.parameter("v", defaults.v, "Advection speed, m/s (> 0; linear advection only)", unit="m/s")
         self.parameter("L", defaults.L, "Domain length, m (> 0)", unit="m")
-        self.parameter("n", defaults.n, "Number of grid points including the inflow node (>= 2)")
+        self.structural_parameter("n", defaults.n, "Number of grid points including the inflow node (>= 2)")
         self.parameter("A", defaults.A, "Inflow amplitude", unit="1")
         self.parameter("omega", defaults.omega, "Inflow angular frequency, rad/s", unit="rad/s")
         self.parameter("U0", defaults.U0, "Base flow: inflow U0 + A sin(-omega t) and initial field U0", unit="1")
@@ -70,9 +73,11 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
                        unit="N.s/m")
         self.parameter("h", defaults.h, "Force per unit u, F = h u_q, as the body's h (the impulse output; "
                        "the sink with two_way = 1)", unit="N")
-        self.build_model()
+        self.array("u", self._nodes, "The field at the n grid nodes x (node 0: the inflow U(t))", "1", "n")
+        self.array("x", lambda: self.params.grid, "Positions of the n grid nodes, m (x_i = i L / (n - 1))", "m",
+                   "n", Causality.CALCULATED_PARAMETER)
 
-    def build_model(self):
+    def build_model(self) -> None:
         self.params = advection.AdvectionParams(v=self.v, L=self.L, n=self.n, A=self.A, omega=self.omega,
                                                 scheme=self.scheme, outside=self.outside, two_way=self.two_way,
                                                 mu=self.mu, h=self.h, equation=self.equation, nu=self.nu,
@@ -80,32 +85,58 @@ class AdvectionMOL(_support.slave_base.ProjectSlave):
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
 
-    def initial_state(self):
+    def initial_state(self) -> None:
         self.field = self.params.initial_states()
         self.impulse = 0.0
 
-    def _u_in(self):
+    def _nodes(self) -> np.ndarray:
+        return advection.nodes_with_inflow(self.field, self.time, self.params)
+
+    def _u_in(self) -> float:
         return float(advection.inflow(self.time, self.params.A, self.params.omega, self.params.U0))
 
-    def _u_q(self):
+    def _u_q(self) -> float:
         return self._read_at_q(advection.interpolate)
 
-    def _u_q_smooth(self):
+    def _u_q_smooth(self) -> float:
         return self._read_at_q(advection.interpolate_cubic)
 
-    def _read_at_q(self, interpolation):
+    def _position(self) -> float:
+        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1)."""
         x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
         if outside and not self.warned_outside:
             self.warned_outside = True
             self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
                       f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
-        nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
+        return x
+
+    def _read_at_q(self, interpolation, order: int = 0) -> float:
+        """The field (order 0) or its order-th time derivative at q (q held) by ``interpolation``."""
+        x = self._position()
+        nodes = self._nodes()
+        if order:
+            nodes = fluid.field_derivative(self.scheme_impl, nodes, self.time, x if self.params.two_way else None,
+                                           order)
         return interpolation(nodes, self.params.dx, x)
 
-    def step(self, t, H):
+    def step(self, t: float, H: float) -> None:
         advection.clamp_position(self.q, self.params.L, self.params.outside)
         require_finite("q_der1", self.q_der1)
         require_finite("q_der2", self.q_der2)
         stepper = self.scheme_impl if self.two_way_impl is None else self.two_way_impl
         self.field, integral = stepper.propagate_path(self.field, t, H, self.q, self.q_der1, self.q_der2)
         self.impulse += self.params.h * integral
+
+    def derivative_orders(self) -> dict[str, int]:
+        top = self.max_output_derivative_order
+        field = min(fluid.max_derivative_order(self.params) or top, top)
+        return {"u_q": field, "u_q_smooth": field, "u_in": top, "impulse": min(field + 1, top)}
+
+    def output_derivative(self, name: str, order: int) -> float:
+        p = self.params
+        if name == "u_in":
+            return advection.inflow_derivative(self.time, p.A, p.omega, order)
+        if name == "impulse":  # impulse' = h u_q along the held q
+            return p.h * self._read_at_q(advection.interpolate, order - 1)
+        interpolation = advection.interpolate if name == "u_q" else advection.interpolate_cubic
+        return self._read_at_q(interpolation, order)

@@ -1,10 +1,17 @@
 """Build the project's FMUs: ``python -m fmus.build [DEST]`` (default build/fmus).
 
-pythonfmu packs each FMU (its Python and modelDescription.xml); the project's own binary
-(``native/``, compiled by ``fmus.native``) then replaces pythonfmu's. Each FMU is staged in a
-temporary folder as its script plus a private copy of the support code (``slave_base.py`` and
-``physics/``) named ``<script>_support``, so that all of an FMU's Python travels inside it and
-two of our FMUs loaded in one process never share a module name (design.md section 3).
+Two editions of each FMU (``Edition``): FMI 2.0 (``DEST/<Name>.fmu``, packed by pythonfmu) and
+FMI 3.0 (``DEST/fmi3/<Name>.fmu``, packed by pythonfmu3). Both come from one model class per
+FMU (``fmus/advection_mol.py`` and its siblings, on ``fmus/model_base.py``) and one plumbing
+module per edition (``slave_base.py``, ``slave_base3.py``): the slave script the builder packs
+is the two-line class statement ``SLAVE_SCRIPT`` joining them. The project's own binary
+(``native/``, compiled by ``fmus.native``) then replaces pythonfmu's in the FMI 2.0 edition;
+the FMI 3.0 edition keeps pythonfmu3's until native/ has FMI 3.0 entry points.
+
+Each FMU is staged in a temporary folder as its script plus a private copy of the support code
+(``physics/``, ``model_base.py``, the model module and the edition's plumbing) named
+``<script>_support``, so that all of an FMU's Python travels inside it and no two of our FMUs
+loaded in one process share a module name (design.md section 3; the FMI 3.0 scripts end in 3).
 """
 
 from __future__ import annotations
@@ -15,72 +22,134 @@ import tempfile
 from enum import Enum
 from pathlib import Path
 
-from pythonfmu.builder import FmuBuilder
-
 from .native import NativeBuildError, PythonRuntime, compile_binary, install_binary
 
 SOURCE = Path(__file__).resolve().parent
 
+#: The slave script of one FMU in one edition: the model class on the edition's plumbing.
+SLAVE_SCRIPT = '''"""FMU {name}, FMI {version}: the model {model} (fmus/{module}.py) on {plumbing}.{base}.
+
+Written by fmus/build.py for {builder}'s builder.
+"""
+
+import importlib
+{imports}
+# The support package travels inside the FMU under a name unique to it (fmus/build.py).
+_support = importlib.import_module(f"{{__name__}}_support")
+
+
+class {name}(_support.{module}.{model}, _support.{plumbing}.{base}{extra_base}):
+    __doc__ = _support.{module}.{model}.__doc__
+'''
+
 #: Package __init__ of a staged support copy: loads what the FMU script reaches through it.
-SUPPORT_INIT = '"""Support code of one FMU (a private copy of fmus/slave_base.py and fmus/physics)."""\n\nfrom . import physics, slave_base\n'
+SUPPORT_INIT = '"""Support code of one FMU (a private copy of fmus/ without the build)."""\n\nfrom . import {modules}\n'
+
+
+class Edition(Enum):
+    """The FMI editions of our FMUs: (version, plumbing module, its slave class, builder package)."""
+
+    FMI2 = ("2.0", "slave_base", "ProjectSlave", "pythonfmu")
+    FMI3 = ("3.0", "slave_base3", "ProjectSlave3", "pythonfmu3")
+
+    def __init__(self, version: str, plumbing: str, base: str, builder: str) -> None:
+        self.version, self.plumbing, self.base, self.builder = version, plumbing, base, builder
+
+    @property
+    def suffix(self) -> str:
+        """What the FMU's module names end in (unique across the editions)."""
+        return "" if self is Edition.FMI2 else "3"
+
+    def folder(self, dest: Path) -> Path:
+        """Where this edition's FMUs go below the build folder."""
+        return dest if self is Edition.FMI2 else dest / "fmi3"
+
+    def build(self, script: Path, dest: Path, support: Path) -> Path:
+        """Run this edition's builder on ``script`` (with the state capabilities) into ``dest``."""
+        if self is Edition.FMI2:
+            from pythonfmu.builder import FmuBuilder
+
+            return Path(FmuBuilder.build_FMU(script, dest=dest, project_files=[support],
+                                             canGetAndSetFMUstate=True, canSerializeFMUstate=True))
+        from pythonfmu3.builder import FmuBuilder as Builder3
+
+        return Path(Builder3.build_FMU(script, dest=dest.parent, project_files=[support],
+                                       canGetAndSetFMUState=True, canSerializeFMUState=True))
 
 
 class FmuName(str, Enum):
-    """The project's FMUs: model name -> script in fmus/."""
+    """The project's FMUs: model name -> module in fmus/ holding its model class."""
 
     ADVECTION_MOL = "AdvectionMOL"
     TRAVELLING_WAVE = "TravellingWave"
     MASS_SPRING_DAMPER = "MassSpringDamper"
 
     @property
-    def script(self) -> Path:
-        """The pythonfmu script that defines this FMU's slave class."""
-        return SOURCE / {
-            FmuName.ADVECTION_MOL: "advection_mol.py",
-            FmuName.TRAVELLING_WAVE: "travelling_wave.py",
-            FmuName.MASS_SPRING_DAMPER: "mass_spring_damper.py",
+    def module(self) -> str:
+        """The module (in fmus/) of this FMU's edition-neutral model class."""
+        return {
+            FmuName.ADVECTION_MOL: "advection_mol",
+            FmuName.TRAVELLING_WAVE: "travelling_wave",
+            FmuName.MASS_SPRING_DAMPER: "mass_spring_damper",
         }[self]
 
+    @property
+    def model_class(self) -> str:
+        return f"{self.value}Model"
 
-def build_fmu(name: FmuName, dest: Path, binary: Path, runtime: PythonRuntime) -> Path:
-    """Build one FMU with ``binary`` into ``dest/<name>.fmu`` and return its path.
+    def script(self, edition: Edition) -> str:
+        """The text of this FMU's slave script in ``edition``."""
+        third = edition is Edition.FMI3
+        return SLAVE_SCRIPT.format(name=self.value, version=edition.version, model=self.model_class,
+                                   module=self.module, plumbing=edition.plumbing, base=edition.base,
+                                   builder=edition.builder,
+                                   imports="from pythonfmu3 import Fmi3Slave  # pythonfmu3's builder looks for it\n"
+                                   if third else "", extra_base=", Fmi3Slave" if third else "")
 
-    The FMU is finished in a staging folder and moved to ``dest`` only when complete.
+
+def build_fmu(name: FmuName, dest: Path, binary: Path | None, runtime: PythonRuntime,
+              edition: Edition = Edition.FMI2) -> Path:
+    """Build one FMU of ``edition`` into ``edition.folder(dest)/<name>.fmu`` and return its path;
+    ``binary`` replaces the builder's (None: keep it).
+
+    The FMU is finished in a staging folder and moved to its folder only when complete.
     """
-    dest.mkdir(parents=True, exist_ok=True)
+    folder = edition.folder(dest)
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = name.module + edition.suffix
     with tempfile.TemporaryDirectory(prefix=f"stage_{name.value}_") as tmp:
         stage = Path(tmp) / "src"
         stage.mkdir()
-        script = stage / name.script.name
-        shutil.copy2(name.script, script)
-        support = stage / f"{name.script.stem}_support"
-        shutil.copytree(SOURCE / "physics", support / "physics",
-                        ignore=shutil.ignore_patterns("__pycache__"))
-        shutil.copy2(SOURCE / "slave_base.py", support / "slave_base.py")
-        (support / "__init__.py").write_text(SUPPORT_INIT)
+        script = stage / f"{stem}.py"
+        script.write_text(name.script(edition))
+        support = stage / f"{stem}_support"
+        shutil.copytree(SOURCE / "physics", support / "physics", ignore=shutil.ignore_patterns("__pycache__"))
+        modules = ("physics", "model_base", name.module, edition.plumbing)
+        for module in modules[1:]:
+            shutil.copy2(SOURCE / f"{module}.py", support / f"{module}.py")
+        (support / "__init__.py").write_text(SUPPORT_INIT.format(modules=", ".join(modules)))
         try:
-            packed = Path(FmuBuilder.build_FMU(
-                script, dest=Path(tmp) / f"{name.value}.fmu", project_files=[support],
-                canGetAndSetFMUstate=True, canSerializeFMUstate=True,
-            ))
-            install_binary(packed, binary, name.script.stem, runtime)
-            return Path(shutil.move(packed, dest / packed.name))
+            packed = edition.build(script, Path(tmp) / f"{name.value}.fmu", support)
+            if binary is not None:
+                install_binary(packed, binary, stem, runtime)
+            return Path(shutil.move(packed, folder / packed.name))
         finally:  # the builder imports the staged modules; forget them so the next build is clean
-            for module in [m for m in sys.modules if m.startswith(name.script.stem)]:
+            for module in [m for m in sys.modules if m == stem or m.startswith(f"{stem}_support")]:
                 del sys.modules[module]
             while str(stage) in sys.path:
                 sys.path.remove(str(stage))
 
 
 def build_all(dest: Path) -> list[Path]:
-    """Compile the binary, then build every FMU of the project into ``dest``.
+    """Compile the binary, then build every FMU of the project in both editions into ``dest``.
 
     Raises NativeBuildError (before any FMU is written) if the binary cannot be built.
     """
     runtime = PythonRuntime.of_this_process()
     with tempfile.TemporaryDirectory(prefix="native_") as tmp:
         binary = compile_binary(Path(tmp) / "linux64" / "cosim_fmi2.so")
-        return [build_fmu(name, dest, binary, runtime) for name in FmuName]
+        built = [build_fmu(name, dest, binary, runtime) for name in FmuName]
+        return built + [build_fmu(name, dest, None, runtime, Edition.FMI3) for name in FmuName]
 
 
 def main(argv: list[str] | None = None) -> int:

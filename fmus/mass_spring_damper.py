@@ -6,26 +6,28 @@ them; pythonfmu cannot receive fmi2SetRealInputDerivatives). Outputs ``q`` (m) a
 (m/s), both states (no direct feedthrough), and ``impulse`` (N s), the momentum received from
 the field so far, int h u dt over the inputs as set. Exact propagator when gamma = 0, DOP853 at
 rtol 1e-12 otherwise; equations in ``fmus/physics/body.py``.
+
+Output derivatives of orders 1 and 2 (``physics.body.motion_derivatives``), from the state and
+the input at the current time: the input polynomial restarts when an input is set and at each
+step's start, so right after a step of H it is u + u_der1 H + u_der2 H^2/2 (slope u_der1 +
+u_der2 H), the input the step ended with.
 """
 
-import importlib
+from __future__ import annotations
 
-# The support package travels inside the FMU under a name unique to it (fmus/build.py).
-_support = importlib.import_module(f"{__name__}_support")
-body = _support.physics.body
-require_finite = _support.physics.errors.require_finite
+from .model_base import Model
+from .physics import body
+from .physics.errors import require_finite
 
 
-class MassSpringDamper(_support.slave_base.ProjectSlave):
+class MassSpringDamperModel(Model):
     """Mass-spring-damper body with optional added mass and quadratic drag."""
 
-    author = "cosim-pde-ode project"
     description = "Body: (m + m_a) q'' = -k (q - q_rest) - b q' + h u - gamma q'|q'|"
     output_dependencies = {"q": (), "qdot": (), "impulse": ()}
-    saved_attributes = ("position", "velocity", "impulse")
+    saved_attributes = ("position", "velocity", "impulse", "input_age")
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+    def declare(self) -> None:
         defaults = body.BodyParams()
         self.input("u", 0.0, "Field value felt by the body (force h u)", "1")
         self.input("u_der1", 0.0, "First derivative of u inside the step, 1/s (0: u held)", "1/s")
@@ -45,20 +47,39 @@ class MassSpringDamper(_support.slave_base.ProjectSlave):
         self.parameter("qdot0", 0.0, "Initial velocity, m/s", unit="m/s")
         self.position, self.velocity = self.q0, self.qdot0
         self.impulse = 0.0
-        self.build_model()
+        self.input_age = 0.0  # s since the input polynomial started (an input set, a step's start)
 
-    def build_model(self):
+    def build_model(self) -> None:
         require_finite("q0", self.q0)
         require_finite("qdot0", self.qdot0)
         self.propagator = body.BodyPropagator(body.BodyParams(
             m=self.m, k=self.k, b=self.b, h=self.h, q_rest=self.q_rest, m_a=self.m_a, gamma=self.gamma))
 
-    def initial_state(self):
+    def initial_state(self) -> None:
         self.position, self.velocity = float(self.q0), float(self.qdot0)
         self.impulse = 0.0
+        self.input_age = 0.0
 
-    def step(self, t, H):
+    def input_changed(self, name: str) -> None:
+        self.input_age = 0.0
+
+    def step(self, t: float, H: float) -> None:
         u = require_finite("u", self.u)
         u_der1, u_der2 = require_finite("u_der1", self.u_der1), require_finite("u_der2", self.u_der2)
         self.position, self.velocity = self.propagator.advance(self.position, self.velocity, u, H, u_der1, u_der2)
         self.impulse += body.input_impulse(self.propagator.params.h, u, u_der1, u_der2, H)
+        self.input_age = H
+
+    def derivative_orders(self) -> dict[str, int]:
+        top = self.max_output_derivative_order
+        return {"q": top, "qdot": top, "impulse": top}
+
+    def output_derivative(self, name: str, order: int) -> float:
+        s = self.input_age
+        u1, u2 = require_finite("u_der1", self.u_der1), require_finite("u_der2", self.u_der2)
+        u_now = require_finite("u", self.u) + s * (u1 + 0.5 * s * u2)
+        u_dot = u1 + s * u2
+        if name == "impulse":
+            return self.propagator.params.h * (u_now if order == 1 else u_dot)
+        rates = body.motion_derivatives(self.position, self.velocity, u_now, u_dot, self.propagator.params)
+        return rates[order - 1] if name == "q" else rates[order]

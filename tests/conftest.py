@@ -12,7 +12,8 @@ from fmus.build import FmuName, build_all
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Folder holding freshly built AdvectionMOL.fmu, TravellingWave.fmu, MassSpringDamper.fmu."""
+    """Folder holding freshly built AdvectionMOL.fmu, TravellingWave.fmu, MassSpringDamper.fmu (FMI 2.0)
+    and fmi3/ with their FMI 3.0 editions."""
     dest = tmp_path_factory.mktemp("fmus")
     build_all(dest)
     return dest
@@ -22,6 +23,12 @@ def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def fmu_paths(fmu_dir: Path) -> dict[FmuName, Path]:
     """Path of each built FMU by name."""
     return {name: fmu_dir / f"{name.value}.fmu" for name in FmuName}
+
+
+@pytest.fixture(scope="session")
+def fmu3_paths(fmu_dir: Path) -> dict[FmuName, Path]:
+    """Path of each built FMU's FMI 3.0 edition (``fmi3/`` beside the FMI 2.0 ones) by name."""
+    return {name: fmu_dir / "fmi3" / f"{name.value}.fmu" for name in FmuName}
 
 
 @pytest.fixture

@@ -41,6 +41,7 @@ from scipy import linalg, special
 # imports this package; those four cost about four times scipy.linalg and scipy.special.
 
 from .errors import ModelError, require_finite
+from .wave import sine_derivative
 
 
 class Scheme(IntEnum):
@@ -87,6 +88,11 @@ def inflow(t: float | np.ndarray, A: float, omega: float, U0: float = 0.0) -> fl
     """Inflow boundary value U(t) = U0 + A sin(-omega t) (the travelling wave at x = 0 on the
     base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit)."""
     return U0 + A * np.sin(-omega * t)
+
+
+def inflow_derivative(t: float, A: float, omega: float, order: int) -> float:
+    """d^order/dt^order of the inflow U(t) = U0 + A sin(-omega t), order >= 1 (U0 drops out)."""
+    return float(sine_derivative(A, -omega * t, -omega, order))
 
 
 def exact_field(x: float | np.ndarray, t: float, v: float, A: float, omega: float,

@@ -53,6 +53,18 @@ def acceleration(q: float | np.ndarray, qdot: float | np.ndarray, u: float | np.
     return force / p.inertia
 
 
+def motion_derivatives(q: float, qdot: float, u: float, u_dot: float, p: BodyParams) -> tuple[float, float, float]:
+    """(q', q'', q''') at an instant from the state and the input u with its rate u_dot:
+    q' = qdot, q'' = ``acceleration`` and, differentiating the equation along the motion
+    (d/dt (q'|q'|) = 2 |q'| q''),
+
+        q''' = (-k q' - b q'' + h u_dot - 2 gamma |q'| q'') / (m + m_a)   (m/s^3).
+    """
+    a = float(acceleration(q, qdot, u, p))
+    jerk = (-p.k * qdot - p.b * a + p.h * u_dot - 2.0 * p.gamma * abs(qdot) * a) / p.inertia
+    return float(qdot), a, float(jerk)
+
+
 def input_impulse(h: float, u: float, u_der1: float, u_der2: float, H: float) -> float:
     """Impulse of the input force over a step, N s: int_0^H h (u + u_der1 s + u_der2 s^2/2) ds
     = h (u H + u_der1 H^2/2 + u_der2 H^3/6)."""

@@ -31,3 +31,18 @@ class WaveParams:
 def travelling_wave(q: float | np.ndarray, t: float | np.ndarray, p: WaveParams) -> float | np.ndarray:
     """A sin(kappa q - omega t)."""
     return p.A * np.sin(p.kappa * q - p.omega * t)
+
+
+def sine_derivative(amplitude: float, phase: float | np.ndarray, rate: float, order: int) -> float | np.ndarray:
+    """d^order/ds^order of amplitude sin(phase + rate s) at s = 0, order >= 0:
+    amplitude rate^order sin(phase + order pi/2), the quarter turns taken exactly (sin, cos,
+    -sin, -cos)."""
+    turn = (np.sin, np.cos, lambda p: -np.sin(p), lambda p: -np.cos(p))[order % 4]
+    return amplitude * rate**order * turn(phase)
+
+
+def wave_time_derivative(q: float | np.ndarray, t: float | np.ndarray, p: WaveParams,
+                         order: int) -> float | np.ndarray:
+    """d^order/dt^order of A sin(kappa q - omega t) at a fixed q: A (-omega)^order sin(kappa q -
+    omega t + order pi/2)."""
+    return sine_derivative(p.A, p.kappa * q - p.omega * t, -p.omega, order)

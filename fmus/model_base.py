@@ -1,0 +1,284 @@
+"""What our three FMUs' slaves share whatever the FMI edition (no FMI library here).
+
+A model class (``fmus/advection_mol.py``, ``travelling_wave.py``, ``mass_spring_damper.py``)
+subclasses ``Model``: ``declare`` sets its attributes and declares its variables, in their
+order, with ``parameter``, ``structural_parameter``, ``input``, ``output`` and ``array``;
+``build_model`` checks the parameters (ModelError names a bad one) and builds what the steps
+use; ``initial_state`` and ``step`` do the physics (``fmus/physics``); ``derivative_orders``
+and ``output_derivative`` offer the outputs' time derivatives. The slave class of an FMU is
+that model plus one edition's plumbing, which turns the declared ``Variable`` records into
+its library's variables and writes the modelDescription:
+
+    class AdvectionMOL(AdvectionMOLModel, slave_base.ProjectSlave)              # FMI 2.0, pythonfmu
+    class AdvectionMOL(AdvectionMOLModel, slave_base3.ProjectSlave3, Fmi3Slave)  # FMI 3.0, pythonfmu3
+
+(``fmus/build.py`` writes these two lines per FMU). The plumbing's ``__init__`` calls
+``declare`` and ``build_model``; the lifecycle below (``setup_experiment``,
+``exit_initialization_mode``, ``do_step``, ``get_output_derivatives``) is the same in both
+editions, and the plumbing provides ``register`` (one variable) and ``report`` (one log
+message).
+
+Statuses (the project's binary, native/): a bad parameter raises ModelError from
+``exit_initialization_mode`` (fmi2Error / fmi3Error, the message logged); a step the model
+refuses logs one error-status message naming the variable and returns False (fmi2Discard /
+fmi3Discard, state unchanged); an output, or an output derivative, that cannot be computed or
+is not offered raises (fmi2Error / fmi3Error from the get function).
+
+Inside an FMU this module travels as ``<fmu module>_support.model_base``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+from typing import Any, Callable, ClassVar, Sequence
+
+import numpy as np
+
+from .physics.errors import ModelError
+
+#: The units our Float variables use -> their SI base-unit exponents (UnitDefinitions).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.s": {"kg": 1, "m": 1, "s": -1},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
+    "kg/s": {"kg": 1, "s": -1},
+    "kg/m": {"kg": 1, "m": -1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "m2/s": {"m": 2, "s": -1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/m": {"rad": 1, "m": -1},
+}
+
+#: The DefaultExperiment of every FMU (both editions).
+EXPERIMENT = {"start_time": 0.0, "stop_time": 50.0, "step_size": 0.1}
+
+
+class Causality(Enum):
+    """What a declared variable is (each edition maps it to its own causality and variability)."""
+
+    PARAMETER = "parameter"                         #: fixed, set before initialisation
+    STRUCTURAL_PARAMETER = "structuralParameter"    #: an array size (FMI 2.0: a plain parameter)
+    CALCULATED_PARAMETER = "calculatedParameter"    #: fixed, computed from the parameters
+    INPUT = "input"                                 #: continuous input
+    OUTPUT = "output"                               #: continuous output, computed when read
+
+
+class Severity(IntEnum):
+    """The status of a log message (both editions number them alike)."""
+
+    WARNING = 1
+    ERROR = 3
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One declared variable.
+
+    ``unit`` is None for an integer (FMI 2.0 Integer; FMI 3.0 Int32, or UInt64 for a structural
+    parameter), else a key of UNITS (a Real / Float64). ``start`` is the default of a parameter
+    or input; ``compute`` gives an output's or calculated parameter's value when read.
+    ``dimension`` names the structural parameter whose value is the length of this array
+    variable; arrays exist in the FMI 3.0 edition only.
+    """
+
+    name: str
+    causality: Causality
+    description: str
+    unit: str | None = None
+    start: float | int | None = None
+    compute: Callable[[], Any] | None = None
+    dimension: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.unit is not None and self.unit not in UNITS:
+            raise ValueError(f"variable {self.name!r}: unit {self.unit!r} is not in UNITS")
+
+
+class Model:
+    """Base of our three models: the lifecycle, the state and the output derivatives.
+
+    Subclasses set ``description``, ``output_dependencies`` (output name -> names of the inputs
+    it depends on at the same instant), ``saved_attributes`` (attributes saved in the FMU state
+    besides the parameters and inputs; numpy arrays are saved as lists) and implement
+    ``declare``, ``build_model``, ``initial_state``, ``step``, ``derivative_orders`` and
+    ``output_derivative``.
+    """
+
+    author: ClassVar[str] = "cosim-pde-ode project"
+    description: ClassVar[str] = ""
+    output_dependencies: ClassVar[dict[str, tuple[str, ...]]] = {}
+    saved_attributes: ClassVar[tuple[str, ...]] = ()
+    #: The highest order of time derivative any output offers (maxOutputDerivativeOrder).
+    max_output_derivative_order: ClassVar[int] = 2
+
+    # Provided by the edition's plumbing, which follows the model in the slave's bases (so
+    # that the model's lifecycle methods win over the FMI library's defaults):
+    #   register(variable: Variable) -> None       register a declared variable with the library
+    #   report(severity: Severity, message: str)   log one message
+    instance_name: str
+    vars: dict[int, Any]  # value reference -> the edition library's variable (it has .name)
+
+    # -- declaring variables (the model's ``declare`` calls these in the variables' order) ----
+    def start_model(self) -> None:
+        """Called by the plumbing's ``__init__``: the model's clock, attributes and variables."""
+        self.time = 0.0
+        self.initialised = False
+        self.declare()
+        self.build_model()
+
+    def parameter(self, name: str, value: float | int, description: str, unit: str | None = None) -> None:
+        """A fixed parameter with its default as attribute ``name`` (an int has no unit; a float needs one)."""
+        setattr(self, name, value)
+        self.register(Variable(name, Causality.PARAMETER, description, unit, start=value))
+
+    def structural_parameter(self, name: str, value: int, description: str) -> None:
+        """An integer parameter that sizes the arrays (FMI 3.0: a structural parameter, set in
+        Configuration Mode; FMI 2.0: a plain Integer parameter)."""
+        setattr(self, name, value)
+        self.register(Variable(name, Causality.STRUCTURAL_PARAMETER, description, start=value))
+
+    def input(self, name: str, value: float, description: str, unit: str) -> None:
+        """A continuous input with start value ``value``."""
+        setattr(self, name, value)
+        self.register(Variable(name, Causality.INPUT, description, unit, start=value))
+
+    def output(self, name: str, compute: Callable[[], float], description: str, unit: str) -> None:
+        """A continuous output computed by ``compute`` whenever it is read (it depends on
+        parameters, inputs or state). A ModelError from ``compute`` makes the read fail."""
+        self.register(Variable(name, Causality.OUTPUT, description, unit, compute=compute))
+
+    def array(self, name: str, compute: Callable[[], np.ndarray], description: str, unit: str,
+              dimension: str, causality: Causality = Causality.OUTPUT) -> None:
+        """An array output (or calculated parameter) of length ``getattr(self, dimension)``
+        (FMI 3.0 only), computed by ``compute`` whenever it is read."""
+        self.register(Variable(name, causality, description, unit, compute=compute, dimension=dimension))
+
+    def read(self, variable: Variable) -> float | list[float]:
+        """An output's value (a list for an array); before initialisation ends, from the
+        parameters set so far."""
+        if not self.initialised:  # initialisation mode: the initial state of these parameters
+            self.build_model()
+            self.initial_state()
+        value = variable.compute()
+        return [float(v) for v in value] if variable.dimension else float(value)
+
+    def set_input(self, name: str, value: float) -> None:
+        """The setter of every input: the value, then ``input_changed``."""
+        setattr(self, name, value)
+        self.input_changed(name)
+
+    def input_changed(self, name: str) -> None:
+        """Hook: the importer set input ``name`` (the body restarts its input polynomial)."""
+
+    # -- the model (subclasses) ------------------------------------------------------------
+    def declare(self) -> None:
+        """Set the attributes and declare the variables (in their order)."""
+        raise NotImplementedError
+
+    def build_model(self) -> None:
+        """Check the parameters (ModelError names a bad one) and build the step's machinery."""
+        raise NotImplementedError
+
+    def initial_state(self) -> None:
+        """Set the state at the start time."""
+        raise NotImplementedError
+
+    def step(self, t: float, H: float) -> None:
+        """Advance the model from t to t + H with the inputs as set."""
+        raise NotImplementedError
+
+    def derivative_orders(self) -> dict[str, int]:
+        """Output name -> the highest order of its time derivative offered (1 .. that order),
+        for the parameters as set; outputs not listed offer none."""
+        return {}
+
+    def output_derivative(self, name: str, order: int) -> float:
+        """The order-th time derivative of output ``name`` at the current time (offered only)."""
+        raise NotImplementedError
+
+    # -- lifecycle -------------------------------------------------------------------------
+    # The project's binary (native/) turns an exception leaving any of these methods into an
+    # error status with "<instance>: <ExceptionType>: <text>" logged, and keeps the instance.
+    # A step the model refuses is not an exception: one error-status log message naming the
+    # variable, then do_step returns False (discard; the state is unchanged).
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self.build_model()  # a ModelError names the bad parameter: an error status
+        self.initial_state()
+        self.initialised = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            self._checked_step(current_time, step_size)
+        except ModelError as error:  # worded as the binary words an exception (native/python_slave.c)
+            self.report(Severity.ERROR, f"{self.instance_name}: ModelError: {error}")
+            return False
+        return True
+
+    def _checked_step(self, current_time: float, step_size: float) -> None:
+        if not self.initialised:
+            raise ModelError("doStep called before initialisation")
+        if not (step_size > 0 and math.isfinite(step_size)):
+            raise ModelError(f"step size = {step_size!r} must be a finite number > 0")
+        self.step(float(current_time), float(step_size))
+        self.time = float(current_time) + float(step_size)
+
+    def warn(self, message: str) -> None:
+        """Log a warning the importer shows."""
+        self.report(Severity.WARNING, f"{self.instance_name}: {message}")
+
+    # -- output derivatives ----------------------------------------------------------------
+    def get_output_derivatives(self, vrs: Sequence[int], orders: Sequence[int]) -> list[float]:
+        """One value per (value reference, order) pair (fmi2GetRealOutputDerivatives,
+        fmi3GetOutputDerivatives); ModelError for a pair not offered."""
+        if len(vrs) != len(orders):
+            raise ModelError(f"{len(vrs)} value references but {len(orders)} orders")
+        if not self.initialised:
+            self.build_model()
+            self.initial_state()
+        values = []
+        for vr, order in zip(vrs, orders):
+            variable = self.vars.get(vr)
+            if variable is None:
+                raise ModelError(f"valueReference {vr} is not a variable of this FMU")
+            offered = self.derivative_orders().get(variable.name, 0)
+            if not (isinstance(order, int) and 1 <= order <= offered):
+                what = f"orders 1 to {offered}" if offered else "no derivatives"
+                raise ModelError(f"{variable.name}: no output derivative of order {order!r} ({what} offered)")
+            values.append(float(self.output_derivative(variable.name, order)))
+        return values
+
+    # -- FMU state -------------------------------------------------------------------------
+    def model_state(self) -> dict[str, Any]:
+        """The model's part of the FMU state: the clock and ``saved_attributes`` (JSON-ready)."""
+        state: dict[str, Any] = {"__time": self.time, "__initialised": self.initialised}
+        for name in self.saved_attributes:
+            value = getattr(self, name)
+            state["__" + name] = value.tolist() if isinstance(value, np.ndarray) else value
+        return state
+
+    def restore_model_state(self, state: dict[str, Any]) -> None:
+        """Restore the model's part of ``state`` (call it after the variables: setting an input
+        restarts the body's input polynomial) and rebuild the machinery if initialised."""
+        self.time = state["__time"]
+        self.initialised = state["__initialised"]
+        for name in self.saved_attributes:
+            value = state["__" + name]
+            current = getattr(self, name)
+            setattr(self, name, np.asarray(value, dtype=float) if isinstance(current, np.ndarray) else value)
+        if self.initialised:  # a state restored into a fresh instance needs the machinery too
+            self.build_model()

@@ -31,21 +31,34 @@ def fmu3_paths(fmu_dir: Path) -> dict[FmuName, Path]:
     return {name: fmu_dir / "fmi3" / f"{name.value}.fmu" for name in FmuName}
 
 
-@pytest.fixture
-def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu"]]:
-    """Factory: open_fmu(name, instance_name) -> a fresh, instantiated Fmu; all freed at the end."""
-    from .fmi_helpers import Fmu
+def _opened(paths: dict[FmuName, Path], kind: type) -> Iterator[Callable[..., object]]:
+    """A factory _open(name, instance_name) -> a fresh instance of ``kind``; all freed at the end."""
+    opened: list = []
 
-    opened: list[Fmu] = []
-
-    def _open(name: FmuName, instance_name: str | None = None) -> Fmu:
-        fmu = Fmu(fmu_paths[name], instance_name or name.value)
+    def _open(name: FmuName, instance_name: str | None = None):
+        fmu = kind(paths[name], instance_name or name.value)
         opened.append(fmu)
         return fmu
 
     yield _open
     for fmu in reversed(opened):
         fmu.free()
+
+
+@pytest.fixture
+def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu"]]:
+    """Factory: open_fmu(name, instance_name) -> a fresh, instantiated Fmu (FMI 2.0); all freed at the end."""
+    from .fmi_helpers import Fmu
+
+    yield from _opened(fmu_paths, Fmu)
+
+
+@pytest.fixture
+def open_fmu3(fmu3_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu3"]]:
+    """Factory: open_fmu3(name, instance_name) -> a fresh, instantiated Fmu3 (FMI 3.0); all freed at the end."""
+    from .fmi3_helpers import Fmu3
+
+    yield from _opened(fmu3_paths, Fmu3)
 
 
 # --- leaving the test process -------------------------------------------------------------------

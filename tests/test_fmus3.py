@@ -16,17 +16,13 @@ parameter) frees its slave twice; they are skipped while the FMUs carry pythonfm
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
+from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from fmus.build import FmuName
@@ -34,99 +30,21 @@ from fmus.physics import advection as adv
 from fmus.physics.body import acceleration, motion_derivatives
 from fmus.physics.wave import WaveParams, travelling_wave, wave_time_derivative
 
-from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu, LogRecord
-from .test_fmus import BODY_PARAMS, FLUID_PARAMS, FluidReference, body_physics, held_u
+from .fmi3_helpers import Fmu3
+from .fmi_helpers import DISCARD, ERROR, WARNING, Fmu
+from .test_fmus import BODY_PARAMS, FLUID_PARAMS, FluidReference, body_physics, expect_error, held_u
+from .test_fmus import test_body_fmu_matches_physics as body_matches_physics
+from .test_fmus import test_body_fmu_takes_an_in_step_polynomial as body_takes_a_polynomial
+from .test_fmus import test_fluid_fmu_matches_physics as fluid_matches_physics
+from .test_fmus import test_u_q_is_direct_feedthrough_from_q as u_q_is_feedthrough
+from .test_fmus import test_wave_fmu_matches_physics as wave_matches_physics
 
 FLUID, BODY, WAVE = FmuName.ADVECTION_MOL, FmuName.MASS_SPRING_DAMPER, FmuName.TRAVELLING_WAVE
 H = 0.1
 NAN = float("nan")
 
 
-class Fmu3:
-    """One instance of an FMI 3.0 FMU through FMPy's ``FMU3Slave``, with a recording logger."""
-
-    def __init__(self, path: Path, instance_name: str = "instance") -> None:
-        self.logs: list[LogRecord] = []
-        self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"fmu3_{Path(path).stem}_"))
-        extract(str(path), str(self.unzip_dir))
-        self.description = read_model_description(str(self.unzip_dir))
-        self.variables = {v.name: v for v in self.description.modelVariables}
-
-        def logger(_env: object, status: int, category: bytes | None, message: bytes | None) -> None:
-            self.logs.append(LogRecord(int(status), (category or b"").decode(), (message or b"").decode()))
-
-        self._logger = fmi3LogMessageCallback(logger)  # kept alive with the instance
-        self.slave = FMU3Slave(guid=self.description.guid, unzipDirectory=str(self.unzip_dir),
-                               modelIdentifier=self.description.coSimulation.modelIdentifier,
-                               instanceName=instance_name)
-        self.slave.instantiate(loggingOn=True, logMessage=logger)
-        self._freed = False
-
-    def configure(self, **structural: int) -> None:
-        """Set structural parameters in Configuration Mode."""
-        self.slave.enterConfigurationMode()
-        for name, value in structural.items():
-            self.slave.setUInt64([self.vr(name)], [value])
-        self.slave.exitConfigurationMode()
-
-    def initialise(self, parameters: dict[str, float] | None = None, start_time: float = 0.0) -> None:
-        self.slave.enterInitializationMode(startTime=start_time)
-        for name, value in (parameters or {}).items():
-            self.set(name, value)
-        self.slave.exitInitializationMode()
-
-    def vr(self, name: str) -> int:
-        return self.variables[name].valueReference
-
-    def set(self, name: str, value: float) -> None:
-        kind = self.variables[name].type
-        if kind == "Int32":
-            self.slave.setInt32([self.vr(name)], [int(value)])
-        else:
-            assert kind == "Float64", (name, kind)
-            self.slave.setFloat64([self.vr(name)], [float(value)])
-
-    def get(self, name: str) -> float:
-        return self.slave.getFloat64([self.vr(name)])[0]
-
-    def array(self, name: str, size: int) -> list[float]:
-        return self.slave.getFloat64([self.vr(name)], nValues=size)
-
-    def n(self) -> int:
-        return self.slave.getUInt64([self.vr("n")])[0]
-
-    def derivatives(self, pairs: list[tuple[str, int]]) -> list[float]:
-        return self.slave.getOutputDerivatives([self.vr(name) for name, _ in pairs], [order for _, order in pairs])
-
-    def do_step(self, t: float, h: float) -> None:
-        self.slave.doStep(t, h)
-
-    def messages(self, status: int) -> list[str]:
-        return [r.message for r in self.logs if r.status == status]
-
-    def free(self) -> None:
-        if not self._freed:
-            self._freed = True
-            self.slave.freeInstance()
-            shutil.rmtree(self.unzip_dir, ignore_errors=True)
-
-
 OpenFmu3 = Callable[..., Fmu3]
-
-
-@pytest.fixture
-def open_fmu3(fmu3_paths: dict[FmuName, Path]) -> Iterator[OpenFmu3]:
-    """Factory: open_fmu3(name, instance_name) -> an instantiated Fmu3; all freed at the end."""
-    opened: list[Fmu3] = []
-
-    def _open(name: FmuName, instance_name: str | None = None) -> Fmu3:
-        fmu = Fmu3(fmu3_paths[name], instance_name or name.value)
-        opened.append(fmu)
-        return fmu
-
-    yield _open
-    for fmu in reversed(opened):
-        fmu.free()
 
 
 @pytest.fixture(scope="session")
@@ -137,22 +55,14 @@ def native3(fmu3_paths: dict[FmuName, Path]) -> None:
             pytest.skip("needs the project's FMI 3.0 binary (native/fmi3); the FMUs carry pythonfmu3's")
 
 
-def expect_status(function: str, status: int, call: Callable[[], object]) -> None:
-    with pytest.raises(FMICallException) as info:
-        call()
-    assert (info.value.function, info.value.status) == (function, status)
-
-
 # ---------------------------------------------------------------------------------------------
 # Same numbers as the physics core and as the FMI 2.0 edition
 # ---------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("params", FLUID_PARAMS, ids=["paper", "custom"])
-def test_fluid3_matches_physics_with_the_field_and_grid_arrays(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
+def test_fluid3_field_and_grid_arrays_match_physics(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
     fluid = open_fmu3(FLUID)
-    if "n" in params:
-        fluid.configure(n=params["n"])
-    fluid.initialise({k: v for k, v in params.items() if k != "n"})
+    fluid.initialise(params)
     ref = FluidReference(**params)
     n = ref.p.n
     assert fluid.n() == n
@@ -187,34 +97,28 @@ def test_n_set_in_configuration_mode_resizes_the_arrays(open_fmu3: OpenFmu3) -> 
     assert fluid.get("u_q") == ref.u_at(0.5) != FluidReference().u_at(0.5)  # n = 40, not 20
 
 
+# The FMI 2.0 edition's tests against the physics core, run on the FMI 3.0 edition (Fmu3 has
+# Fmu's methods; a structural parameter among the parameters is set in Configuration Mode).
+
+@pytest.mark.parametrize("params", FLUID_PARAMS, ids=["paper", "custom"])
+def test_fluid3_matches_physics(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
+    fluid_matches_physics(open_fmu3, params)
+
+
 @pytest.mark.parametrize("params", BODY_PARAMS, ids=["paper", "underwater"])
 def test_body3_matches_physics(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
-    body = open_fmu3(BODY)
-    body.initialise(params)
-    prop, q, v = body_physics(params)
-    for k in range(20):
-        u, u1, u2 = held_u(k), 0.3 - 0.05 * k, 0.1 * (-1) ** k
-        for name, value in (("u", u), ("u_der1", u1), ("u_der2", u2)):
-            body.set(name, value)
-        body.do_step(k * H, H)
-        q, v = prop.advance(q, v, u, H, u1, u2)
-        assert (body.get("q"), body.get("qdot")) == (q, v), k
-    assert abs(q - 0.5) > 0.01
+    body_matches_physics(open_fmu3, params)
+    body_takes_a_polynomial(open_fmu3, params)
 
 
-def test_wave3_matches_physics(open_fmu3: OpenFmu3) -> None:
-    wave = open_fmu3(WAVE)
-    params = {"A": 0.2, "omega": 1.3, "kappa": 2.0}
-    wave.initialise(params)
-    p = WaveParams(**params)
-    t = 0.0
-    for k in range(11):
-        for q in (-0.2, 0.4, 1.05):
-            wave.set("q", q)
-            assert wave.get("u_q") == float(travelling_wave(q, t, p)), (k, q)
-        if k < 10:
-            wave.do_step(k * H, H)
-            t = k * H + H  # the FMU's clock after doStep(k H, H)
+@pytest.mark.parametrize("params", [{}, {"A": 0.2, "omega": 1.3, "kappa": 2.0}], ids=["paper", "custom"])
+def test_wave3_matches_physics(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
+    wave_matches_physics(open_fmu3, params)
+
+
+@pytest.mark.parametrize("name", [FLUID, WAVE])
+def test_u_q_is_direct_feedthrough_from_q_in_fmi3(open_fmu3: OpenFmu3, name: FmuName) -> None:
+    u_q_is_feedthrough(open_fmu3, name)
 
 
 EDITION_PARAMS = {FLUID: {"v": 0.7, "A": 0.4, "two_way": 1, "mu": 2.0}, BODY: {"m_a": 1.0, "gamma": 0.2, "q0": 0.2},
@@ -304,9 +208,7 @@ def drive3(fmu: Fmu3, name: FmuName, k0: int, steps: int = 8) -> list[tuple[floa
 @pytest.mark.parametrize("name", list(FmuName))
 def test_fmi3_state_round_trip_and_serialisation(open_fmu3: OpenFmu3, name: FmuName) -> None:
     original = open_fmu3(name, "original")
-    if name is FLUID:
-        original.configure(n=13)
-    original.initialise(EDITION_PARAMS[name])
+    original.initialise({**EDITION_PARAMS[name], **({"n": 13} if name is FLUID else {})})
     drive3(original, name, 0, 5)
     state = original.slave.getFMUState()
     blob = original.slave.serializeFMUState(state)
@@ -334,7 +236,7 @@ def test_nan_input_discards_the_step_and_leaves_the_state(open_fmu3: OpenFmu3, n
         each.set(variable, 0.3)
         each.do_step(0.0, H)
     fmu.set(variable, NAN)
-    expect_status("fmi3DoStep", DISCARD, lambda: fmu.do_step(H, H))
+    expect_error("fmi3DoStep", lambda: fmu.do_step(H, H), DISCARD)
     assert len(fmu.messages(ERROR)) == 1 and f"{variable} = nan" in fmu.messages(ERROR)[0], fmu.logs
     for each in (fmu, twin):  # the refused step changed nothing: a good retry matches the twin
         each.set(variable, 0.3)
@@ -366,7 +268,7 @@ def test_bad_parameter_is_an_error_naming_it(open_fmu3: OpenFmu3, name: FmuName,
     fmu.slave.enterInitializationMode(startTime=0.0)
     for key, value in params.items():
         fmu.set(key, value)
-    expect_status("fmi3ExitInitializationMode", ERROR, fmu.slave.exitInitializationMode)
+    expect_error("fmi3ExitInitializationMode", fmu.slave.exitInitializationMode)
     errors = fmu.messages(ERROR)
     assert len(errors) == 1 and errors[0].startswith("bad: ModelError: ") and named in errors[0], fmu.logs
 
@@ -376,7 +278,7 @@ def test_bad_n_in_configuration_mode_is_an_error(open_fmu3: OpenFmu3) -> None:
     fluid = open_fmu3(FLUID, "bad")
     fluid.slave.enterConfigurationMode()
     fluid.slave.setUInt64([fluid.vr("n")], [1])
-    expect_status("fmi3ExitConfigurationMode", ERROR, fluid.slave.exitConfigurationMode)
+    expect_error("fmi3ExitConfigurationMode", fluid.slave.exitConfigurationMode)
     assert any("n = 1" in m for m in fluid.messages(ERROR)), fluid.logs
 
 
@@ -430,9 +332,7 @@ def test_body_qdot_derivative_matches_a_short_step(open_fmu3: OpenFmu3) -> None:
 @pytest.mark.parametrize("params", [{}, {"two_way": 1, "n": 9}], ids=["one-way", "two-way"])
 def test_fluid_and_wave_output_derivatives_match_the_physics(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
     fluid, wave = open_fmu3(FLUID), open_fmu3(WAVE)
-    if "n" in params:
-        fluid.configure(n=params["n"])
-    fluid.initialise({k: v for k, v in params.items() if k != "n"})
+    fluid.initialise(params)
     wave.initialise({"kappa": 2.0})
     ref = FluidReference(**params)
     from fmus.physics import fluid as fluid_physics
@@ -471,7 +371,7 @@ def test_an_output_derivative_not_offered_is_an_error(open_fmu3: OpenFmu3, name:
                                                       pair: tuple[str, int], says: str) -> None:
     fmu = open_fmu3(name)
     fmu.initialise(params)
-    expect_status("fmi3GetOutputDerivatives", ERROR, lambda: fmu.derivatives([pair]))
+    expect_error("fmi3GetOutputDerivatives", lambda: fmu.derivatives([pair]))
     assert any(says in m for m in fmu.messages(ERROR)), fmu.logs
     fmu.do_step(0.0, H)  # the instance stays usable
 
@@ -487,5 +387,4 @@ def test_fmi2_edition_offers_the_same_output_derivatives(open_fmu: Callable[...,
         fmu.do_step(0.0, H)
     got = two.slave.getRealOutputDerivatives([two.vr(n) for n, _ in pairs], [o for _, o in pairs])
     assert got == three.derivatives(pairs) and got[2] != 0.0
-    expect_status("fmi2GetRealOutputDerivatives", ERROR,
-                  lambda: two.slave.getRealOutputDerivatives([two.vr("q")], [3]))
+    expect_error("fmi2GetRealOutputDerivatives", lambda: two.slave.getRealOutputDerivatives([two.vr("q")], [3]))

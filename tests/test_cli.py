@@ -631,14 +631,16 @@ def test_subprocess_fmu_fails_mid_run(build_dir, tmp_path):
 
 # --- build and study --------------------------------------------------------------------------------
 
-def test_build_writes_the_three_fmus_and_the_ssp_files(capsys, tmp_path):
+def test_build_writes_the_three_fmus_in_both_editions_and_the_ssp_files(capsys, tmp_path):
     outcome = cli(capsys, tmp_path, "build")
     assert outcome.status == 0, outcome
     paths = sorted(Path(line) for line in outcome.out.splitlines())
-    assert sorted(p.name for p in paths) == ["AdvectionMOL.fmu", "MassSpringDamper.fmu", "TravellingWave.fmu",
-                                             "advection-msd.ssp", "wave-msd.ssp", "wave-underwater-msd.ssp"]
+    fmus = ["AdvectionMOL.fmu", "MassSpringDamper.fmu", "TravellingWave.fmu"]
+    assert sorted(p.name for p in paths) == sorted(fmus * 2 + ["advection-msd.ssp", "wave-msd.ssp",
+                                                               "wave-underwater-msd.ssp"])
+    assert sorted(p.name for p in paths if p.parent == tmp_path / "fmus" / "fmi3") == fmus  # the FMI 3.0 edition
     for path in paths:
-        assert path.parent == tmp_path / ("fmus" if path.suffix == ".fmu" else "ssp")
+        assert path.parent in (tmp_path / "fmus", tmp_path / "fmus" / "fmi3", tmp_path / "ssp")
         assert path.stat().st_size > 1000
 
 

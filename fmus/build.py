@@ -5,8 +5,8 @@ FMI 3.0 (``DEST/fmi3/<Name>.fmu``, packed by pythonfmu3). Both come from one mod
 FMU (``fmus/advection_mol.py`` and its siblings, on ``fmus/model_base.py``) and one plumbing
 module per edition (``slave_base.py``, ``slave_base3.py``): the slave script the builder packs
 is the two-line class statement ``SLAVE_SCRIPT`` joining them. The project's own binary
-(``native/``, compiled by ``fmus.native``) then replaces pythonfmu's in the FMI 2.0 edition;
-the FMI 3.0 edition keeps pythonfmu3's until native/ has FMI 3.0 entry points.
+(``native/``, compiled by ``fmus.native`` in the edition's FMI version) then replaces the
+builder's in every FMU.
 
 Each FMU is staged in a temporary folder as its script plus a private copy of the support code
 (``physics/``, ``model_base.py``, the model module and the edition's plumbing) named
@@ -22,7 +22,7 @@ import tempfile
 from enum import Enum
 from pathlib import Path
 
-from .native import NativeBuildError, PythonRuntime, compile_binary, install_binary
+from .native import FmiVersion, NativeBuildError, PythonRuntime, compile_binary, install_binary
 
 SOURCE = Path(__file__).resolve().parent
 
@@ -54,6 +54,11 @@ class Edition(Enum):
 
     def __init__(self, version: str, plumbing: str, base: str, builder: str) -> None:
         self.version, self.plumbing, self.base, self.builder = version, plumbing, base, builder
+
+    @property
+    def binary(self) -> FmiVersion:
+        """The edition of the project's binary (native/) these FMUs carry."""
+        return FmiVersion.FMI2 if self is Edition.FMI2 else FmiVersion.FMI3
 
     @property
     def suffix(self) -> str:
@@ -107,10 +112,10 @@ class FmuName(str, Enum):
                                    if third else "", extra_base=", Fmi3Slave" if third else "")
 
 
-def build_fmu(name: FmuName, dest: Path, binary: Path | None, runtime: PythonRuntime,
+def build_fmu(name: FmuName, dest: Path, binary: Path, runtime: PythonRuntime,
               edition: Edition = Edition.FMI2) -> Path:
-    """Build one FMU of ``edition`` into ``edition.folder(dest)/<name>.fmu`` and return its path;
-    ``binary`` replaces the builder's (None: keep it).
+    """Build one FMU of ``edition`` with ``binary`` (of the edition's FMI version) into
+    ``edition.folder(dest)/<name>.fmu`` and return its path.
 
     The FMU is finished in a staging folder and moved to its folder only when complete.
     """
@@ -130,8 +135,7 @@ def build_fmu(name: FmuName, dest: Path, binary: Path | None, runtime: PythonRun
         (support / "__init__.py").write_text(SUPPORT_INIT.format(modules=", ".join(modules)))
         try:
             packed = edition.build(script, Path(tmp) / f"{name.value}.fmu", support)
-            if binary is not None:
-                install_binary(packed, binary, stem, runtime)
+            install_binary(packed, binary, stem, runtime)
             return Path(shutil.move(packed, folder / packed.name))
         finally:  # the builder imports the staged modules; forget them so the next build is clean
             for module in [m for m in sys.modules if m == stem or m.startswith(f"{stem}_support")]:
@@ -141,15 +145,15 @@ def build_fmu(name: FmuName, dest: Path, binary: Path | None, runtime: PythonRun
 
 
 def build_all(dest: Path) -> list[Path]:
-    """Compile the binary, then build every FMU of the project in both editions into ``dest``.
+    """Compile the two binaries, then build every FMU of the project in both editions into ``dest``.
 
-    Raises NativeBuildError (before any FMU is written) if the binary cannot be built.
+    Raises NativeBuildError (before any FMU is written) if a binary cannot be built.
     """
     runtime = PythonRuntime.of_this_process()
     with tempfile.TemporaryDirectory(prefix="native_") as tmp:
-        binary = compile_binary(Path(tmp) / "linux64" / "cosim_fmi2.so")
-        built = [build_fmu(name, dest, binary, runtime) for name in FmuName]
-        return built + [build_fmu(name, dest, None, runtime, Edition.FMI3) for name in FmuName]
+        binaries = {edition: compile_binary(Path(tmp) / edition.name.lower() / "cosim.so", edition.binary)
+                    for edition in Edition}
+        return [build_fmu(name, dest, binaries[edition], runtime, edition) for edition in Edition for name in FmuName]
 
 
 def main(argv: list[str] | None = None) -> int:

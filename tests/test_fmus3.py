@@ -8,9 +8,9 @@ not passed on). Output derivatives are compared with the physics functions exact
 tested against finite differences of exact solutions in tests/test_derivatives.py) and with
 the equations they come from.
 
-Tests marked ``native3`` need the project's FMI 3.0 binary (native/fmi3): pythonfmu3's own
-binary has no fmi3GetOutputDerivatives, and an exception leaving a Python call (a bad
-parameter) frees its slave twice; they are skipped while the FMUs carry pythonfmu3's binary.
+The FMUs run the project's FMI 3.0 binary (native/fmi3): the statuses checked here (fmi3Error
+for a bad parameter or a derivative not offered, fmi3Discard for a refused step) are its
+mapping of the slaves' exceptions and results.
 """
 
 from __future__ import annotations
@@ -45,14 +45,6 @@ NAN = float("nan")
 
 
 OpenFmu3 = Callable[..., Fmu3]
-
-
-@pytest.fixture(scope="session")
-def native3(fmu3_paths: dict[FmuName, Path]) -> None:
-    """Skip unless the FMI 3.0 FMUs run the project's binary (its resources/native.cfg)."""
-    with zipfile.ZipFile(fmu3_paths[BODY]) as zf:
-        if "resources/native.cfg" not in zf.namelist():
-            pytest.skip("needs the project's FMI 3.0 binary (native/fmi3); the FMUs carry pythonfmu3's")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -162,6 +154,9 @@ EXPECTED_DEPENDENCIES = {
 def test_fmi3_model_description(fmu_paths: dict[FmuName, Path], fmu3_paths: dict[FmuName, Path],
                                 name: FmuName) -> None:
     assert validate_fmu(str(fmu3_paths[name])) == []
+    with zipfile.ZipFile(fmu3_paths[name]) as zf:  # the project's binary only, not pythonfmu3's
+        assert [f for f in zf.namelist() if f.startswith("binaries/")] == [f"binaries/x86_64-linux/{name.value}.so"]
+        assert "resources/native.cfg" in zf.namelist()
     md = read_model_description(str(fmu3_paths[name]))
     assert md.fmiVersion == "3.0"
     cs = md.coSimulation
@@ -256,10 +251,9 @@ def test_outside_clamp_warns_once(open_fmu3: OpenFmu3) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Statuses that need the project's binary: bad parameters, output derivatives
+# Statuses: bad parameters, output derivatives
 # ---------------------------------------------------------------------------------------------
 
-@pytest.mark.usefixtures("native3")
 @pytest.mark.parametrize("name, params, named", [(FLUID, {"L": 0.0}, "L = 0.0"), (FLUID, {"A": NAN}, "A = nan"),
                                                  (BODY, {"k": NAN}, "k = nan"), (WAVE, {"kappa": -math.inf}, "kappa = -inf")])
 def test_bad_parameter_is_an_error_naming_it(open_fmu3: OpenFmu3, name: FmuName, params: dict[str, float],
@@ -273,7 +267,6 @@ def test_bad_parameter_is_an_error_naming_it(open_fmu3: OpenFmu3, name: FmuName,
     assert len(errors) == 1 and errors[0].startswith("bad: ModelError: ") and named in errors[0], fmu.logs
 
 
-@pytest.mark.usefixtures("native3")
 def test_bad_n_in_configuration_mode_is_an_error(open_fmu3: OpenFmu3) -> None:
     fluid = open_fmu3(FLUID, "bad")
     fluid.slave.enterConfigurationMode()
@@ -282,7 +275,6 @@ def test_bad_n_in_configuration_mode_is_an_error(open_fmu3: OpenFmu3) -> None:
     assert any("n = 1" in m for m in fluid.messages(ERROR)), fluid.logs
 
 
-@pytest.mark.usefixtures("native3")
 @pytest.mark.parametrize("params", BODY_PARAMS, ids=["paper", "underwater"])
 def test_body_output_derivatives(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
     body = open_fmu3(BODY)
@@ -307,7 +299,6 @@ def test_body_output_derivatives(open_fmu3: OpenFmu3, params: dict[str, float]) 
                                        *motion_derivatives(q, v, 0.9, u1, prop.params)[1:3], h * 0.9, h * u1]
 
 
-@pytest.mark.usefixtures("native3")
 def test_body_qdot_derivative_matches_a_short_step(open_fmu3: OpenFmu3) -> None:
     # The FMU's own trajectory: qdot'(t) against (qdot(t + delta) - qdot(t - ...)) through its
     # state: steps of delta and 2 delta from the saved state, second-order one-sided difference
@@ -328,7 +319,6 @@ def test_body_qdot_derivative_matches_a_short_step(open_fmu3: OpenFmu3) -> None:
     assert rate == pytest.approx((-3 * f0 + 4 * values[0] - values[1]) / (2 * delta), abs=1e-6)
 
 
-@pytest.mark.usefixtures("native3")
 @pytest.mark.parametrize("params", [{}, {"two_way": 1, "n": 9}], ids=["one-way", "two-way"])
 def test_fluid_and_wave_output_derivatives_match_the_physics(open_fmu3: OpenFmu3, params: dict[str, float]) -> None:
     fluid, wave = open_fmu3(FLUID), open_fmu3(WAVE)
@@ -360,7 +350,6 @@ def test_fluid_and_wave_output_derivatives_match_the_physics(open_fmu3: OpenFmu3
         [float(wave_time_derivative(q, t, WaveParams(kappa=2.0), order)) for order in (1, 2)]
 
 
-@pytest.mark.usefixtures("native3")
 @pytest.mark.parametrize("name, params, pair, says", [
     (FLUID, {}, ("u_q", 3), "u_q: no output derivative of order 3 (orders 1 to 2 offered)"),
     (FLUID, {"equation": 1, "U0": 1.0}, ("u_q", 2), "u_q: no output derivative of order 2 (orders 1 to 1 offered)"),
@@ -376,7 +365,6 @@ def test_an_output_derivative_not_offered_is_an_error(open_fmu3: OpenFmu3, name:
     fmu.do_step(0.0, H)  # the instance stays usable
 
 
-@pytest.mark.usefixtures("native3")
 def test_fmi2_edition_offers_the_same_output_derivatives(open_fmu: Callable[..., Fmu], open_fmu3: OpenFmu3) -> None:
     two, three = open_fmu(BODY), open_fmu3(BODY)
     pairs = [("q", 1), ("q", 2), ("qdot", 1), ("qdot", 2), ("impulse", 2)]

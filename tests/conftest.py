@@ -12,7 +12,8 @@ from fmus.build import FmuName, build_all
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Folder holding freshly built AdvectionMOL.fmu, TravellingWave.fmu, MassSpringDamper.fmu."""
+    """Folder holding freshly built AdvectionMOL.fmu, TravellingWave.fmu, MassSpringDamper.fmu (FMI 2.0)
+    and fmi3/ with their FMI 3.0 editions."""
     dest = tmp_path_factory.mktemp("fmus")
     build_all(dest)
     return dest
@@ -24,21 +25,40 @@ def fmu_paths(fmu_dir: Path) -> dict[FmuName, Path]:
     return {name: fmu_dir / f"{name.value}.fmu" for name in FmuName}
 
 
-@pytest.fixture
-def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu"]]:
-    """Factory: open_fmu(name, instance_name) -> a fresh, instantiated Fmu; all freed at the end."""
-    from .fmi_helpers import Fmu
+@pytest.fixture(scope="session")
+def fmu3_paths(fmu_dir: Path) -> dict[FmuName, Path]:
+    """Path of each built FMU's FMI 3.0 edition (``fmi3/`` beside the FMI 2.0 ones) by name."""
+    return {name: fmu_dir / "fmi3" / f"{name.value}.fmu" for name in FmuName}
 
-    opened: list[Fmu] = []
 
-    def _open(name: FmuName, instance_name: str | None = None) -> Fmu:
-        fmu = Fmu(fmu_paths[name], instance_name or name.value)
+def _opened(paths: dict[FmuName, Path], kind: type) -> Iterator[Callable[..., object]]:
+    """A factory _open(name, instance_name) -> a fresh instance of ``kind``; all freed at the end."""
+    opened: list = []
+
+    def _open(name: FmuName, instance_name: str | None = None):
+        fmu = kind(paths[name], instance_name or name.value)
         opened.append(fmu)
         return fmu
 
     yield _open
     for fmu in reversed(opened):
         fmu.free()
+
+
+@pytest.fixture
+def open_fmu(fmu_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu"]]:
+    """Factory: open_fmu(name, instance_name) -> a fresh, instantiated Fmu (FMI 2.0); all freed at the end."""
+    from .fmi_helpers import Fmu
+
+    yield from _opened(fmu_paths, Fmu)
+
+
+@pytest.fixture
+def open_fmu3(fmu3_paths: dict[FmuName, Path]) -> Iterator[Callable[..., "Fmu3"]]:
+    """Factory: open_fmu3(name, instance_name) -> a fresh, instantiated Fmu3 (FMI 3.0); all freed at the end."""
+    from .fmi3_helpers import Fmu3
+
+    yield from _opened(fmu3_paths, Fmu3)
 
 
 # --- leaving the test process -------------------------------------------------------------------

@@ -84,16 +84,24 @@ class AdvectionMOLModel(Model):
                                                 U0=self.U0)
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
+        self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_nodes``
 
     def initial_state(self) -> None:
         self.field = self.params.initial_states()
         self.impulse = 0.0
 
     def _nodes(self) -> np.ndarray:
-        return advection.nodes_with_inflow(self.field, self.time, self.params)
+        """The n nodes now (read-only), kept until the time, the field or the parameters change:
+        the outputs read after a step share them."""
+        time, field, params, nodes = self.nodes_read
+        if time != self.time or field is not self.field or params is not self.params:
+            nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
+            nodes.flags.writeable = False
+            self.nodes_read = (self.time, self.field, self.params, nodes)
+        return nodes
 
     def _u_in(self) -> float:
-        return float(advection.inflow(self.time, self.params.A, self.params.omega, self.params.U0))
+        return float(self._nodes()[0])  # inflow(time)
 
     def _u_q(self) -> float:
         return self._read_at_q(advection.interpolate)

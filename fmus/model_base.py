@@ -133,6 +133,8 @@ class Model:
         """Called by the plumbing's ``__init__``: the model's clock, attributes and variables."""
         self.time = 0.0
         self.initialised = False
+        self.real_getters: dict[int, Callable[[], Any]] = {}
+        self.real_setters: dict[int, Callable[[Any], None]] = {}
         self.declare()
         self.build_model()
 
@@ -171,6 +173,49 @@ class Model:
             self.initial_state()
         value = variable.compute()
         return [float(v) for v in value] if variable.dimension else float(value)
+
+    # -- the lean value path (the plumbing's get_real / set_real, get_float64 / set_float64) ---
+    def remember_real(self, vr: int, variable: Variable, getter: Callable[[], Any] | None,
+                      setter: Callable[[Any], None] | None) -> None:
+        """Note the library's getter and setter of scalar Real variable ``vr`` (an output is read
+        by its ``compute``, which is what ``read`` calls once initialised) for ``read_reals`` and
+        ``write_reals``."""
+        if variable.unit is None or variable.dimension is not None:
+            return
+        compute = variable.compute if variable.causality is Causality.OUTPUT else getter
+        if compute is not None:
+            self.real_getters[vr] = compute
+        if setter is not None:
+            self.real_setters[vr] = setter
+
+    def read_reals(self, vrs: Sequence[int]) -> list[float] | None:
+        """The values of the scalar Real variables ``vrs`` straight from their getters, the same
+        values as the library's generic loop; None where that loop must answer: before
+        initialisation ends (``read`` then builds the state) or for a reference that is not a
+        scalar Real (its error)."""
+        if not self.initialised:
+            return None
+        getters = self.real_getters
+        try:
+            found = [getters[vr] for vr in vrs]
+        except KeyError:
+            return None
+        return [float(get()) for get in found]
+
+    def write_reals(self, vrs: Sequence[int], values: Sequence[Any]) -> bool:
+        """Set the scalar Real variables ``vrs`` by their setters (the library's, in order); False,
+        setting nothing, where the library's generic loop must answer (a reference that is not a
+        settable scalar Real, or as many values as references not given)."""
+        setters = self.real_setters
+        try:
+            found = [setters[vr] for vr in vrs]
+        except KeyError:
+            return False
+        if len(found) != len(values):
+            return False
+        for set_value, value in zip(found, values):
+            set_value(value)
+        return True
 
     def set_input(self, name: str, value: float) -> None:
         """The setter of every input: the value, then ``input_changed``."""

@@ -68,6 +68,18 @@ class ProjectSlave(Fmi2Slave):
         if variable.unit is not None:
             self.units[variable.name] = variable.unit
         self.register_variable(fmi)
+        self.remember_real(fmi.value_reference, variable, fmi.getter, fmi.setter)
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """pythonfmu's get_real without its per-variable type checks once initialised (the
+        model's ``read_reals``)."""
+        values = self.read_reals(vrs)
+        return super().get_real(vrs) if values is None else values
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """pythonfmu's set_real without its per-variable type checks (``write_reals``)."""
+        if not self.write_reals(vrs, values):
+            super().set_real(vrs, values)
 
     def report(self, severity: Severity, message: str) -> None:
         self.log(message, Fmi2Status(int(severity)))

@@ -89,6 +89,18 @@ class ProjectSlave3(Fmi3Slave):
             dimensions = [] if variable.dimension is None else [Dimension(valueReference=str(self._vr(variable.dimension)))]
             fmi = Float64(variable.name, unit=variable.unit, dimensions=dimensions, **common)
         self.register_variable(fmi)
+        self.remember_real(fmi.value_reference, variable, fmi.getter, fmi.setter)
+
+    def get_float64(self, vrs: list[int]) -> list[float]:
+        """pythonfmu3's get_float64 without its per-variable checks for scalars once initialised
+        (the model's ``read_reals``; arrays take pythonfmu3's path)."""
+        values = self.read_reals(vrs)
+        return super().get_float64(vrs) if values is None else values
+
+    def set_float64(self, vrs: list[int], values: list[float]) -> None:
+        """pythonfmu3's set_float64 without its per-variable checks for scalars (``write_reals``)."""
+        if not self.write_reals(vrs, values):
+            super().set_float64(vrs, values)
 
     def _vr(self, name: str) -> int:
         return next(vr for vr, v in self.vars.items() if v.name == name)

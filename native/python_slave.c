@@ -17,6 +17,7 @@ struct PythonSlave {
     PyObject *instance;
     PyObject *log_queue;        /* the slave's list of pending LogMsg objects */
     PyObject *get_float, *set_float, *do_step; /* bound methods of the hot path, looked up once */
+    PyObject *true_value, *false_value; /* Python's True and False: do_step's plain results */
     PyObject *strings;          /* the last get_string result (keeps its UTF-8 buffers alive) */
     PyObject *serialized;       /* the last serialised state */
 };
@@ -173,6 +174,8 @@ static int instantiate(PythonSlave *slave) {
     slave->get_float = py->PyObject_GetAttrString(slave->instance, get_name);
     slave->set_float = py->PyObject_GetAttrString(slave->instance, set_name);
     slave->do_step = py->PyObject_GetAttrString(slave->instance, "do_step");
+    slave->true_value = py->PyBool_FromLong(1);
+    slave->false_value = py->PyBool_FromLong(0);
     return slave->log_queue && slave->get_float && slave->set_float && slave->do_step ? 0 : -1;
 }
 
@@ -181,6 +184,8 @@ static void release_instance(PythonSlave *slave) {
     release(py, &slave->get_float);
     release(py, &slave->set_float);
     release(py, &slave->do_step);
+    release(py, &slave->true_value);
+    release(py, &slave->false_value);
     release(py, &slave->strings);
     release(py, &slave->serialized);
     release(py, &slave->log_queue);
@@ -340,6 +345,10 @@ static int int_attribute(const PythonApi *py, PyObject *object, const char *name
  * 0 ok, 1 warning, 2 discard, 3 error, 4 fatal), anything else by its truth value. */
 static SlaveResult step_outcome(PythonSlave *slave, PyObject *result, int *terminate) {
     const PythonApi *py = slave->py;
+    if (result == slave->true_value || result == slave->false_value) { /* our models' bool: no attribute */
+        drain_log(slave);                                                /* lookups (each an AttributeError) */
+        return result == slave->true_value ? SLAVE_OK : SLAVE_REFUSED;
+    }
     long status, terminate_value;
     if (int_attribute(py, result, "status", -1, &status) != 0
         || int_attribute(py, result, "terminateSimulation", 0, &terminate_value) != 0) {

@@ -149,7 +149,7 @@ class AdvectionParams:
             raise ModelError(f"U0 = {self.U0!r} must be > |A| = {abs(self.A)!r} for Burgers (equation = "
                              f"{int(self.equation)}): the flow U0 + A sin(-omega t) must enter at x = 0")
 
-    @property
+    @functools.cached_property
     def dx(self) -> float:
         """Grid spacing L / (n - 1) in m."""
         return self.L / (self.n - 1)
@@ -189,6 +189,7 @@ class Upwind1:
         self._z = (1j * params.A) * ratio**i
         self._weights_cache: dict[float, tuple[int, np.ndarray]] = {}
         self._integrated_cache: dict[float, np.ndarray] = {}
+        self._particular_cache: dict[float, np.ndarray] = {}
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
@@ -203,9 +204,15 @@ class Upwind1:
         return M, b
 
     def particular(self, t: float) -> np.ndarray:
-        """The periodic particular solution u_p(t) of the forced MOL system."""
-        return self.params.U0 + (self._z * complex(math.cos(self.params.omega * t),
-                                                   math.sin(self.params.omega * t))).real
+        """The periodic particular solution u_p(t) of the forced MOL system (read-only: a step's
+        end is the next step's start, so the last few times are kept)."""
+        return self._remembered(self._particular_cache, t, self._particular, limit=4)
+
+    def _particular(self, t: float) -> np.ndarray:
+        value = self.params.U0 + (self._z * complex(math.cos(self.params.omega * t),
+                                                    math.sin(self.params.omega * t))).real
+        value.flags.writeable = False
+        return value
 
     @staticmethod
     def poisson_band(a: float, k_max: int) -> tuple[int, np.ndarray]:
@@ -222,11 +229,12 @@ class Upwind1:
         return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
 
     @staticmethod
-    def _remembered(cache: dict, H: float, compute: Callable[[float], Any]) -> Any:
-        """compute(H), kept in ``cache`` per step size for the next steps (at most 64 sizes)."""
+    def _remembered(cache: dict, H: float, compute: Callable[[float], Any], limit: int = 64) -> Any:
+        """compute(H), kept in ``cache`` per step size (or time) for the next steps (at most
+        ``limit`` of them)."""
         value = cache.get(H)
         if value is None:
-            if len(cache) > 64:
+            if len(cache) > limit:
                 cache.clear()
             value = cache[H] = compute(H)
         return value

@@ -81,10 +81,14 @@ class BodyPropagator:
         self.params = params
         p = params
         self._A = np.array([[0.0, 1.0], [-p.k / p.inertia, -p.b / p.inertia]])
-        self._cache: dict[float, tuple[np.ndarray, ...]] = {}
+        self._cache: dict[float, tuple[np.ndarray, tuple[float, ...]]] = {}
+        # the step's fixed numbers (the same operations as written out in ``advance``)
+        self._inertia = p.inertia
+        self._spring = p.k * p.q_rest
 
-    def _linear_maps(self, H: float) -> tuple[np.ndarray, ...]:
-        """(Phi, E1, E2, E3): Phi = exp(A H), E_j = int_0^H exp(A (H - s)) s^(j-1)/(j-1)! ds.
+    def _linear_maps(self, H: float) -> tuple[np.ndarray, tuple[float, ...]]:
+        """(Phi, the second columns of E1, E2, E3 as six floats): Phi = exp(A H), E_j = int_0^H
+        exp(A (H - s)) s^(j-1)/(j-1)! ds (the input enters q'' only: their second columns).
 
         From one 8x8 matrix exponential of the block chain [[A, I, 0, 0], [0, 0, I, 0],
         [0, 0, 0, I], [0, 0, 0, 0]] H (Van Loan), cached per H.
@@ -96,22 +100,28 @@ class BodyPropagator:
             for j in range(3):
                 aug[2 * j:2 * j + 2, 2 * j + 2:2 * j + 4] = np.eye(2) * H
             E = linalg.expm(aug)
-            maps = tuple(E[:2, 2 * j:2 * j + 2].copy() for j in range(4))
+            columns = tuple(value for j in (1, 2, 3) for value in E[:2, 2 * j + 1].tolist())
             if len(self._cache) > 64:
                 self._cache.clear()
-            self._cache[H] = maps
+            maps = self._cache[H] = (E[:2, :2].copy(), columns)
         return maps
 
     def advance(self, q: float, qdot: float, u: float, H: float,
                 u_der1: float = 0.0, u_der2: float = 0.0) -> tuple[float, float]:
-        """State (q, q') after H seconds with the input u + u_der1 s + u_der2 s^2/2, s in [0, H]."""
+        """State (q, q') after H seconds with the input u + u_der1 s + u_der2 s^2/2, s in [0, H]:
+        x(H) = Phi x + E1 e_2 (k q_rest + h u) / M + E2 e_2 h u_der1 / M + E3 e_2 h u_der2 / M."""
         p = self.params
         if p.gamma == 0.0:
-            phi, e1, e2, e3 = self._linear_maps(H)
-            x = phi @ np.array([q, qdot]) + e1[:, 1] * ((p.k * p.q_rest + p.h * u) / p.inertia)
+            phi, (e1q, e1v, e2q, e2v, e3q, e3v) = self._linear_maps(H)
+            # the 2x2 product by numpy (its BLAS rounds as plain floats would not), the rest in floats
+            free_q, free_v = (phi @ np.array([q, qdot])).tolist()
+            forced = (self._spring + p.h * u) / self._inertia
+            x_q, x_v = free_q + e1q * forced, free_v + e1v * forced
             if u_der1 or u_der2:
-                x += e2[:, 1] * (p.h * u_der1 / p.inertia) + e3[:, 1] * (p.h * u_der2 / p.inertia)
-            return float(x[0]), float(x[1])
+                slope, curvature = p.h * u_der1 / self._inertia, p.h * u_der2 / self._inertia
+                x_q += e2q * slope + e3q * curvature
+                x_v += e2v * slope + e3v * curvature
+            return x_q, x_v
         from scipy import integrate  # LAZY_SCIPY (the drag term only)
 
         sol = integrate.solve_ivp(

@@ -1,5 +1,7 @@
 """The one exception type the physics raises for bad parameters or inputs."""
 
+import math
+
 
 class ModelError(ValueError):
     """A parameter or input value the model cannot accept; the message names it and its value."""
@@ -8,6 +10,6 @@ class ModelError(ValueError):
 def require_finite(name: str, value: float) -> float:
     """Return ``value`` as float, or raise ModelError naming ``name`` if it is NaN or infinite."""
     value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
+    if not math.isfinite(value):
         raise ModelError(f"{name} = {value!r} is not a finite number")
     return value

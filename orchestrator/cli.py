@@ -25,6 +25,7 @@ from .master import interrupt
 from .master.adaptive import ErrorPer, Estimator, SmoothEstimate, StepControl
 from .master.algorithms import Algorithm, Iteration
 from .master.exchange import ExchangeMode, InputPolynomial
+from .master.extrapolation import Derivatives
 from .master.execution import MasterOptions, RunResult, check_step_times, simulate, step_count
 from .master.variable_types import REAL, parse_number
 from .references.names import ReferenceModel, as_model
@@ -112,7 +113,8 @@ def master_options(args: argparse.Namespace, control: StepControl | None = None)
         raise ConfigurationError("--order applies to --algorithm gauss-seidel only")
     return MasterOptions(step=args.step if args.step is not None else 1.0, algorithm=Algorithm(args.algorithm),
                          order=order, extrapolation=args.extrapolation, exchange=ExchangeMode(args.exchange),
-                         iteration=iteration, input_polynomial=InputPolynomial(args.input_polynomial))
+                         iteration=iteration, input_polynomial=InputPolynomial(args.input_polynomial),
+                         derivatives=Derivatives(args.derivatives))
 
 
 def command_build(args: argparse.Namespace) -> int:
@@ -248,6 +250,8 @@ def summary(result: RunResult, output: Path, residuals: Mapping[str, np.ndarray]
     if its:
         text += (f", iterations per step: mean {np.mean(its):.2f}, max {max(its)}, "
                  f"not converged {result.stats.not_converged} (largest change left {result.stats.max_change:.2e})")
+    if result.derivatives:
+        text += f", output derivatives of {', '.join(result.derivatives)}"
     return f"{text}; wrote {output}"
 
 
@@ -446,6 +450,12 @@ def parser() -> argparse.ArgumentParser:
                         "inputs, which our FMUs have) or as its step average. auto: the polynomial where the FMU "
                         "has the derivative inputs, else the average; on: require them everywhere; off: step "
                         "averages only")
+    r.add_argument("--derivatives", choices=[d.value for d in Derivatives], default=Derivatives.HISTORY.value,
+                   help="where the extrapolation's slope and curvature at the last communication point come "
+                        "from: history (the polynomial through past points, the default); auto: the FMU's "
+                        "output derivatives (Taylor polynomial) for outputs without feedthrough from an "
+                        "extrapolated input, e.g. body.q, history for the others; outputs: the FMU's output "
+                        "derivatives wherever offered (see docs/output-derivatives.md)")
     r.add_argument("--iterate", action="store_true", help="iterate each step to a fixed point with rollback")
     r.add_argument("--adaptive", action="store_true",
                    help="adaptive macro step: each step's coupling-error estimate must stay within --tolerance")

@@ -86,7 +86,8 @@ import numpy as np
 from ..errors import ConfigurationError, OrchestratorError
 from .algorithms import MacroStep
 from .balance import step_residual
-from .extrapolation import History
+from .exchange import OutputDerivatives
+from .extrapolation import Predictor
 
 
 class SmoothEstimate(Enum):
@@ -220,21 +221,27 @@ class PIController:
 
 class CompanionHistory:
     """The smooth companions' values at the communication points, whose extrapolation the
-    interface estimate compares with their values at a step's end (``StepControl.smooth_columns``)."""
+    interface estimate compares with their values at a step's end (``StepControl.smooth_columns``);
+    with ``--derivatives``, their output derivatives where their signals' are used."""
 
-    def __init__(self, columns: np.ndarray) -> None:
+    def __init__(self, columns: np.ndarray, derivatives: OutputDerivatives, order: int) -> None:
         self.columns = columns
-        self.history = History(len(columns))
+        self.derivatives = derivatives
+        self.predictor = Predictor(len(columns), order)
 
     @classmethod
     def of(cls, control: StepControl, macro_step: MacroStep) -> CompanionHistory | None:
         """The history for ``control``'s estimate on this coupling, or None if it uses no companions."""
         columns = control.smooth_columns(macro_step)
-        return None if columns is None else cls(columns)
+        if columns is None:
+            return None
+        c = macro_step.c
+        outputs = [c.interface.outputs[k] for k in columns]
+        return cls(columns, OutputDerivatives(c.interface, outputs, c.derivatives.choice, c.order), c.order)
 
     def record(self, t: float, outputs: np.ndarray) -> None:
         """Keep the companions' values at communication point t (the start, then each accepted step)."""
-        self.history.push(t, outputs[self.columns])
+        self.predictor.push(t, outputs[self.columns], self.derivatives.read())
 
 
 def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float, before: np.ndarray,
@@ -254,9 +261,9 @@ def step_error(macro_step: MacroStep, control: StepControl, t0: float, t1: float
         outputs = macro_step.step(t0, t1)
         signed = np.array([step_residual(columns, before, outputs) for columns in balances])
         return outputs, signed / ((1.0 if per_step else H) * control.tolerance)
-    columns, history = ((c.interface.signal_columns, c.history) if companions is None
-                        else (companions.columns, companions.history))
-    predicted = history.point(c.order, t1, t0, t1)
+    columns, predictor = ((c.interface.signal_columns, c.predictor) if companions is None
+                          else (companions.columns, companions.predictor))
+    predicted = predictor.point(t1, t0, t1)
     outputs = macro_step.step(t0, t1)
     mismatch = np.asarray(outputs[columns], dtype=float) - predicted
     return outputs, mismatch * (H / (c.order + 2) if per_step else 1.0) / control.tolerance

@@ -18,6 +18,13 @@ keep the value the exchange at the step's start set, in every scheme below:
   from the polynomial of degree max(k, 1) through the past points and the latest end values.
   The fixed point is an implicit scheme: for k <= 1 the trapezoidal coupling (inputs = step
   averages of the linear interpolant between t0 and t1), of order 2.
+
+Output derivatives (``--derivatives``, ``extrapolation.Derivatives``): a signal whose FMU gives
+its time derivatives is extrapolated by its Taylor polynomial at t0 (``extrapolation.Predictor``)
+in every scheme above; Gauss-Seidel's and the iteration's polynomials through the end value
+start from its value and slope at t0. The derivatives are read after the exchange of each
+communication point the run keeps (``Coupling.record``): after an iterated step, those of the
+iterate the step ends with; after an adaptive step, those of the accepted try.
 """
 
 from __future__ import annotations
@@ -29,8 +36,8 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import ConfigurationError, SlaveError
-from .exchange import Exchange, InputPolynomial, Interface, LinkGroup
-from .extrapolation import MAX_ORDER, History, StepPolynomial, through_end
+from .exchange import Exchange, InputPolynomial, Interface, LinkGroup, OutputDerivatives
+from .extrapolation import MAX_ORDER, Derivatives, Polynomial, Predictor
 
 
 class Algorithm(Enum):
@@ -64,10 +71,12 @@ class StepStats:
     max_change: float = 0.0  #: largest end-value change left at the end of a step
 
 class Coupling:
-    """The algorithm's working set: slaves, interface, exchange and the signal history."""
+    """The algorithm's working set: slaves, interface, exchange and the signals' predictor
+    (their history and, with ``derivatives``, their FMUs' output derivatives)."""
 
     def __init__(self, interface: Interface, exchange: Exchange, extrapolation: int,
-                 polynomial: InputPolynomial = InputPolynomial.AUTO) -> None:
+                 polynomial: InputPolynomial = InputPolynomial.AUTO,
+                 derivatives: Derivatives = Derivatives.HISTORY) -> None:
         if extrapolation not in range(MAX_ORDER + 1):
             raise ConfigurationError(f"--extrapolation = {extrapolation!r} must be 0, 1 or 2")
         lacking = interface.inputs_without_polynomial()
@@ -79,14 +88,16 @@ class Coupling:
         self.order = extrapolation
         #: polynomials are set where some input accepts them (and they are not switched off)
         self.polynomial = polynomial is not InputPolynomial.OFF and len(lacking) < len(interface.links)
-        self.history = History(len(interface.signals))
+        self.predictor = Predictor(len(interface.signals), extrapolation)
+        #: the signals' output derivatives read at each communication point (``--derivatives``)
+        self.derivatives = OutputDerivatives(interface, interface.signals, derivatives, extrapolation)
         self.all_links = interface.link_groups()
         self.stats = StepStats()
         #: the fixed macro step, if there is one (set by the execution)
         self.nominal_step: float | None = None
 
-    def set_step_inputs(self, polynomial: StepPolynomial, groups: Sequence[LinkGroup],
-                        replace: tuple[np.ndarray, StepPolynomial] | None = None) -> None:
+    def set_step_inputs(self, polynomial: Polynomial, groups: Sequence[LinkGroup],
+                        replace: tuple[np.ndarray, Polynomial] | None = None) -> None:
         """Set the inputs of a step from its polynomial: the step average, or the polynomial
         itself where the input accepts one. ``replace = (mask, other)`` takes the signals in
         ``mask`` from ``other`` instead (Gauss-Seidel's newly known end values)."""
@@ -100,8 +111,9 @@ class Coupling:
         self.interface.set_inputs(average, groups, taylor)
 
     def record(self, t: float, outputs: np.ndarray) -> None:
-        """Remember the signal values of the outputs exchanged at communication point t."""
-        self.history.push(t, outputs[self.interface.signal_columns])
+        """Remember the signal values of the outputs exchanged at communication point t (and
+        read the signals' output derivatives there, if they are used)."""
+        self.predictor.push(t, outputs[self.interface.signal_columns], self.derivatives.read())
 
     def signal_values(self, outputs: np.ndarray) -> np.ndarray:
         """The signals' values among the outputs of an exchange, as floats."""
@@ -158,7 +170,7 @@ class Jacobi(MacroStep):
             # every connected input to exactly the newest values; derivative inputs stay 0.
             pass
         else:
-            c.set_step_inputs(c.history.extrapolation(c.order, t0, t1), c.all_links)
+            c.set_step_inputs(c.predictor.extrapolation(t0, t1), c.all_links)
         c.step_all(t0, t1)
 
 
@@ -180,12 +192,12 @@ class GaussSeidel(MacroStep):
 
     def advance(self, t0: float, t1: float) -> None:
         c = self.c
-        extrapolated = c.history.extrapolation(c.order, t0, t1)
-        end = c.history.point(c.order, t1, t0, t1)
+        extrapolated = c.predictor.extrapolation(t0, t1)
+        end = c.predictor.point(t1, t0, t1)
         known = np.zeros(end.size, dtype=bool)
         for i in self.order:
             c.set_step_inputs(extrapolated, self.groups[i],
-                              (known, through_end(c.history, c.order, t0, t1, end)))
+                              (known, c.predictor.through_end(c.order, t0, t1, end)))
             c.step_slave(i, t0, t1)
             if self.own_signals[i].size:
                 if self.needs_inputs[i]:
@@ -201,7 +213,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
     slaves = c.interface.slaves
     states = [s.get_state() for s in slaves]
     try:
-        assumed = c.history.point(c.order, t1, t0, t1)
+        assumed = c.predictor.point(t1, t0, t1)
         outputs = base.step(t0, t1)
         degree = max(c.order, 1)
         for count in range(1, iteration.max_iterations + 1):
@@ -215,7 +227,7 @@ def iterate_step(base: MacroStep, iteration: Iteration, t0: float, t1: float) ->
             for s, state in zip(slaves, states):
                 s.set_state(state)
             c.interface.forget_inputs()  # the restored states hold their own input values
-            c.set_step_inputs(through_end(c.history, degree, t0, t1, end), c.all_links)
+            c.set_step_inputs(c.predictor.through_end(degree, t0, t1, end), c.all_links)
             c.step_all(t0, t1)
             assumed = end
             outputs = c.exchange.run()

@@ -17,7 +17,7 @@ import math
 import shutil
 import threading
 from abc import ABC, abstractmethod
-from ctypes import byref, c_bool, c_double
+from ctypes import byref, c_bool, c_double, c_int32
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -91,6 +91,8 @@ class Slave(ABC):
     name: str
     variables: Mapping[str, Variable]
     may_roll_back: bool = False  #: the master may restore a state before the current point
+    #: the highest order of output derivative the component offers (FMI's maxOutputDerivativeOrder)
+    max_output_derivative_order: int = 0
 
     @abstractmethod
     def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
@@ -112,6 +114,13 @@ class Slave(ABC):
     def writer(self, refs: Sequence[int]) -> Callable[[Sequence[Any]], None]:
         """``set_values(refs, values)`` as a function of the values (buffers bound once, as ``reader``)."""
         return functools.partial(self.set_values, list(refs))
+
+    def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
+        """A function of no arguments that reads the time derivatives of the scalar Real
+        outputs ``refs`` at the current time, of ``orders`` (pairwise), at each call
+        (``max_output_derivative_order`` says up to which order there are any); SlaveError if
+        the component does not give one of them."""
+        raise SlaveError(f"{self.name}: gives no output derivatives")
 
     @abstractmethod
     def do_step(self, t: float, H: float) -> None:
@@ -307,6 +316,7 @@ class FmuSlave(Slave):
         md = md if md is not None else read_description(name, self.fmu)
         self.model_description = md
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
+        self.max_output_derivative_order = int(md.coSimulation.maxOutputDerivativeOrder or 0)
         self.variables = variables_of(md)
         unsupported = unsupported_variables(md)
         if unsupported:
@@ -495,6 +505,16 @@ class FmuSlave(Slave):
             if status > 1:
                 self._raise(status, f"set{call.type.function}")
 
+    def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
+        vrs = (fmi2ValueReference * len(refs))(*(self.scalar(r)[0].vr for r in refs))
+        return functools.partial(self._read_derivatives, vrs, (c_int32 * len(refs))(*orders), (c_double * len(refs))())
+
+    def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
+        status = getattr(self._dll, "fmi2GetRealOutputDerivatives")(self._fmu.component, vrs, len(vrs), orders, values)
+        if status > 1:
+            self._raise(status, "getRealOutputDerivatives")
+        return values[:]
+
     def _raise(self, status: int, what: str) -> None:
         """The SlaveError of a call that returned above warning."""
         if status == 4:  # fatal: FMI allows no further call
@@ -571,6 +591,13 @@ class Fmu3Slave(FmuSlave):
 
     def _typed_set(self, call: _TypedCall) -> int:
         return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+
+    def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
+        status = getattr(self._dll, "fmi3GetOutputDerivatives")(self._fmu.component, vrs, len(vrs), orders, values,
+                                                                 len(values))
+        if status > 1:
+            self._raise(status, "getOutputDerivatives")
+        return values[:]
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
@@ -651,6 +678,9 @@ def _shared_callbacks() -> Any:
 # ---------------------------------------------------------------------------------------
 StepFunction = Callable[[dict[str, float], Mapping[str, float], Mapping[str, float], float, float], dict[str, float]]
 OutputFunction = Callable[[Mapping[str, float], Mapping[str, float], Mapping[str, float], float], dict[str, float]]
+#: (state, inputs, parameters, t, output, order) -> that time derivative of the output, or None if not offered
+DerivativeFunction = Callable[[Mapping[str, float], Mapping[str, float], Mapping[str, float], float, str, int],
+                              float | None]
 
 
 class MockSlave(Slave):
@@ -658,16 +688,22 @@ class MockSlave(Slave):
 
     ``step(state, inputs, parameters, t, H) -> new state`` and
     ``outputs(state, inputs, parameters, t) -> {output: value}``; ``feedthrough`` maps each
-    output to the inputs it reads at the same instant. Counts its steps and state restores.
+    output to the inputs it reads at the same instant. Counts its steps, state restores and
+    output-derivative reads.
     """
 
     def __init__(self, name: str, inputs: Mapping[str, float], outputs: Mapping[str, tuple[str, ...]],
                  state: Mapping[str, float], step: StepFunction, output: OutputFunction,
                  parameters: Mapping[str, float] | None = None, types: Mapping[str, str] | None = None,
-                 discrete: Sequence[str] = ()) -> None:
+                 discrete: Sequence[str] = (), derivative: DerivativeFunction | None = None,
+                 max_derivative_order: int = 2) -> None:
         """``types``: FMI 2.0 type names of variables that are not Real; ``discrete``: names of
-        variables of variability discrete (the rest are continuous)."""
+        variables of variability discrete (the rest are continuous); ``derivative``: the
+        outputs' time derivatives, offered up to ``max_derivative_order`` (none without it)."""
         self.name = name
+        self._derivative = derivative
+        self.max_output_derivative_order = max_derivative_order if derivative is not None else 0
+        self.derivative_reads = 0
         names = list(inputs) + list(outputs) + list(parameters or {})
         self.variables = {}
         for vr, n in enumerate(names):
@@ -713,6 +749,20 @@ class MockSlave(Slave):
         for ref, v in zip(refs, values):
             name = self._names[ref]
             self._values[name] = self._typed(name, v)
+
+    def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
+        return functools.partial(self._read_derivatives, [self._names[r] for r in refs], list(orders))
+
+    def _read_derivatives(self, names: list[str], orders: list[int]) -> list[float]:
+        self.derivative_reads += 1
+        values = []
+        for name, order in zip(names, orders):
+            value = (self._derivative(self._state, self._values, self._params, self.t, name, order)
+                     if self._derivative is not None and 1 <= order <= self.max_output_derivative_order else None)
+            if value is None:
+                raise SlaveError(f"{self.name}: no output derivative of order {order} of {name}")
+            values.append(float(value))
+        return values
 
     def do_step(self, t: float, H: float) -> None:
         self._state = self._step(dict(self._state), self._values, self._params, t, H)

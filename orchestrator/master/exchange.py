@@ -19,6 +19,7 @@ Values are read and written with one FMI call per component, stage and type.
 from __future__ import annotations
 
 import functools
+import logging
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -26,10 +27,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..errors import AlgebraicLoopError, ConfigurationError
+from ..errors import AlgebraicLoopError, ConfigurationError, SlaveError
 from ..systems.system import Connection, Endpoint
 from .components import Causality, Slave
+from .extrapolation import MAX_ORDER, Derivatives
 from .variable_types import REAL, Family, ValueType, connect_problem, needs_objects
+
+log = logging.getLogger("orchestrator.master")
 
 
 #: An output ``X_smooth`` beside an output ``X`` is X's smooth companion (``Interface.smooth_columns``).
@@ -197,6 +201,12 @@ class Interface:
         """The output columns connected to an input (none if it is not connected)."""
         return self._fed_by.get((slave, input_name), [])
 
+    def feeds_through(self, output: Output) -> bool:
+        """Whether an output depends at the same instant on an input that an extrapolated signal feeds."""
+        signals = set(self.signal_columns.tolist())
+        return any(col in signals for inp in self.slaves[output.slave].output_dependencies(output.variable)
+                   for col in self.feeding_columns(output.slave, inp))
+
     def signal_slaves(self) -> np.ndarray:
         """Index of the slave that produces each signal."""
         return np.array([s.slave for s in self.signals], dtype=int)
@@ -304,6 +314,86 @@ class Interface:
         cols = self.number_columns
         change = float(np.max(np.abs(after[cols].astype(float) - before[cols].astype(float)), initial=0.0))
         return math.inf if change == 0.0 and any(a != b for a, b in zip(after, before)) else change
+
+
+class OutputDerivatives:
+    """The time derivatives of some outputs at the current communication point, read from their
+    FMUs (fmi2GetRealOutputDerivatives, fmi3GetOutputDerivatives) for the extrapolation
+    (``extrapolation.Derivatives``).
+
+    Output i gets the orders 1 .. ``counts[i]``: the extrapolation order k, capped at its FMU's
+    maxOutputDerivativeOrder; none with ``history``, for an array element, and with ``auto``
+    for an output that depends on an extrapolated input at the same instant (``feeds_through``:
+    an FMU gives its derivatives with the inputs held, not along the coupled inputs). The first
+    ``read`` asks for each output's orders alone: an output whose FMU refuses one keeps the
+    orders below it (none: the history), with one warning, and the FMU's state from before the
+    refused call is restored where it can be (FMI allows no further call after an error, except
+    a state restore). Later reads take one call per FMU; a refusal then stops the run.
+    """
+
+    def __init__(self, interface: Interface, outputs: Sequence[Output], choice: Derivatives, order: int) -> None:
+        self.interface = interface
+        self.outputs = list(outputs)
+        self.choice = choice
+        self.counts = [self._wanted(o, choice, order) for o in self.outputs]
+        #: per slave: (output positions, derivative rows, read): one call for all its pairs
+        self._readers: list[tuple[list[int], list[int], Callable[[], list[float]]]] | None = None
+
+    def _wanted(self, output: Output, choice: Derivatives, order: int) -> int:
+        slave = self.interface.slaves[output.slave]
+        var = slave.variables[output.variable]
+        if choice is Derivatives.HISTORY or var.shape or (choice is Derivatives.AUTO and self.interface.feeds_through(output)):
+            return 0
+        return min(order, slave.max_output_derivative_order)
+
+    def used(self) -> list[str]:
+        """The outputs whose derivatives are read, e.g. ``body.q (orders 1-2)``."""
+        return [f"{o.endpoint} (order{'s 1-' if m > 1 else ' '}{m})" for o, m in zip(self.outputs, self.counts) if m]
+
+    def read(self) -> np.ndarray | None:
+        """The derivatives now (rows: orders 1 .. MAX_ORDER, columns: the outputs; NaN where an
+        output has none), or None if no output's are read."""
+        if not any(self.counts):
+            return None
+        if self._readers is None:
+            self.counts = [self._offered(o, m) if m else 0 for o, m in zip(self.outputs, self.counts)]
+            self._readers = []
+            for i, slave in enumerate(self.interface.slaves):
+                pairs = [(k, j) for k, (o, m) in enumerate(zip(self.outputs, self.counts)) if o.slave == i
+                         for j in range(1, m + 1)]
+                if pairs:
+                    read = slave.output_derivatives([self.outputs[k].ref for k, _ in pairs], [j for _, j in pairs])
+                    self._readers.append(([k for k, _ in pairs], [j - 1 for _, j in pairs], read))
+        result = np.full((MAX_ORDER, len(self.outputs)), np.nan)
+        for positions, rows, read in self._readers:
+            result[rows, positions] = read()
+        return result
+
+    def _offered(self, output: Output, wanted: int) -> int:
+        """The highest m <= wanted for which the FMU gives the output's orders 1 .. m now."""
+        slave = self.interface.slaves[output.slave]
+        state = slave.get_state() if getattr(slave, "can_rollback", True) else None
+        refused = None
+        try:
+            for m in range(wanted, 0, -1):
+                try:
+                    slave.output_derivatives([output.ref] * m, list(range(1, m + 1)))()
+                    break
+                except SlaveError as error:
+                    refused = refused or (m, error)
+                    if state is not None:
+                        slave.set_state(state)
+                        self.interface.forget_inputs()
+            else:
+                m = 0
+        finally:
+            if state is not None:
+                slave.free_state(state)
+        if refused is not None:
+            kept = f"orders 1 to {m} from the FMU, the rest" if m else "the signal"
+            log.warning("%s: no output derivative of order %d (%s); %s extrapolated from the history",
+                        output.endpoint, refused[0], refused[1], kept)
+        return m
 
 
 @dataclass(frozen=True)

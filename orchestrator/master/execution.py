@@ -24,6 +24,7 @@ from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step,
 from .balance import balance_columns, check_shared, residuals
 from .components import Slave, open_fmu, parameter_values
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
+from .extrapolation import Derivatives
 from .variable_types import ValueType
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
@@ -41,6 +42,7 @@ class MasterOptions:
     exchange: ExchangeMode = ExchangeMode.ORDERED
     iteration: Iteration | None = None
     input_polynomial: InputPolynomial = InputPolynomial.AUTO
+    derivatives: Derivatives = Derivatives.HISTORY  #: where the extrapolation's slopes come from
 
     def __post_init__(self) -> None:
         if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
@@ -158,6 +160,8 @@ class RunResult:
     adaptive: AdaptiveStats | None = None  #: accepted steps and rejections of an adaptive run
     balances: tuple[Balance, ...] = ()  #: the system's balances (``balance_residuals``)
     column_types: tuple[ValueType, ...] = ()  #: the type of each recorded column (``Recorder.columns``)
+    #: the signals extrapolated from their FMUs' output derivatives, e.g. ``body.q (orders 1-2)``
+    derivatives: tuple[str, ...] = ()
 
     def balance_residuals(self) -> dict[str, np.ndarray]:
         """Per balance, its residual per communication point (0 at the start, N s for momentum)."""
@@ -181,7 +185,8 @@ class Execution:
             for s in slaves:
                 s.may_roll_back = True
         self.exchange = Exchange(self.interface, options.exchange, allow_loops=options.iteration is not None)
-        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation, options.input_polynomial)
+        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation, options.input_polynomial,
+                                 options.derivatives)
         self.macro_step = make_step(options.algorithm, self.coupling, options.order)
 
     def run(self, times: Sequence[float], observers: Sequence[Observer],
@@ -349,4 +354,5 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
             stats = execution.coupling.stats
     steps = len(times) - 1 if adaptive is None else adaptive.accepted
     return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive,
-                     system.balances, tuple(execution.interface.column_types))
+                     system.balances, tuple(execution.interface.column_types),
+                     tuple(execution.coupling.derivatives.used()))

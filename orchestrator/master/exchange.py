@@ -390,9 +390,9 @@ class OutputDerivatives:
             if state is not None:
                 slave.free_state(state)
         if refused is not None:
-            kept = f"orders 1 to {m} from the FMU, the rest" if m else "the signal"
-            log.warning("%s: no output derivative of order %d (%s); %s extrapolated from the history",
-                        output.endpoint, refused[0], refused[1], kept)
+            kept = (f"the extrapolation takes order{'s 1 to' if m > 1 else ''} {m} from the FMU and the rest from "
+                    "the history" if m else "extrapolated from the history")
+            log.warning("%s: no output derivative of order %d (%s); %s", output.endpoint, refused[0], refused[1], kept)
         return m
 
 

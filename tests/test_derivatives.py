@@ -189,7 +189,8 @@ def test_feedthrough_derivatives_with_held_inputs_cost_the_order():
 
 # --- the history setting, and FMUs without derivatives ---------------------------------------------------
 SCHEMES = [dict(), dict(algorithm=Algorithm.GAUSS_SEIDEL), dict(exchange=ExchangeMode.NAIVE),
-           dict(iteration=Iteration(1e-12)), dict(input_polynomial=InputPolynomial.OFF), dict(control=StepControl(1e-5))]
+           dict(iteration=Iteration(1e-12)), dict(input_polynomial=InputPolynomial.OFF),
+           dict(control=StepControl(1e-5))]
 
 
 @pytest.mark.parametrize("scheme", SCHEMES, ids=["jacobi", "gauss-seidel", "naive", "iterate", "averages", "adaptive"])

@@ -342,7 +342,8 @@ class OutputDerivatives:
     def _wanted(self, output: Output, choice: Derivatives, order: int) -> int:
         slave = self.interface.slaves[output.slave]
         var = slave.variables[output.variable]
-        if choice is Derivatives.HISTORY or var.shape or (choice is Derivatives.AUTO and self.interface.feeds_through(output)):
+        feedthrough = choice is Derivatives.AUTO and self.interface.feeds_through(output)
+        if choice is Derivatives.HISTORY or var.shape or feedthrough:
             return 0
         return min(order, slave.max_output_derivative_order)
 

@@ -1,4 +1,5 @@
-"""Extrapolation from output derivatives (``--derivatives``) against mock components.
+"""The master's extrapolation from output derivatives (``--derivatives``) against mock components
+(tests/test_derivatives.py tests the FMUs' derivatives themselves).
 
 The mocks (tests/mocks.py) give exact output derivatives and have closed-form or
 matrix-exponential solutions, so every check is against theory or an independent solution.
@@ -15,12 +16,14 @@ import pytest
 from orchestrator.master.adaptive import StepControl
 from orchestrator.master.algorithms import Algorithm, Iteration
 from orchestrator.master.exchange import ExchangeMode, InputPolynomial
-from orchestrator.master.execution import Execution, MasterOptions, Recorder, fixed_step_times
+from orchestrator.master.execution import Execution, MasterOptions, Recorder, fixed_step_times, simulate
 from orchestrator.master.extrapolation import Derivatives, Predictor
-from orchestrator.references.compare import fitted_order
-from orchestrator.systems.system import Connection, Endpoint
+from orchestrator.references import models as references
+from orchestrator.references.compare import error_against, fitted_order
+from orchestrator.systems.system import BuiltinSystem, Connection, Endpoint
 
 from . import mocks
+from .test_cli import build_dir, cli  # noqa: F401  (build_dir: a fixture)
 
 HISTORY, AUTO, OUTPUTS = Derivatives.HISTORY, Derivatives.AUTO, Derivatives.OUTPUTS
 STEPS = (0.1, 0.05, 0.025)
@@ -266,3 +269,58 @@ def test_the_adaptive_step_with_derivatives_replays_and_beats_the_history(algori
         error = float(np.max(np.abs(rec.column("A.p") - mocks.exact_oscillators(rec.times))))
         outcomes[derivatives] = (execution.coupling.stats.do_steps, error)
     assert outcomes[AUTO][0] < 0.8 * outcomes[HISTORY][0] and outcomes[AUTO][1] < outcomes[HISTORY][1]
+
+
+# --- our FMUs ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("edition", ["fmi2", "fmi3"])
+def test_our_fmus_give_the_body_s_derivatives_in_both_editions(fmu_dir, edition):
+    # fmi2GetRealOutputDerivatives and fmi3GetOutputDerivatives through the master: auto reads
+    # body.q's (no feedthrough), outputs also the fluid's u_q (feedthrough from q); both editions
+    # run the same physics, so they agree to rounding (1e-12 m on q of order 1)
+    folder = fmu_dir if edition == "fmi2" else fmu_dir / "fmi3"
+    values = {}
+    for derivatives, used in ((AUTO, ("body.q (orders 1-2)",)),
+                              (OUTPUTS, ("body.q (orders 1-2)", "fluid.u_q (orders 1-2)"))):
+        result = simulate(BuiltinSystem.ADVECTION_MSD.build(folder),
+                          MasterOptions(step=0.05, extrapolation=2, derivatives=derivatives), stop=2.0)
+        assert result.derivatives == used
+        values[derivatives] = result.recorder.column("body.q")
+    if edition == "fmi3":
+        reference = simulate(BuiltinSystem.ADVECTION_MSD.build(fmu_dir),
+                             MasterOptions(step=0.05, extrapolation=2, derivatives=OUTPUTS), stop=2.0)
+        np.testing.assert_allclose(values[OUTPUTS], reference.recorder.column("body.q"), rtol=0, atol=1e-12)
+
+
+def test_the_body_s_derivatives_leave_a_one_way_field_alone(fmu_dir):
+    # With Jacobi the fluid's state does not depend on q (one-way coupling) and u_q is read at the
+    # exchange's q: body.q's Taylor polynomial moves only the fluid's own account of the momentum
+    # (fluid.impulse, along its input path q), never body.q, to the last bit.
+    system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
+    runs = {d: simulate(system, MasterOptions(step=0.1, extrapolation=2, derivatives=d), stop=5.0).recorder
+            for d in (HISTORY, AUTO)}
+    assert np.array_equal(runs[HISTORY].column("body.q"), runs[AUTO].column("body.q"))
+    assert not np.array_equal(runs[HISTORY].column("fluid.impulse"), runs[AUTO].column("fluid.impulse"))
+
+
+def test_gauss_seidel_reads_the_field_at_a_better_predicted_q(fmu_dir):
+    # Gauss-Seidel steps the field first and reads its u_q(t1) at the q predicted for t1: the
+    # Taylor prediction of q lowers the error of wave-msd at k = 1 by 30 % (measured 1.77e-4
+    # against 2.52e-4 m at H = 0.05 over [0, 50] s; docs/output-derivatives.md has the sweep).
+    system = BuiltinSystem.WAVE_MSD.build(fmu_dir)
+    reference = references.solve(references.ReferenceModel.TRAVELLING_WAVE, stop=50.0)
+    errors = {d: error_against(simulate(system, MasterOptions(step=0.05, extrapolation=1, derivatives=d,
+                                                              algorithm=Algorithm.GAUSS_SEIDEL), stop=50.0),
+                               reference).max for d in (HISTORY, AUTO)}
+    assert errors[AUTO] < 0.8 * errors[HISTORY]
+
+
+def test_the_command_line_option(capsys, build_dir, tmp_path):
+    # run --derivatives names what it read; a bad value is a usage error naming the choices
+    out = tmp_path / "run.csv"
+    outcome = cli(capsys, build_dir, "run", "wave-msd", "--step", "0.1", "--stop", "1", "--extrapolation", "2",
+                  "--derivatives", "auto", "--output", str(out))
+    assert outcome.status == 0 and "output derivatives of body.q (orders 1-2)" in outcome.out
+    bad = cli(capsys, build_dir, "run", "wave-msd", "--step", "0.1", "--stop", "1", "--derivatives", "taylor",
+              "--output", str(tmp_path / "bad.csv"))
+    assert bad.status == 2 and "history" in bad.err and "outputs" in bad.err
+    assert not (tmp_path / "bad.csv").exists()

@@ -9,7 +9,10 @@ sound with direct feedthrough because y(t1) comes from the exchange at t1 (with 
 exchange, the fluid's u_q is read at the body's new q), and it costs no extra doStep. Plain
 Richardson extrapolation (step doubling) is not: with feedthrough the coupling error of a
 step is not a smooth function of H of the assumed order (the exchange order and the held
-inputs add terms of lower order; design.md section 2), and it doubles the cost.
+inputs add terms of lower order; design.md section 2), and it doubles the cost. With output
+derivatives (``--derivatives``) p is, for the signals that use them, the Taylor polynomial at
+t0, which needs no earlier point: right after a change of step size the estimate is of order
+k + 1 in the new step, where the history's polynomial misses by about H h_prev^k.
 
 The second, ``balance`` (the idea of libcosim's energy-conserving ECCO, applied to a quantity
 both sides count, ``orchestrator.master.balance``), needs a system that declares a balance

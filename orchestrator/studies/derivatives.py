@@ -33,6 +33,7 @@ from ..results import atomic_paths
 from ..systems.fmu_store import DEFAULT_BUILD_DIR
 from ..systems.ssp import builtin_ssp, read_ssp
 from ..systems.system import Endpoint, System
+from .report import _interpolate_loglog
 from .runners import LocalRunner
 from .study import asymptotic_fit, captured_warnings, reference_overrides
 
@@ -146,16 +147,24 @@ def tables(tasks: Sequence[Run], outcomes: Sequence[object]) -> str:
                     lines.append(f"| {a.value} | {k} | {d.value} | " + " | ".join(
                         f"{o.balance:.2e}" if isinstance(o, Outcome) else "failed" for o in row) + " |")
         lines.append("")
-    lines += ["### Adaptive step (Jacobi), doSteps / rejected steps / max |body.q error|", "",
+    lines += ["### Adaptive step (Jacobi): doSteps / rejected steps / max |body.q error| (error over the "
+              "history's at the same doSteps)", "",
               "| system | k | derivatives | " + " | ".join(f"TOL {tol:g}" for tol in TOLERANCES) + " |",
               "|---" * (len(TOLERANCES) + 3) + "|"]
     for case in (c for c in CASES if c.adaptive):
         for k in ORDERS:
-            for d in Derivatives:
+            row = {d: [done[Run(case, build_dir, Algorithm.JACOBI, k, d, tolerance=tol)] for tol in TOLERANCES]
+                   for d in Derivatives}
+            history = sorted((o.do_steps, o.error) for o in row[Derivatives.HISTORY] if isinstance(o, Outcome))
+            for d, outcomes_of_d in row.items():
                 cells = []
-                for tol in TOLERANCES:
-                    o = done[Run(case, build_dir, Algorithm.JACOBI, k, d, tolerance=tol)]
-                    cells.append(f"{o.do_steps} / {o.rejected} / {o.error:.2e}" if isinstance(o, Outcome) else "failed")
+                for o in outcomes_of_d:
+                    if not isinstance(o, Outcome):
+                        cells.append("failed")
+                        continue
+                    same_cost = _interpolate_loglog(history, o.do_steps)
+                    ratio = "-" if same_cost is None else f"{o.error / same_cost:.2f}"
+                    cells.append(f"{o.do_steps} / {o.rejected} / {o.error:.2e} ({ratio})")
                 lines.append(f"| {case.label} | {k} | {d.value} | " + " | ".join(cells) + " |")
     used = sorted({o.from_derivatives for o in outcomes if isinstance(o, Outcome) and o.from_derivatives})
     return "\n".join(lines + ["", "Signals extrapolated from output derivatives: " + "; ".join(used)]) + "\n"

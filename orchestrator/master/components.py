@@ -507,11 +507,12 @@ class FmuSlave(Slave):
                 self._raise(status, f"set{call.type.function}")
 
     def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
-        vrs = (fmi2ValueReference * len(refs))(*(self.scalar(r)[0].vr for r in refs))
-        return functools.partial(self._read_derivatives, vrs, (c_int32 * len(refs))(*orders), (c_double * len(refs))())
+        n = len(refs)
+        vrs = (fmi2ValueReference * n)(*(self.scalar(r)[0].vr for r in refs))
+        return functools.partial(self._read_derivatives, vrs, (c_int32 * n)(*orders), (c_double * n)())
 
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
-        status = getattr(self._dll, "fmi2GetRealOutputDerivatives")(self._fmu.component, vrs, len(vrs), orders, values)
+        status = self._dll.fmi2GetRealOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values)
         if status > 1:
             self._raise(status, "getRealOutputDerivatives")
         return values[:]
@@ -594,8 +595,7 @@ class Fmu3Slave(FmuSlave):
         return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
 
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
-        status = getattr(self._dll, "fmi3GetOutputDerivatives")(self._fmu.component, vrs, len(vrs), orders, values,
-                                                                 len(values))
+        status = self._dll.fmi3GetOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values, len(values))
         if status > 1:
             self._raise(status, "getOutputDerivatives")
         return values[:]

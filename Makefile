@@ -5,7 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SOURCES := $(wildcard fmus/*.py fmus/physics/*.py native/*.c native/*.h native/*/*.c)
 FMUS := build/fmus/AdvectionMOL.fmu build/fmus/TravellingWave.fmu build/fmus/MassSpringDamper.fmu
-SSPS := build/ssp/advection-msd.ssp build/ssp/wave-msd.ssp build/ssp/wave-underwater-msd.ssp
+SYSTEMS := advection-msd wave-msd wave-underwater-msd
+# The same sources packed with each edition's FMUs: build/ssp/*.ssp (FMI 2.0), build/ssp/fmi3/*.ssp (FMI 3.0).
+SSPS := $(SYSTEMS:%=build/ssp/%.ssp) $(SYSTEMS:%=build/ssp/fmi3/%.ssp)
 
 .PHONY: setup build demo test test-fast bench clean
 

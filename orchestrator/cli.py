@@ -28,8 +28,9 @@ from .master.exchange import ExchangeMode, InputPolynomial
 from .master.execution import MasterOptions, RunResult, check_step_times, simulate, step_count
 from .master.variable_types import REAL, parse_number
 from .references.names import ReferenceModel, as_model
-from .results import atomic_paths, check_outputs, plot_motion, read_csv_column, write_csv
-from .systems.fmu_store import DEFAULT_BUILD_DIR
+from .results import (atomic_paths, check_outputs, field_components, plot_motion, read_csv_column, recorded_field,
+                      write_csv, write_field_csv)
+from .systems.fmu_store import DEFAULT_BUILD_DIR, FmiVersion
 from .systems.system import BuiltinSystem, Endpoint, System
 
 log = logging.getLogger("orchestrator")
@@ -63,19 +64,46 @@ def typed_overrides(system: System, texts: Mapping[str, str]) -> dict[Endpoint, 
     return result
 
 
-def resolve_system(name: str, build_dir: Path) -> System:
-    """A built-in system by name (read from its packed ``BUILD_DIR/ssp/<name>.ssp``) or an .ssp by path."""
-    from .systems.ssp import builtin_ssp, read_ssp
+def resolve_system(name: str, build_dir: Path, fmi: FmiVersion | None = None) -> System:
+    """A built-in system by name, read from its packed ``BUILD_DIR/ssp/<name>.ssp`` (``fmi`` 3:
+    ``BUILD_DIR/ssp/fmi3/<name>.ssp``), or an .ssp by path, taken as it is (with ``fmi`` given,
+    every FMU in it must be of that edition)."""
+    return read_ssp_of(system_file(name, build_dir, fmi), fmi)
+
+
+def system_file(name: str, build_dir: Path, fmi: FmiVersion | None = None) -> Path:
+    """The .ssp a SYSTEM argument names: a built-in system's packed file of edition ``fmi``
+    (default FMI 2.0), or the path given."""
+    from .systems.ssp import builtin_ssp
 
     try:
         builtin = BuiltinSystem(name)
     except ValueError:
         path = Path(name)
         if path.suffix.lower() == ".ssp" or path.exists():
-            return read_ssp(path)
+            return path
         known = ", ".join(s.value for s in BuiltinSystem)
         raise ConfigurationError(f"unknown system {name!r} (built-in: {known}; or the path of an .ssp file)") from None
-    return read_ssp(builtin_ssp(builtin.value, build_dir))
+    return builtin_ssp(builtin.value, build_dir, fmi or FmiVersion.FMI2)
+
+
+def read_ssp_of(path: Path, fmi: FmiVersion | None) -> System:
+    """The system of an .ssp; with ``fmi`` given, ConfigurationError unless every FMU in it is
+    of that edition (``--fmi 3`` with an FMI 2.0 system's file contradicts it)."""
+    from .systems.ssp import edition_problem, fmi_versions, read_ssp
+
+    system = read_ssp(path)
+    if fmi is not None:
+        problem = edition_problem(fmi_versions((c.name, c.fmu) for c in system.components), fmi)
+        if problem:
+            raise ConfigurationError(f"--fmi {fmi.value}: in {path}, {problem} (--fmi picks the edition of a "
+                                     "built-in system; an .ssp file runs as it is: leave --fmi out)")
+    return system
+
+
+def fmi_option(args: argparse.Namespace) -> FmiVersion | None:
+    """The edition ``--fmi`` asks for (None: not given, FMI 2.0 for a built-in name)."""
+    return None if getattr(args, "fmi", None) is None else FmiVersion(args.fmi)
 
 
 def step_control(args: argparse.Namespace) -> StepControl | None:
@@ -118,12 +146,12 @@ def master_options(args: argparse.Namespace, control: StepControl | None = None)
 def command_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
 
-    from .systems.ssp import pack_all
+    from .systems.ssp import pack_editions
 
     build_dir = Path(args.build_dir)
     for path in build_all(build_dir / "fmus"):
         print(path)
-    for path in pack_all(build_dir / "fmus", build_dir / "ssp"):
+    for path in pack_editions(build_dir / "fmus", build_dir / "ssp"):
         print(path)
     return 0
 
@@ -133,8 +161,11 @@ def command_validate(args: argparse.Namespace) -> int:
     from .systems.ssp import builtin_ssp
     from .systems.validate import validate_ssp
 
+    fmi = fmi_option(args)
     builtin = args.file in {s.value for s in BuiltinSystem}
-    path = builtin_ssp(args.file, Path(args.build_dir)) if builtin else Path(args.file)
+    path = builtin_ssp(args.file, Path(args.build_dir), fmi or FmiVersion.FMI2) if builtin else Path(args.file)
+    if fmi is not None and not builtin:
+        read_ssp_of(path, fmi)
     result = validate_ssp(path)
     for problem in result.problems:
         print(problem)
@@ -158,8 +189,9 @@ def command_run(args: argparse.Namespace) -> int:
     control = step_control(args)
     options = master_options(args, control)
     check_outputs(output_options(args))
-    system = resolve_system(args.system, Path(args.build_dir))
+    system = resolve_system(args.system, Path(args.build_dir), fmi_option(args))
     system = system.with_parameters(typed_overrides(system, parse_assignments(args.set, as_text=True)))
+    fields = _field_components(args, system)
     choice = _run_reference_choice(args, system)
     clock = interrupt.Clock()
     try:
@@ -205,19 +237,39 @@ def command_run(args: argparse.Namespace) -> int:
         header.append(name)
         columns.append(residual)
         types.append(REAL)
-    with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None) as (csv_tmp, png_tmp):
+    records = [recorded_field(rec.times, rec.columns, rec.values, c) for c in fields]
+    with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None,
+                      Path(args.record_field) if args.record_field else None) as (csv_tmp, png_tmp, field_tmp):
         write_csv(csv_tmp, header, columns, types)
+        if field_tmp:
+            write_field_csv(field_tmp, records)
         if png_tmp:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
                         f"{system.name}: {options.algorithm.value}, {step_text}, "
                         f"extrapolation {options.extrapolation}, {options.exchange.value} exchange")
-    print(summary(result, Path(args.output), residuals) + errors_text)
+    fields_text = f"; the field of {', '.join(fields)} in {args.record_field}" if fields else ""
+    print(summary(result, Path(args.output), residuals) + errors_text + fields_text)
     return 0
 
 
 def output_options(args: argparse.Namespace) -> dict[str, str | None]:
     """The output files of ``run`` and ``reference`` as the user named them (``check_outputs``)."""
-    return {f"--output {args.output}": args.output, f"--plot {args.plot}": args.plot}
+    record_field = getattr(args, "record_field", None)
+    return {f"--output {args.output}": args.output, f"--plot {args.plot}": args.plot,
+            f"--record-field {record_field}": record_field}
+
+
+def _field_components(args: argparse.Namespace, system: System) -> list[str]:
+    """The components whose field ``run --record-field`` records (none without it);
+    ConfigurationError, before any work, if the system has none."""
+    if args.record_field is None:
+        return []
+    found = field_components(system)
+    if not found:
+        raise ConfigurationError(
+            f"--record-field: {system.name} has no field to record (no component has Float64 array outputs "
+            f"u and x); the field is an output of the FMI 3.0 fluid: run advection-msd with --fmi 3")
+    return found
 
 
 def _run_reference_choice(args: argparse.Namespace, system: System):  # type: ignore[no-untyped-def]
@@ -303,7 +355,7 @@ def command_study(args: argparse.Namespace) -> int:
     from .studies.runners import DaskRunner, LocalRunner
     from .studies.study import StudyConfig, run_study, schemes
 
-    system = resolve_system(args.system, Path(args.build_dir))
+    system = resolve_system(args.system, Path(args.build_dir), fmi_option(args))
     system = system.with_parameters({Endpoint.parse(k): v for k, v in parse_assignments(args.set).items()})
     choice = choose(system, args.reference, args.compare, args.force_reference, args.self_halvings)
     reference = choice.source
@@ -359,7 +411,8 @@ def _extrapolation_order(text: str) -> int:
 def command_paper(args: argparse.Namespace) -> int:
     from .studies.paper import run_paper
 
-    return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step)
+    return run_paper(Path(args.output_dir), Path(args.build_dir), step=args.step,
+                     fmi=fmi_option(args) or FmiVersion.FMI2)
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -399,6 +452,16 @@ def _reference_options(p: argparse.ArgumentParser, run: bool = False) -> None:
                    help="use --reference MODEL on a system that is not the model's (the report says so)")
     p.add_argument("--self-halvings", type=int, default=None,
                    help="--reference self: halvings of the finest step (default 3, at least 3)")
+
+
+def _fmi_option(p: argparse.ArgumentParser, paper: bool = False) -> None:
+    """--fmi 2|3: the edition of our FMUs (``FmiVersion``)."""
+    what = "the paper's systems" if paper else "a built-in system"
+    p.add_argument("--fmi", choices=[v.value for v in FmiVersion], default=None,
+                   help=f"the edition of our FMUs {what} runs: 2 (FMI 2.0, BUILD_DIR/ssp/NAME.ssp) or 3 (FMI 3.0, "
+                        "BUILD_DIR/ssp/fmi3/NAME.ssp)"
+                        + ("" if paper else "; an .ssp path runs as it is, and --fmi must then agree with its FMUs")
+                        + " (default: 2)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -476,6 +539,11 @@ def parser() -> argparse.ArgumentParser:
     _reference_options(r, run=True)
     r.add_argument("--output", required=True, help="CSV file to write (a regular file; a symlink is written through)")
     r.add_argument("--plot", help="PNG of q and qdot to write (default: none)")
+    r.add_argument("--record-field", metavar="FILE", default=None,
+                   help="also write the field snapshots, time by x, to this CSV file: 'time' then 'u(x=...)' per "
+                        "grid position, one row per communication point, of every component with Float64 array "
+                        "outputs u and x (the FMI 3.0 fluid: --fmi 3) (default: none)")
+    _fmi_option(r)
 
     f = command("reference", "solve a monolithic reference model", command_reference)
     f.add_argument("model", help="one of: " + ", ".join(m.value for m in ReferenceModel))
@@ -522,14 +590,17 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--scheduler", help="address of a Dask scheduler to run the tasks on (default: local processes)")
     st.add_argument("--output-dir", required=True, help="folder for errors.csv, orders.csv, plots, report.md")
+    _fmi_option(st)
 
     pa = command("paper", "reproduce the paper's figures with our models", command_paper)
     pa.add_argument("--output-dir", required=True, help="folder for the figures and report.md")
     pa.add_argument("--step", type=float, default=0.05,
                     help="co-simulation macro step in s (it must divide 50 s and 200 s into whole numbers of steps)")
+    _fmi_option(pa, paper=True)
 
     v = command("validate", "check an .ssp: SSP 1.0 schema, connections, parameters, inputs", command_validate)
     v.add_argument("file", help="an .ssp file (or a built-in system's name: its packed BUILD_DIR/ssp/<name>.ssp)")
+    _fmi_option(v)
     return p
 
 

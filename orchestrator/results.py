@@ -14,7 +14,9 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigurationError
-from .master.variable_types import ValueType
+from .master.components import Causality, Variable
+from .master.variable_types import REAL, ValueType
+from .systems.system import System
 from .studies.styles import COSIMULATION, COSIMULATION_MARKERS, FIELD_UNIT, MONOLITHIC, Style, series_colour
 
 
@@ -164,6 +166,89 @@ def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray],
         f.write(",".join(_header_field(h) for h in header) + "\n")
         for row in zip(*columns):
             f.write(",".join(fmt(v) for fmt, v in zip(formats, row)) + "\n")
+
+
+#: The outputs of a component with a field (the FMI 3.0 fluid): the field and its grid, Float64
+#: arrays of one dimension and one size.
+FIELD_OUTPUT, GRID_OUTPUT = "u", "x"
+
+
+@dataclass(frozen=True)
+class FieldRecord:
+    """The field snapshots of one component: the grid ``x`` (m) and the field ``u`` at each
+    communication point (one row per time)."""
+
+    component: str
+    x: np.ndarray
+    times: np.ndarray
+    u: np.ndarray
+
+
+def field_components(system: System) -> list[str]:
+    """The components of ``system`` that have a field: Float64 array outputs ``u`` and ``x``
+    of one dimension and the same size (read from their FMUs' model descriptions)."""
+    from .master.components import describe
+
+    def is_array(var: Variable | None) -> bool:
+        return (var is not None and var.causality is Causality.OUTPUT and var.type.name == "Float64"
+                and len(var.shape) == 1)
+
+    found = []
+    for c in system.components:
+        variables = describe(c.name, c.fmu).variables
+        u, x = variables.get(FIELD_OUTPUT), variables.get(GRID_OUTPUT)
+        if is_array(u) and is_array(x) and u.shape == x.shape:  # type: ignore[union-attr]
+            found.append(c.name)
+    return found
+
+
+def recorded_field(times: np.ndarray, columns: Sequence[str], values: np.ndarray, component: str) -> FieldRecord:
+    """The field of ``component`` from a run's record (its columns ``component.u[1]``, ... and
+    ``component.x[1]``, ...). The grid must not move: ConfigurationError if x changes in time."""
+    index = {name: k for k, name in enumerate(columns)}
+
+    def array(name: str) -> np.ndarray:
+        picked, k = [], 1
+        while f"{component}.{name}[{k}]" in index:
+            picked.append(index[f"{component}.{name}[{k}]"])
+            k += 1
+        if not picked:
+            raise ConfigurationError(f"no recorded field: the record has no column {component}.{name}[1]")
+        return np.asarray(values[:, picked], dtype=float)
+
+    u, x = array(FIELD_OUTPUT), array(GRID_OUTPUT)
+    if u.shape != x.shape:
+        raise ConfigurationError(f"{component}: the field u has {u.shape[1]} values and the grid x {x.shape[1]}")
+    if not np.array_equal(x, np.broadcast_to(x[0], x.shape)):
+        moved = int(np.argmax(np.any(x != x[0], axis=1)))
+        raise ConfigurationError(f"--record-field: {component}'s grid x moves (it changes at t = {times[moved]!r} s): "
+                                 "a table of time by x needs a fixed grid")
+    return FieldRecord(component, x[0].copy(), np.asarray(times, dtype=float), u)
+
+
+def position_labels(x: np.ndarray) -> list[str]:
+    """Each grid position as short as it can be written while the positions stay distinct
+    (12 significant digits, more only if two would read alike): 0.05, 0.1, 0.15, ..."""
+    for digits in range(12, 18):
+        labels = [f"{v:.{digits}g}" for v in x]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [repr(float(v)) for v in x]
+
+
+def field_header(fields: Sequence[FieldRecord]) -> list[str]:
+    """``time`` then ``u(x=<position>)`` per grid position; with several components each
+    name is ``<component>.u(x=<position>)``."""
+    named = len(fields) > 1
+    return ["time"] + [f"{f.component + '.' if named else ''}{FIELD_OUTPUT}(x={label})"
+                       for f in fields for label in position_labels(f.x)]
+
+
+def write_field_csv(path: Path, fields: Sequence[FieldRecord]) -> None:
+    """The fields as one CSV table, time by x: one row per communication point, columns
+    ``field_header``, full precision (``write_csv``; wrap in ``atomic_paths``)."""
+    columns = [fields[0].times] + [f.u[:, k] for f in fields for k in range(f.x.size)]
+    write_csv(path, field_header(fields), columns, [REAL] * len(columns))
 
 
 def _header_field(name: str) -> str:

@@ -52,7 +52,8 @@ class Variable:
     ``ref`` .. ``ref + size - 1``, in FMI 3.0's row-major order); ``vr`` the FMU's value
     reference. ``dependencies`` are the names of the inputs an output depends on at the same
     instant (direct feedthrough); ``None`` means the FMU did not say, which FMI reads as
-    "every input".
+    "every input". ``structural``: an FMI 3.0 structural parameter (a ``PARAMETER`` the FMU
+    takes in Configuration Mode only, e.g. an array's size; ``Fmu3Slave``).
     """
 
     name: str
@@ -64,6 +65,7 @@ class Variable:
     variability: str = "continuous"
     shape: tuple[int, ...] = ()
     vr: int | None = None
+    structural: bool = False
 
     @property
     def size(self) -> int:
@@ -226,10 +228,12 @@ def description_problem(md: Any) -> str | None:
     return None
 
 
-def variables_of(md: Any) -> dict[str, Variable]:
+def variables_of(md: Any, sizes: Mapping[int, int] | None = None) -> dict[str, Variable]:
     """The variables of a model description as the master sees them (ConfigurationError for
-    a variable of a type the master does not know)."""
-    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER}
+    a variable of a type the master does not know). An array's size from a structural
+    parameter is its value in ``sizes`` (value reference -> value), else the parameter's start."""
+    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER,
+                 "structuralParameter": Causality.PARAMETER}
     deps: dict[str, tuple[str, ...] | None] = {}
     for unknown in md.outputs:
         deps[unknown.variable.name] = (None if unknown.dependencies is None
@@ -239,7 +243,7 @@ def variables_of(md: Any) -> dict[str, Variable]:
     for v in md.modelVariables:
         c = causality.get(v.causality, Causality.OTHER)
         vtype = value_type(v.type, md.fmiVersion)
-        shape = tuple(int(n) for n in (v.shape or ()))
+        shape = _shape(v, sizes or {})
         start = None
         if v.start is not None and vtype.supported and not shape:
             try:
@@ -249,9 +253,20 @@ def variables_of(md: Any) -> dict[str, Variable]:
             if vtype.family is Family.REAL and start is not None:
                 start = float(start)
         result[v.name] = Variable(v.name, ref, c, vtype, deps.get(v.name, None) if c is Causality.OUTPUT else (),
-                                  start, v.variability or "continuous", shape, v.valueReference)
+                                  start, v.variability or "continuous", shape, v.valueReference,
+                                  v.causality == "structuralParameter")
         ref += math.prod(shape)
     return result
+
+
+def _shape(v: Any, sizes: Mapping[int, int]) -> tuple[int, ...]:
+    """An FMI 3.0 array's shape: each Dimension's start, or its structural parameter's value
+    (``sizes``, else that parameter's start: FMPy's ``v.shape``); () for a scalar."""
+    dimensions = getattr(v, "dimensions", None) or []
+    if not dimensions:
+        return tuple(int(n) for n in (v.shape or ()))
+    return tuple(int(d.start) if d.start is not None else int(sizes.get(d.valueReference, d.variable.start))
+                 for d in dimensions)
 
 
 def unsupported_variables(md: Any) -> str | None:
@@ -271,10 +286,12 @@ def describe(name: str, fmu: Path) -> Description:
     return Description(name, variables_of(read_description(name, Path(fmu))))
 
 
-def open_fmu(name: str, fmu: Path) -> FmuSlave:
-    """An instance of the FMU at ``fmu``: an FMI 2.0 or an FMI 3.0 co-simulation slave."""
+def open_fmu(name: str, fmu: Path, parameters: Mapping[str, ParameterInput] | None = None) -> FmuSlave:
+    """An instance of the FMU at ``fmu``: an FMI 2.0 or an FMI 3.0 co-simulation slave. The
+    structural parameters among ``parameters`` (FMI 3.0) are set now, in Configuration Mode,
+    so that the variables have their final shapes; ``initialize`` sets the others."""
     md = read_description(name, Path(fmu))
-    return (Fmu3Slave if md.fmiVersion.startswith("3") else FmuSlave)(name, Path(fmu), md)
+    return (Fmu3Slave if md.fmiVersion.startswith("3") else FmuSlave)(name, Path(fmu), md, parameters)
 
 
 @dataclass
@@ -301,7 +318,9 @@ class FmuSlave(Slave):
     STATE = "FMUstate"  #: FMPy's spelling in get<STATE>, set<STATE>, free<STATE>
     FAST_REAL = True  #: whether an all-Real read or write takes the fmi2GetReal/SetReal path
 
-    def __init__(self, name: str, fmu: Path, md: Any = None) -> None:
+    def __init__(self, name: str, fmu: Path, md: Any = None,
+                 parameters: Mapping[str, ParameterInput] | None = None) -> None:
+        """``parameters``: those the run will set; the structural ones (FMI 3.0) are set here."""
         self.name = name
         self.fmu = Path(fmu)
         md = md if md is not None else read_description(name, self.fmu)
@@ -332,6 +351,13 @@ class FmuSlave(Slave):
         #: False promises the FMU no state before the current point will be restored
         #: (doStep's noSetFMUStatePriorToCurrentPoint); the execution sets it for iteration.
         self.may_roll_back = False
+        #: the structural parameters set in Configuration Mode (name -> value)
+        self.structural: dict[str, Any] = {}
+        try:
+            self._configure(md, parameters or {})
+        except Exception:
+            self.close()
+            raise
 
     def _instantiate(self, md: Any) -> Any:
         from fmpy.fmi2 import FMU2Slave
@@ -373,16 +399,29 @@ class FmuSlave(Slave):
             detail = f"{self.name}: {detail}"
         return f"{detail} (in {what})"
 
+    def _configure(self, md: Any, parameters: Mapping[str, ParameterInput]) -> None:
+        """Set the structural parameters among ``parameters`` in Configuration Mode (FMI 3.0:
+        ``Fmu3Slave``; an FMI 2.0 FMU has none)."""
+
     def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
         checked = [check_parameter(self, n, v) for n, v in parameters.items()]
+        for var, value in checked:
+            if var.structural and value != self.structural.get(var.name, var.start):
+                raise ConfigurationError(f"{self.name}.{var.name} is a structural parameter: it is set in "
+                                         "Configuration Mode when the FMU is opened (open_fmu(name, fmu, parameters))")
         self._enter_initialization(start, stop)
         for var, value in checked:
-            call = self._plan([var.ref])[0]
-            call.values[0] = var.type.to_c(value)
-            status = self._typed_set(call)
-            if status > 1:
-                self._raise(status, f"set {var.name}")
+            if not var.structural:
+                self._set_one(var, value)
         self._call(self._fmu.exitInitializationMode, "exitInitializationMode")
+
+    def _set_one(self, var: Variable, value: Any) -> None:
+        """Set one scalar variable (a parameter) to ``value`` (a master value of its type)."""
+        call = self._plan([var.ref])[0]
+        call.values[0] = var.type.to_c(value)
+        status = self._typed_set(call)
+        if status > 1:
+            self._raise(status, f"set {var.name}")
 
     def _enter_initialization(self, start: float, stop: float | None) -> None:
         f = self._fmu
@@ -561,6 +600,23 @@ class Fmu3Slave(FmuSlave):
         self._last_time = c_double()
         self._step_flags = (byref(self._event), byref(self._terminate), byref(self._early), byref(self._last_time))
         return fmu
+
+    def _configure(self, md: Any, parameters: Mapping[str, ParameterInput]) -> None:
+        """Enter Configuration Mode, set the structural parameters given, exit it; the arrays
+        they size get their new shapes (and references). Nothing happens if none is given."""
+        checked = [check_parameter(self, n, v) for n, v in parameters.items()
+                   if n in self.variables and self.variables[n].structural]
+        if not checked:
+            return
+        self._call(self._fmu.enterConfigurationMode, "enterConfigurationMode")
+        for var, value in checked:
+            self._set_one(var, value)
+        self._call(self._fmu.exitConfigurationMode, "exitConfigurationMode")
+        self.structural = {var.name: value for var, value in checked}
+        self.variables = variables_of(md, {var.vr: value for var, value in checked})
+        self._scalars = None  # the table of ``scalar``: the references have moved
+        self._plans.clear()
+        self._plans_by_id.clear()
 
     def _enter_initialization(self, start: float, stop: float | None) -> None:
         f = self._fmu

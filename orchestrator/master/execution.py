@@ -292,11 +292,11 @@ class Execution:
 
 @contextlib.contextmanager
 def opened(system: System) -> Iterator[list[Slave]]:
-    """The system's FMUs instantiated (and freed again on exit)."""
+    """The system's FMUs instantiated, their structural parameters set (and freed again on exit)."""
     slaves: list[Slave] = []
     try:
         for c in system.components:
-            slaves.append(open_fmu(c.name, c.fmu))
+            slaves.append(open_fmu(c.name, c.fmu, c.parameters))
         yield slaves
     finally:
         for s in slaves:

@@ -4,9 +4,11 @@
 Each extension is advection-msd with some fluid (and body) parameters set, co-simulated from
 our FMUs and solved monolithically by ``pde-ode`` with the same values
 (``study.reference_overrides``). For each: positions and velocities (monolithic and
-co-simulated, with their difference), the monolithic field as a space-time picture with the body's path on it, and
-the coupling error's order in H for the hold and linear extrapolation; for two-way coupling
-also the momentum the coupling creates or destroys (``orchestrator.master.balance``).
+co-simulated, with their difference), the co-simulated field as a space-time picture with the
+body's path on it (the field the FMI 3.0 fluid outputs as its array ``u``, recorded at every
+communication point of the run drawn), and the coupling error's order in H for the hold and
+linear extrapolation; for two-way coupling also the momentum the coupling creates or destroys
+(``orchestrator.master.balance``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from ..master.execution import MasterOptions, RunResult, simulate
 from ..references import models as references
 from ..references.compare import error_against
 from ..references.models import ReferenceModel, ReferenceSolution
-from ..results import POSITION, VELOCITY, Curve, plot_comparison, plot_space_time
+from ..results import (POSITION, VELOCITY, Curve, FieldRecord, field_components, plot_comparison, plot_space_time,
+                       recorded_field)
 from ..systems.system import Endpoint, System
 from .study import asymptotic_fit, captured_warnings, reference_overrides
 from .styles import series_colour
@@ -32,8 +35,6 @@ STOP = 50.0
 STEPS = (0.2, 0.1, 0.05, 0.025)
 #: Extrapolation orders whose coupling error is measured (hold and linear).
 ORDERS = (0, 1)
-#: Time step (s) of the space-time picture.
-PICTURE_STEP = 0.05
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,7 @@ class ExtensionResult:
     orders: dict[int, float | None]  #: k -> fitted order over the asymptotic range
     residual: dict[float, tuple[float, float]]  #: H -> (largest per step, sum) of the hold's momentum residual
     shown: RunResult  #: the co-simulation drawn in the figures (linear extrapolation, ``step``)
+    field: FieldRecord | None = None  #: the field ``shown`` recorded (None: its fluid has no field output)
 
 
 def solves(steps: Sequence[float] = STEPS) -> int:
@@ -91,10 +93,15 @@ def solves(steps: Sequence[float] = STEPS) -> int:
 
 
 def solve_extension(extension: Extension, base: System, step: float, steps: Sequence[float] = STEPS,
-                    stop: float = STOP, advance: Callable[[], None] = lambda: None) -> ExtensionResult:
+                    stop: float = STOP, advance: Callable[[], None] = lambda: None,
+                    shown_base: System | None = None) -> ExtensionResult:
     """Co-simulate ``base`` with the extension's settings at each step and order, against pde-ode
-    (``advance`` is called after each of the ``solves`` solves: progress)."""
-    system = base.with_parameters({Endpoint.parse(k): v for k, v in extension.settings})
+    (``advance`` is called after each of the ``solves`` solves: progress). The run drawn, at
+    ``step`` with linear extrapolation, is of ``shown_base`` (default ``base``; the paper gives
+    the FMI 3.0 advection-msd), with the settings too, and records its fluid's field if it has one."""
+    settings = {Endpoint.parse(k): v for k, v in extension.settings}
+    system = base.with_parameters(settings)
+    shown_system = system if shown_base is None else shown_base.with_parameters(settings)
     reference = references.solve(ReferenceModel.PDE_ODE, stop=stop,
                                  overrides=dict(reference_overrides(system, ReferenceModel.PDE_ODE)))
     advance()
@@ -109,11 +116,13 @@ def solve_extension(extension: Extension, base: System, step: float, steps: Sequ
                 if k == 0:
                     r = run.balance_residuals()["momentum_residual"]
                     residual[H] = (float(np.max(np.abs(r))), float(np.sum(r)))
-        shown = simulate(system, MasterOptions(step=step, extrapolation=1, input_polynomial=extension.polynomial),
-                         stop=stop)
+        shown = simulate(shown_system, MasterOptions(step=step, extrapolation=1,
+                                                     input_polynomial=extension.polynomial), stop=stop)
         advance()
     orders = {k: asymptotic_fit(list(steps), [errors[(k, H)] for H in steps])[0] for k in ORDERS}
-    return ExtensionResult(extension, system, reference, errors, orders, residual, shown)
+    rec = shown.recorder
+    fields = [recorded_field(rec.times, rec.columns, rec.values, c) for c in field_components(shown_system)]
+    return ExtensionResult(extension, system, reference, errors, orders, residual, shown, fields[0] if fields else None)
 
 
 def figure_names(extension: Extension) -> list[str]:
@@ -122,8 +131,12 @@ def figure_names(extension: Extension) -> list[str]:
 
 
 def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
-    """The motion (q, qdot: monolithic, co-simulated and their difference) and the space-time field."""
-    ref, run = result.reference, result.shown
+    """The motion (q, qdot: monolithic, co-simulated and their difference) and the space-time
+    field recorded from the co-simulation, with the co-simulated body's path."""
+    ref, run, field = result.reference, result.shown, result.field
+    if field is None:
+        raise ValueError("the run drawn recorded no field: solve_extension needs a shown_base whose fluid "
+                         "outputs it (the FMI 3.0 edition)")
     times = run.recorder.times
     mono = ref.sample(times)
     label = result.extension.label
@@ -132,10 +145,9 @@ def draw(result: ExtensionResult, paths: Sequence[Path], step: float) -> None:
     plot_comparison(paths[0], times, panels, f"{result.extension.label}: the body",
                     f"H = {step:g} s, Jacobi, linear extrapolation")
 
-    t = np.arange(0.0, ref.t1 + 1e-9, PICTURE_STEP)
-    x, field = ref.field(t)
-    plot_space_time(paths[1], x, t, field, ref.sample(t)["q"],
-                    f"{result.extension.label}: the field u(x, t), monolithic (n = {len(x)})")
+    plot_space_time(paths[1], field.x, field.times, field.u, run.recorder.column("body.q"),
+                    f"{result.extension.label}: the field u(x, t), co-simulated\n(FMI 3.0 fluid, n = {field.x.size}, "
+                    f"H = {step:g} s, Jacobi, linear extrapolation)")
 
 
 def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]:
@@ -144,8 +156,9 @@ def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]
            f"advection-msd with the parameters below, co-simulated from our FMUs (Jacobi, ordered "
            f"exchange) against the monolithic `pde-ode` with the same values, on [0, {results[0].reference.t1:g}] s. "
            f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation, each "
-           f"over the co-simulation's difference from the monolithic model) and the monolithic field u(x, t) "
-           f"with the body's path.", ""]
+           f"over the co-simulation's difference from the monolithic model) and the co-simulated field u(x, t) "
+           f"with the body's path: the field the FMI 3.0 fluid outputs as its array u, recorded at every "
+           f"communication point of that run (as `orchestrator run advection-msd --fmi 3 --record-field FILE`).", ""]
     for r in results:
         e = r.extension
         steps = sorted({H for _, H in r.errors}, reverse=True)

@@ -29,7 +29,7 @@ from ..references import models as references
 from ..references.compare import error_of
 from ..references.models import ReferenceModel
 from ..results import FIELD, POSITION, VELOCITY, Curve, Quantity, atomic_paths, plot_comparison
-from ..systems.fmu_store import fmu_dir
+from ..systems.fmu_store import FmiVersion, fmu_dir
 from ..systems.system import BuiltinSystem, Endpoint
 from .study import captured_warnings, grid
 from .styles import series_colour
@@ -77,12 +77,12 @@ class Solved:
     polynomial: bool = True  #: the co-simulation's inputs were set as in-step polynomials
 
 
-def solve_all(step: float, build_dir: Path, advance: Callable[[], None] = lambda: None
-              ) -> tuple[np.ndarray, dict[str, Solved]]:
-    """Every model, monolithic and co-simulated at ``step``, sampled at 0, step, ..., STOP
-    (``advance`` is called after each solve: progress)."""
+def solve_all(step: float, build_dir: Path, advance: Callable[[], None] = lambda: None,
+              fmi: FmiVersion = FmiVersion.FMI2) -> tuple[np.ndarray, dict[str, Solved]]:
+    """Every model, monolithic and co-simulated at ``step`` from the FMUs of edition ``fmi``,
+    sampled at 0, step, ..., STOP (``advance`` is called after each solve: progress)."""
     times = grid(0.0, STOP, step)
-    folder = fmu_dir(build_dir)
+    folder = fmu_dir(build_dir, fmi)
     solved = {}
     for m in MODELS:
         ref = references.solve(m.reference, stop=STOP, overrides=dict(m.reference_overrides))
@@ -174,13 +174,14 @@ def _window(times: np.ndarray, interval: tuple[float, float]) -> np.ndarray:
 
 
 # -- report --------------------------------------------------------------------------------------
-def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float) -> str:
+def report_markdown(times: np.ndarray, solved: dict[str, Solved], step: float,
+                    fmi: FmiVersion = FmiVersion.FMI2) -> str:
     """The paper reproduction report; every number comes from this run."""
     fits = {k: steady_state(times, s.mono["q"]) for k, s in solved.items()}
     vfits = {k: steady_state(times, s.mono["qdot"]) for k, s in solved.items()}
     out = ["# The paper's numerical experiments, reproduced", "",
            f"Run on {date.today().isoformat()}, {platform.node()}. Monolithic: scipy solve_ivp (DOP853, "
-           f"rtol 1e-10). Co-simulation: our FMUs, Jacobi, ordered exchange, {inputs_text(solved)}, "
+           f"rtol 1e-10). Co-simulation: our {fmi.label} FMUs, Jacobi, ordered exchange, {inputs_text(solved)}, "
            f"H = {step:g} s. Interval [0, {STOP:g}] s.", "",
            "## Parameters", "",
            "| | value |", "|---|---|",
@@ -266,8 +267,10 @@ def _dividing_step(step: float) -> float:
     return 0.05
 
 
-def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
-    """Solve every model, write the figures and the report into ``out_dir``."""
+def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05, fmi: FmiVersion = FmiVersion.FMI2) -> int:
+    """Solve every model from the FMUs of edition ``fmi``, write the figures and the report into
+    ``out_dir``. The future work's figures are drawn from runs of the FMI 3.0 edition, whose
+    fluid outputs the field."""
     from ..results import check_outputs
     from .runners import Progress
 
@@ -276,17 +279,19 @@ def run_paper(out_dir: Path, build_dir: Path, step: float = 0.05) -> int:
     check_outputs({f"--output-dir {out_dir}: {name}": out_dir / name for name in names})
     progress = Progress(2 * len(MODELS) + len(future_work.EXTENSIONS) * future_work.solves(), "paper")
     logging.getLogger("orchestrator").info("solving the paper's models")
-    times, solved = solve_all(step, build_dir, progress.advance)
+    times, solved = solve_all(step, build_dir, progress.advance, fmi)
     logging.getLogger("orchestrator").info("solving the future-work models (two-way coupling, Burgers)")
-    base = BuiltinSystem.ADVECTION_MSD.build(fmu_dir(build_dir))
-    extensions = [future_work.solve_extension(e, base, step, advance=progress.advance) for e in future_work.EXTENSIONS]
+    base = BuiltinSystem.ADVECTION_MSD.build(fmu_dir(build_dir, fmi))
+    shown = BuiltinSystem.ADVECTION_MSD.build(fmu_dir(build_dir, FmiVersion.FMI3))
+    extensions = [future_work.solve_extension(e, base, step, advance=progress.advance, shown_base=shown)
+                  for e in future_work.EXTENSIONS]
     extra = [name for r in extensions for name in future_work.figure_names(r.extension)]
     with atomic_paths(*(out_dir / n for n in names)) as temps:
         paths = dict(zip(names, temps))
         draw_figures(times, solved, paths, step)
         for r in extensions:
             future_work.draw(r, [paths[n] for n in future_work.figure_names(r.extension)], step)
-        report = report_markdown(times, solved, step) + "\n" + "\n".join(future_work.report_section(extensions, step))
+        report = report_markdown(times, solved, step, fmi) + "\n" + "\n".join(future_work.report_section(extensions, step))
         paths["report.md"].write_text(report + "\n")
     print(f"wrote {len(FIGURES) + len(extra)} figures and report.md to {out_dir}")
     return 0

@@ -44,6 +44,7 @@ from lxml import etree
 from ..errors import ConfigurationError
 from ..master.components import description_problem, unsupported_variables
 from ..master.variable_types import Family, ValueType, connect_problem, value_type
+from .fmu_store import FmiVersion
 from .system import Balance, Component, Connection, Endpoint, ParameterValue, System
 
 log = logging.getLogger("orchestrator")
@@ -71,6 +72,9 @@ SOURCE_DIR = Path(__file__).resolve().parents[2] / "ssp"
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 CONNECTOR_KINDS = ("input", "output", "parameter", "calculatedParameter", "inout")
+#: FMU causalities an SSV value or ``--set`` may set: an FMI 3.0 structural parameter is set in
+#: Configuration Mode (``components.Fmu3Slave``), a parameter in Initialization Mode.
+PARAMETER_CAUSALITIES = ("parameter", "structuralParameter")
 TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 #: The parameter types of an SSV parameter set the orchestrator sets (an Enumeration by item name).
 SSV_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
@@ -659,9 +663,10 @@ def _check_connectors(report: _Report, c: SsdComponent, fmu_vars: dict[str, FmuV
         var = fmu_vars.get(conn.name)
         if var is None:
             report.add(SSD_FILE, conn.node, label, f"the FMU of {c.name!r} has no variable {conn.name!r}"
-                       f" ({_known(fmu_vars, ('input', 'output', 'parameter'))})")
+                       f" ({_known(fmu_vars, ('input', 'output', *PARAMETER_CAUSALITIES))})")
             continue
-        if conn.kind != var.causality:
+        # SSP 1.0 has no structural kind: a connector of kind parameter stands for one too
+        if conn.kind != var.causality and not (conn.kind == "parameter" and var.causality in PARAMETER_CAUSALITIES):
             report.add(SSD_FILE, conn.node, label,
                        f"kind {conn.kind!r} does not match the FMU variable's causality {var.causality!r}")
         ssc = var.type.family.value  # the SSP 1.0 connector type of the FMU type (Float64: Real)
@@ -688,9 +693,9 @@ def _check_balances(report: _Report, doc: SsdDocument, variables: dict[str, dict
                            f"({_known(fmu_vars, ('output',))})")
             for name in balance.shared:
                 shared = fmu_vars.get(name)
-                if shared is None or shared.causality != "parameter":
+                if shared is None or shared.causality not in PARAMETER_CAUSALITIES:
                     report.add(SSD_FILE, node, f"Balance {balance.name!r}", f"shared {name!r} is not a parameter of "
-                               f"{end.component} ({_known(fmu_vars, ('parameter',))})")
+                               f"{end.component} ({_known(fmu_vars, PARAMETER_CAUSALITIES)})")
 
 
 def _known(fmu_vars: dict[str, FmuVariable], causalities: Sequence[str]) -> str:
@@ -698,7 +703,7 @@ def _known(fmu_vars: dict[str, FmuVariable], causalities: Sequence[str]) -> str:
     for causality in causalities:
         names = [v.name for v in fmu_vars.values() if v.causality == causality]
         if names:
-            groups.append(f"{causality}s: {', '.join(names)}")
+            groups.append(f"{re.sub('([A-Z])', lambda m: ' ' + m.group(1).lower(), causality)}s: {', '.join(names)}")
     return "; ".join(groups) or "it has none"
 
 
@@ -784,9 +789,9 @@ def _parameter_value(report: _Report, p: Parameter, component: str, name: str,
     var = fmu_vars.get(name)
     if var is None:
         report.add(p.part, p.node, label, f"the FMU of {component!r} has no variable {name!r} "
-                   f"({_known(fmu_vars, ('parameter',))})")
+                   f"({_known(fmu_vars, PARAMETER_CAUSALITIES)})")
         return None
-    if var.causality != "parameter" or var.variability not in ("fixed", "tunable"):
+    if var.causality not in PARAMETER_CAUSALITIES or var.variability not in ("fixed", "tunable"):
         report.add(p.part, p.node, label, f"{component}.{name} is a {var.variability} {var.causality}, not a "
                    "parameter (the orchestrator sets parameters only)")
         return None
@@ -990,39 +995,73 @@ def pack_ssp(source: Path, fmu_dir: Path, dest: Path) -> Path:
     return dest
 
 
-def pack_all(fmu_dir: Path, dest_dir: Path, names: Iterable[str] | None = None) -> list[Path]:
-    """Pack the project's systems into ``dest_dir/<system>.ssp``, each checked against its FMUs."""
+def pack_all(fmu_dir: Path, dest_dir: Path, names: Iterable[str] | None = None,
+             fmi: FmiVersion | None = None) -> list[Path]:
+    """Pack the project's systems into ``dest_dir/<system>.ssp``, each checked against its FMUs
+    (and, with ``fmi``, that every FMU is of that edition)."""
     paths = []
     for name in (builtin_names() if names is None else names):
         path = pack_ssp(SOURCE_DIR / name, fmu_dir, Path(dest_dir) / f"{name}.ssp")
-        errors = [p for p in check_ssp(path).problems if not p.warning]
+        checked = check_ssp(path)
+        errors = [p for p in checked.problems if not p.warning]
         if errors:
             raise ConfigurationError(f"packed {path} is not valid: {errors[0]}")
+        if fmi is not None:
+            other = edition_problem(fmi_versions(checked.fmus.items()), fmi)
+            if other:
+                raise ConfigurationError(f"{fmu_dir}: {other}, not the {fmi.label} edition")
         paths.append(path)
     return paths
 
 
-def builtin_ssp(name: str, build_dir: Path) -> Path:
-    """``build_dir/ssp/<name>.ssp``, (re)packed with a log line if missing or older than its inputs."""
+def pack_editions(fmu_root: Path, dest_root: Path) -> list[Path]:
+    """Pack every system from each edition's FMUs: ``fmu_root/*.fmu`` into ``dest_root/<system>.ssp``
+    (FMI 2.0), ``fmu_root/fmi3/*.fmu`` into ``dest_root/fmi3/<system>.ssp`` (FMI 3.0): the same
+    SystemStructure.ssd and .ssv sources for both."""
+    return [path for fmi in FmiVersion for path in pack_all(fmi.folder(fmu_root), fmi.folder(dest_root), fmi=fmi)]
+
+
+def fmi_versions(fmus: Iterable[tuple[str, Path]]) -> dict[str, str]:
+    """component -> the ``fmiVersion`` of its FMU (``2.0``, ``3.0``), for (component, FMU file) pairs."""
+    from fmpy import read_model_description
+
+    return {name: read_model_description(str(fmu), validate=False).fmiVersion for name, fmu in fmus}
+
+
+def edition_problem(versions: dict[str, str], fmi: FmiVersion) -> str | None:
+    """Which components are not FMUs of edition ``fmi`` (None if all are), e.g. ``fluid and body
+    are FMI 2.0 FMUs``."""
+    others = [name for name, version in versions.items() if version != fmi.model_description_version]
+    if not others:
+        return None
+    kinds = sorted({f"FMI {versions[name]}" for name in others})
+    verb = "is an" if len(others) == 1 else "are"
+    return f"{' and '.join(others)} {verb} {' and '.join(kinds)} FMU{'s' if len(others) > 1 else ''}"
+
+
+def builtin_ssp(name: str, build_dir: Path, fmi: FmiVersion = FmiVersion.FMI2) -> Path:
+    """``build_dir/ssp/<name>.ssp`` (FMI 2.0) or ``build_dir/ssp/fmi3/<name>.ssp`` (FMI 3.0),
+    (re)packed with a log line if missing or older than its inputs."""
     from .fmu_store import fmu_dir
 
-    fmus = fmu_dir(build_dir)
-    path = Path(build_dir) / "ssp" / f"{name}.ssp"
+    fmus = fmu_dir(build_dir, fmi)
+    path = fmi.folder(Path(build_dir) / "ssp") / f"{name}.ssp"
     source = SOURCE_DIR / name
     inputs = [p for _, p in _source_files(source)] + [fmus / Path(m).name for m in fmus_named(source)]
     if not path.is_file() or path.stat().st_mtime < max(p.stat().st_mtime for p in inputs if p.exists()):
         log.warning("packing %s (%s)", path, "first use" if not path.is_file() else "its FMUs or sources changed")
-        pack_all(fmus, path.parent, [name])
+        pack_all(fmus, path.parent, [name], fmi)
     return path
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m orchestrator.systems.ssp [FMU_DIR [DEST_DIR]]``: pack every system (default build/fmus, build/ssp)."""
+    """``python -m orchestrator.systems.ssp [FMU_DIR [DEST_DIR]]``: pack every system of both
+    editions (default build/fmus and build/fmus/fmi3 into build/ssp and build/ssp/fmi3)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     fmu_folder = Path(argv[0]) if argv else Path("build/fmus")
     dest = Path(argv[1]) if len(argv) > 1 else Path("build/ssp")
     try:
-        for path in pack_all(fmu_folder, dest):
+        for path in pack_editions(fmu_folder, dest):
             print(path)
     except ConfigurationError as error:
         print(f"orchestrator.systems.ssp: error: {error}", file=sys.stderr)

@@ -12,6 +12,7 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import Any
 
 HERE = Path(__file__).resolve().parent
 
@@ -27,24 +28,34 @@ def build_types_fmus(dest: Path) -> dict[str, Path]:
     from pythonfmu.builder import FmuBuilder as Builder2
     from pythonfmu3.builder import FmuBuilder as Builder3
 
-    dest.mkdir(parents=True, exist_ok=True)
-    built = {}
-    for name, builder, state in (("Types2", Builder2, {"canGetAndSetFMUstate": True}),
-                                 ("Types3", Builder3, {"canGetAndSetFMUState": True})):
-        with tempfile.TemporaryDirectory(prefix=f"stage_{name}_") as tmp:
-            script = Path(tmp) / f"{name.lower()}.py"
-            shutil.copy2(HERE / script.name, script)
-            shutil.copy2(HERE / "types_model.py", Path(tmp) / "types_model.py")
-            try:
-                built[name] = Path(builder.build_FMU(script, dest=dest, project_files=[Path(tmp) / "types_model.py"],
-                                                     **state))
-            finally:  # the builders import the script; forget it so that a rebuild starts clean
-                for module in [m for m in sys.modules if m in (script.stem, "types_model")]:
-                    del sys.modules[module]
-                while tmp in sys.path:
-                    sys.path.remove(tmp)
+    built = {"Types2": _build(Builder2, "Types2", dest, canGetAndSetFMUstate=True),
+             "Types3": _build(Builder3, "Types3", dest, canGetAndSetFMUState=True)}
     built["Types2Enum"] = enumerated(built["Types2"], dest / "Types2Enum.fmu")
     return built
+
+
+def build_field_fmu(dest: Path) -> Path:
+    """``dest/Field3.fmu``: the FMI 3.0 test FMU with a field ``u`` and grid ``x`` sized by the
+    structural parameter ``n`` (``field3.py``)."""
+    from pythonfmu3.builder import FmuBuilder as Builder3
+
+    return _build(Builder3, "Field3", dest, canGetAndSetFMUState=True)
+
+
+def _build(builder: Any, name: str, dest: Path, **options: bool) -> Path:
+    """Build ``<name lower>.py`` (with ``types_model.py`` inside) into ``dest/<name>.fmu``."""
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"stage_{name}_") as tmp:
+        script = Path(tmp) / f"{name.lower()}.py"
+        shutil.copy2(HERE / script.name, script)
+        shutil.copy2(HERE / "types_model.py", Path(tmp) / "types_model.py")
+        try:
+            return Path(builder.build_FMU(script, dest=dest, project_files=[Path(tmp) / "types_model.py"], **options))
+        finally:  # the builders import the script; forget it so that a rebuild starts clean
+            for module in [m for m in sys.modules if m in (script.stem, "types_model")]:
+                del sys.modules[module]
+            while tmp in sys.path:
+                sys.path.remove(tmp)
 
 
 def enumerated(fmu: Path, dest: Path) -> Path:

@@ -1,0 +1,222 @@
+"""The FMI 3.0 systems: structural parameters in Configuration Mode, ``--fmi``, ``--record-field``.
+
+First with ``Field3`` (``tests/type_fmus/field3.py``, pythonfmu3), an FMI 3.0 FMU whose field
+``u`` and grid ``x`` are arrays sized by the UInt64 structural parameter ``n``, with an exact
+field (a travelling sine) to compare against; then with our FMUs' FMI 3.0 edition
+(``build/ssp/fmi3/``) against the FMI 2.0 edition and the monolithic reference.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.errors import ConfigurationError
+from orchestrator.master.components import open_fmu
+from orchestrator.master.execution import MasterOptions, simulate
+from orchestrator.systems.ssp import read_ssp
+from orchestrator.systems.validate import validate_ssp
+
+from .test_ssp import cli
+from .type_fmus.build import build_field_fmu
+from .type_fmus.ssp import write_system
+
+#: Field3's defaults (field3.py): u(x, t) = A sin(kappa x - omega t) on n points over [0, L].
+A, KAPPA, OMEGA, L, N = 0.5, 2.0, 1.0, 1.0, 5
+
+
+def exact_field(times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Field3's grid and field, computed here as the FMU does (numpy's linspace, math.sin)."""
+    x = np.linspace(0.0, L, n)
+    return x, np.array([[A * math.sin(KAPPA * xi - OMEGA * t) for xi in x] for t in times])
+
+
+def read_table(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def field_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build_field_fmu(tmp_path_factory.mktemp("field_fmu"))
+
+
+def field_ssp(path: Path, fmu: Path, n: str | None = "7", components: tuple[str, ...] = ("field",)) -> Path:
+    """An .ssp of Field3 components, ``n`` bound as an ssv:Integer (None: not bound)."""
+    parameters = {c: {"n": ("Integer", n)} for c in components} if n is not None else None
+    return write_system(path, {c: fmu for c in components}, [], parameters, stop=1.0, step=0.25)
+
+
+# --- structural parameters ------------------------------------------------------------------------
+
+def test_structural_parameter_sizes_the_arrays_in_configuration_mode(field_fmu):
+    default = open_fmu("field", field_fmu)
+    configured = open_fmu("field", field_fmu, {"n": 9, "A": 2.0})
+    try:
+        assert default.variables["n"].structural and default.variables["u"].shape == (N,)
+        assert configured.variables["u"].shape == configured.variables["x"].shape == (9,)
+        assert configured.structural == {"n": 9}  # A is an ordinary parameter: set in initialize
+        # the references follow the new sizes: x starts where u's 9 elements end
+        assert configured.variables["x"].ref == configured.variables["u"].ref + 9
+        configured.initialize(0.0, 1.0, {"n": 9, "A": 2.0})
+        x = configured.get_values(list(range(configured.variables["x"].ref, configured.variables["x"].ref + 9)))
+        assert x == pytest.approx(np.linspace(0.0, L, 9), abs=0)
+    finally:
+        default.close()
+        configured.close()
+
+
+def test_a_structural_parameter_not_set_at_opening_is_refused_by_initialize(field_fmu):
+    slave = open_fmu("field", field_fmu)
+    try:
+        with pytest.raises(ConfigurationError, match="field.n is a structural parameter: it is set in "
+                                                     "Configuration Mode when the FMU is opened"):
+            slave.initialize(0.0, 1.0, {"n": 9})
+        slave.initialize(0.0, 1.0, {"n": N})  # its own value is no change
+    finally:
+        slave.close()
+
+
+def test_an_ssv_integer_reaches_the_uint64_structural_parameter(field_fmu, tmp_path):
+    path = field_ssp(tmp_path / "field.ssp", field_fmu, "7")
+    system = read_ssp(path)
+    assert system.component("field").parameters == {"n": 7}
+    result = validate_ssp(path)
+    assert result.ok, result.problems
+    rec = simulate(system, MasterOptions(step=0.25)).recorder
+    assert [c for c in rec.columns if c.startswith("field.x[")] == [f"field.x[{k}]" for k in range(1, 8)]
+    x, u = exact_field(rec.times, 7)
+    # the FMU and this test evaluate the same expression in float64: equal to the last bit
+    assert np.array_equal(rec.values[:, 1:8], u)
+
+
+@pytest.mark.parametrize("value, message", [
+    ("-1", "field.n = '-1' is out of the range of UInt64"),
+    ("2.5", "field.n = '2.5' must be an integer"),
+])
+def test_a_bad_structural_value_is_the_same_error_in_validate_and_run(field_fmu, tmp_path, value, message):
+    status, out, _ = cli("validate", str(field_ssp(tmp_path / "bad.ssp", field_fmu, None)))
+    assert status == 0, out
+    # --set: run checks it before any FMU is opened
+    status, _, err = cli("run", str(tmp_path / "bad.ssp"), "--step", "0.25", "--stop", "1",
+                         "--output", str(tmp_path / "out.csv"), "--set", f"field.n={value}")
+    assert status == 1 and message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out.csv").exists()
+    # the same value bound in the .ssp: validate and run name it alike
+    if value == "-1":  # an ssv:Integer is whole; its range is the FMU type's
+        bound = field_ssp(tmp_path / "bound.ssp", field_fmu, value)
+        status, out, _ = cli("validate", str(bound))
+        assert status == 1 and message.replace("'", "") in out.replace("'", ""), out
+        status, _, err = cli("run", str(bound), "--step", "0.25", "--stop", "1", "--output", str(tmp_path / "out.csv"))
+        assert status == 1 and message.replace("'", "") in err.replace("'", ""), err
+
+
+def test_set_changes_the_structural_parameter(field_fmu, tmp_path):
+    out, field = tmp_path / "out.csv", tmp_path / "field.csv"
+    status, stdout, err = cli("run", str(field_ssp(tmp_path / "f.ssp", field_fmu)), "--step", "0.25", "--stop", "1",
+                              "--set", "field.n=4", "--output", str(out), "--record-field", str(field))
+    assert status == 0, err
+    header, values = read_table(out)
+    assert header == ["time", "field.u_q", *(f"field.u[{k}]" for k in range(1, 5)),
+                      *(f"field.x[{k}]" for k in range(1, 5))]
+    assert f"the field of field in {field}" in stdout
+
+
+# --- --record-field -------------------------------------------------------------------------------
+
+def test_record_field_writes_time_by_x(field_fmu, tmp_path):
+    out, field = tmp_path / "out.csv", tmp_path / "field.csv"
+    status, _, err = cli("run", str(field_ssp(tmp_path / "f.ssp", field_fmu, "6")), "--step", "0.25", "--stop", "1",
+                         "--output", str(out), "--record-field", str(field))
+    assert status == 0, err
+    header, table = read_table(field)
+    # the grid linspace(0, 1, 6): 0, 0.2, ..., 1, each written as short as it stays distinct
+    assert header == ["time", "u(x=0)", "u(x=0.2)", "u(x=0.4)", "u(x=0.6)", "u(x=0.8)", "u(x=1)"]
+    assert table.shape == (5, 7)
+    assert np.array_equal(table[:, 0], [0.0, 0.25, 0.5, 0.75, 1.0])
+    x, u = exact_field(table[:, 0], 6)
+    assert np.array_equal(table[:, 1:], u)  # 17 significant digits: read back bit for bit
+    # the same numbers as the main CSV's array columns
+    main_header, main = read_table(out)
+    assert np.array_equal(main[:, [main_header.index(f"field.u[{k}]") for k in range(1, 7)]], table[:, 1:])
+
+
+def test_record_field_names_each_component_when_there_are_several(field_fmu, tmp_path):
+    path = write_system(tmp_path / "two.ssp", {"left": field_fmu, "right": field_fmu}, [],
+                        {"left": {"n": ("Integer", "2")}, "right": {"n": ("Integer", "3")}}, stop=1.0, step=0.5)
+    status, stdout, err = cli("run", str(path), "--step", "0.5", "--stop", "1", "--output", str(tmp_path / "o.csv"),
+                              "--record-field", str(tmp_path / "f.csv"))
+    assert status == 0, err
+    header, table = read_table(tmp_path / "f.csv")
+    assert header == ["time", "left.u(x=0)", "left.u(x=1)", "right.u(x=0)", "right.u(x=0.5)", "right.u(x=1)"]
+    assert table.shape == (3, 6)
+    assert "the field of left, right in" in stdout
+
+
+def test_record_field_refuses_a_system_without_a_field(tmp_path, field_fmu):
+    from .type_fmus.build import build_types_fmus
+
+    fmus = build_types_fmus(tmp_path / "types")
+    path = write_system(tmp_path / "types.ssp", {"source": fmus["Types3"]}, [], stop=1.0, step=0.5)
+    out, field = tmp_path / "out.csv", tmp_path / "field.csv"
+    status, _, err = cli("run", str(path), "--step", "0.5", "--stop", "1", "--output", str(out),
+                         "--record-field", str(field))
+    # Types3 has a Float64 array output a_out, but no u and x
+    assert status == 1 and err.count("\n") == 1, err
+    assert "--record-field: types has no field to record" in err and "the field is an output of the FMI 3.0 fluid" in err
+    assert "--fmi 3" in err
+    assert not out.exists() and not field.exists()
+
+
+@pytest.mark.parametrize("clash", ["--output", "--plot"])
+def test_record_field_is_checked_like_every_output(field_fmu, tmp_path, clash):
+    path = field_ssp(tmp_path / "f.ssp", field_fmu)
+    out = tmp_path / "out.csv"
+    args = ["run", str(path), "--step", "0.25", "--stop", "1", "--output", str(out)]
+    if clash == "--plot":
+        args += ["--plot", str(tmp_path / "same.png")]
+    target = out if clash == "--output" else tmp_path / "same.png"
+    status, _, err = cli(*args, "--record-field", str(target))
+    assert status == 1 and "are the same file" in err and "--record-field" in err, err
+    assert not out.exists()
+    # a folder is refused before the run
+    status, _, err = cli(*args[:-2], "--output", str(out), "--record-field", str(tmp_path))
+    assert status == 1 and f"--record-field {tmp_path}: is a folder" in err, err
+    assert not out.exists()
+
+
+def test_record_field_leaves_no_file_when_the_run_fails(field_fmu, tmp_path):
+    path = field_ssp(tmp_path / "f.ssp", field_fmu)
+    out, field = tmp_path / "out.csv", tmp_path / "field.csv"
+    status, _, err = cli("run", str(path), "--step", "0.3", "--stop", "1", "--output", str(out),
+                         "--record-field", str(field))
+    assert status == 1 and "whole number of steps" in err
+    assert not out.exists() and not field.exists()
+
+
+# --- --fmi ----------------------------------------------------------------------------------------
+
+def test_fmi_with_a_path_must_agree_with_its_fmus(field_fmu, tmp_path):
+    path = field_ssp(tmp_path / "f.ssp", field_fmu)
+    common = ["--step", "0.25", "--stop", "1", "--output", str(tmp_path / "out.csv")]
+    status, _, err = cli("run", str(path), "--fmi", "2", *common)
+    assert status == 1 and "--fmi 2: in" in err and "field is an FMI 3.0 FMU" in err, err
+    assert not (tmp_path / "out.csv").exists()
+    assert cli("run", str(path), "--fmi", "3", *common)[0] == 0
+    assert cli("run", str(path), *common)[0] == 0  # a path without --fmi: as it is
+    status, out, _ = cli("validate", str(path), "--fmi", "2")
+    assert status == 1
+    assert cli("validate", str(path), "--fmi", "3")[0] == 0
+
+
+def test_fmi_option_is_offered_by_run_study_paper_and_validate():
+    for command in ("run", "study", "paper", "validate"):
+        status, out, _ = cli(command, "--help")
+        assert status == 0 and "--fmi {2,3}" in out, command
+    status, _, err = cli("run", "advection-msd", "--fmi", "4", "--step", "1", "--stop", "1", "--output", "x.csv")
+    assert status == 2 and "invalid choice: '4'" in err

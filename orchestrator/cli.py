@@ -28,7 +28,7 @@ from .master.exchange import ExchangeMode, InputPolynomial
 from .master.execution import MasterOptions, RunResult, check_step_times, simulate, step_count
 from .master.variable_types import REAL, parse_number
 from .references.names import ReferenceModel, as_model
-from .results import (atomic_paths, check_outputs, field_components, plot_motion, read_csv_column, recorded_field,
+from .results import (FieldRecorder, atomic_paths, check_outputs, field_components, plot_motion, read_csv_column,
                       write_csv, write_field_csv)
 from .systems.fmu_store import DEFAULT_BUILD_DIR, FmiVersion
 from .systems.system import BuiltinSystem, Endpoint, System
@@ -193,10 +193,10 @@ def command_run(args: argparse.Namespace) -> int:
     system = system.with_parameters(typed_overrides(system, parse_assignments(args.set, as_text=True)))
     fields = _field_components(args, system)
     choice = _run_reference_choice(args, system)
-    clock = interrupt.Clock()
+    clock, field = interrupt.Clock(), FieldRecorder(fields)
     try:
         result = simulate(system, options, start=args.start, stop=args.stop, control=control, times=times,
-                          observers=[clock])
+                          observers=[clock, field] if fields else [clock])
     except KeyboardInterrupt:
         raise interrupt.Interrupted(clock.where()) from None
     rec = result.recorder
@@ -237,12 +237,11 @@ def command_run(args: argparse.Namespace) -> int:
         header.append(name)
         columns.append(residual)
         types.append(REAL)
-    records = [recorded_field(rec.times, rec.columns, rec.values, c) for c in fields]
     with atomic_paths(Path(args.output), Path(args.plot) if args.plot else None,
                       Path(args.record_field) if args.record_field else None) as (csv_tmp, png_tmp, field_tmp):
         write_csv(csv_tmp, header, columns, types)
         if field_tmp:
-            write_field_csv(field_tmp, records)
+            write_field_csv(field_tmp, field.records())
         if png_tmp:
             plot_motion(png_tmp, rec.times, rec.column("body.q"), rec.column("body.qdot"),
                         f"{system.name}: {options.algorithm.value}, {step_text}, "
@@ -267,8 +266,8 @@ def _field_components(args: argparse.Namespace, system: System) -> list[str]:
     found = field_components(system)
     if not found:
         raise ConfigurationError(
-            f"--record-field: {system.name} has no field to record (no component has Float64 array outputs "
-            f"u and x); the field is an output of the FMI 3.0 fluid: run advection-msd with --fmi 3")
+            f"--record-field: {system.name} has no field to record (no component has a Float64 array output u "
+            f"with its grid x); the field is an output of the FMI 3.0 fluid: run advection-msd with --fmi 3")
     return found
 
 

@@ -14,7 +14,7 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigurationError
-from .master.components import Causality, Variable
+from .master.components import Slave
 from .master.variable_types import REAL, ValueType
 from .systems.system import System
 from .studies.styles import COSIMULATION, COSIMULATION_MARKERS, FIELD_UNIT, MONOLITHIC, Style, series_colour
@@ -168,9 +168,11 @@ def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray],
             f.write(",".join(fmt(v) for fmt, v in zip(formats, row)) + "\n")
 
 
-#: The outputs of a component with a field (the FMI 3.0 fluid): the field and its grid, Float64
-#: arrays of one dimension and one size.
+#: The variables of a component with a field (the FMI 3.0 fluid): the field ``u``, a Float64
+#: array output, and its grid ``x``, a Float64 array of the same size (an output or a
+#: calculated parameter), both of one dimension.
 FIELD_OUTPUT, GRID_OUTPUT = "u", "x"
+GRID_CAUSALITIES = ("output", "calculatedParameter")
 
 
 @dataclass(frozen=True)
@@ -185,45 +187,58 @@ class FieldRecord:
 
 
 def field_components(system: System) -> list[str]:
-    """The components of ``system`` that have a field: Float64 array outputs ``u`` and ``x``
-    of one dimension and the same size (read from their FMUs' model descriptions)."""
-    from .master.components import describe
-
-    def is_array(var: Variable | None) -> bool:
-        return (var is not None and var.causality is Causality.OUTPUT and var.type.name == "Float64"
-                and len(var.shape) == 1)
+    """The components of ``system`` that have a field: a Float64 array output ``u`` and a
+    Float64 array ``x`` of the same dimensions, an output or a calculated parameter (read from
+    their FMUs' model descriptions)."""
+    from .master.components import read_description
 
     found = []
     for c in system.components:
-        variables = describe(c.name, c.fmu).variables
-        u, x = variables.get(FIELD_OUTPUT), variables.get(GRID_OUTPUT)
-        if is_array(u) and is_array(x) and u.shape == x.shape:  # type: ignore[union-attr]
+        md = read_description(c.name, Path(c.fmu))
+        by_name = {v.name: v for v in md.modelVariables}
+        u, x = by_name.get(FIELD_OUTPUT), by_name.get(GRID_OUTPUT)
+        if (u is not None and x is not None and u.causality == "output" and x.causality in GRID_CAUSALITIES
+                and u.type == x.type == "Float64" and len(u.dimensions) == len(x.dimensions) == 1
+                and u.shape == x.shape):
             found.append(c.name)
     return found
 
 
-def recorded_field(times: np.ndarray, columns: Sequence[str], values: np.ndarray, component: str) -> FieldRecord:
-    """The field of ``component`` from a run's record (its columns ``component.u[1]``, ... and
-    ``component.x[1]``, ...). The grid must not move: ConfigurationError if x changes in time."""
-    index = {name: k for k, name in enumerate(columns)}
+class FieldRecorder:
+    """An observer of a run (``execution.simulate``) that keeps the field of the given
+    components: the grid ``x`` read once, when every FMU is initialised (a fixed grid), and the
+    field ``u`` at every communication point from the outputs."""
 
-    def array(name: str) -> np.ndarray:
-        picked, k = [], 1
-        while f"{component}.{name}[{k}]" in index:
-            picked.append(index[f"{component}.{name}[{k}]"])
-            k += 1
-        if not picked:
-            raise ConfigurationError(f"no recorded field: the record has no column {component}.{name}[1]")
-        return np.asarray(values[:, picked], dtype=float)
+    def __init__(self, components: Sequence[str]) -> None:
+        self.components = list(components)
+        self._grids: dict[str, np.ndarray] = {}
+        self._columns: dict[str, list[int]] = {}
+        self._times: list[float] = []
+        self._rows: list[np.ndarray] = []
 
-    u, x = array(FIELD_OUTPUT), array(GRID_OUTPUT)
-    if u.shape != x.shape:
-        raise ConfigurationError(f"{component}: the field u has {u.shape[1]} values and the grid x {x.shape[1]}")
-    if not np.array_equal(x, np.broadcast_to(x[0], x.shape)):
-        moved = int(np.argmax(np.any(x != x[0], axis=1)))
-        raise ConfigurationError(f"--record-field: {component}'s grid x moves (it changes at t = {times[moved]!r} s): "
-                                 "a table of time by x needs a fixed grid")
-    return FieldRecord(component, x[0].copy(), np.asarray(times, dtype=float), u)
+    def initialized(self, slaves: Sequence[Slave]) -> None:
+        """Read each component's grid (its variables have their final shapes by now)."""
+        for slave in slaves:
+            if slave.name in self.components:
+                x = slave.variable(GRID_OUTPUT)
+                self._grids[slave.name] = np.asarray(slave.get_values(range(x.ref, x.ref + x.size)), dtype=float)
+
+    def start(self, columns: Sequence[str], n_points: int | None) -> None:
+        index = {name: k for k, name in enumerate(columns)}
+        for c in self.components:
+            self._columns[c] = [index[f"{c}.{FIELD_OUTPUT}[{k + 1}]"] for k in range(self._grids[c].size)]
+        self._times, self._rows = [], []
+
+    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+        self._times.append(t)
+        self._rows.append(np.asarray(outputs))
+
+    def records(self) -> list[FieldRecord]:
+        """One FieldRecord per component, in the order given."""
+        values = np.vstack(self._rows)
+        times = np.array(self._times)
+        return [FieldRecord(c, self._grids[c], times, np.asarray(values[:, self._columns[c]], dtype=float))
+                for c in self.components]
 
 
 def position_labels(x: np.ndarray) -> list[str]:

@@ -220,3 +220,183 @@ def test_fmi_option_is_offered_by_run_study_paper_and_validate():
         assert status == 0 and "--fmi {2,3}" in out, command
     status, _, err = cli("run", "advection-msd", "--fmi", "4", "--step", "1", "--stop", "1", "--output", "x.csv")
     assert status == 2 and "invalid choice: '4'" in err
+
+
+# --- our FMUs' FMI 3.0 edition --------------------------------------------------------------------
+
+SYSTEMS = ("advection-msd", "wave-msd", "wave-underwater-msd")
+#: What the FMI 3.0 edition must reproduce: the FMI 2.0 edition's every shared column, to 1e-12
+#: absolute (both run the same physics code; the values are of order 1).
+SAME = 1e-12
+
+
+@pytest.fixture(scope="module")
+def editions(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A --build-dir with the session's FMUs of both editions and every system packed from them."""
+    from orchestrator.systems.ssp import pack_editions
+
+    root = tmp_path_factory.mktemp("editions")
+    (root / "fmus").symlink_to(fmu_dir, target_is_directory=True)
+    pack_editions(root / "fmus", root / "ssp")
+    return root
+
+
+def ssp_of(build: Path, name: str, fmi: str) -> Path:
+    return build / "ssp" / ("fmi3" if fmi == "3" else "") / f"{name}.ssp"
+
+
+def largest_difference(first, second) -> tuple[int, float]:
+    """(number of shared columns, largest absolute difference over them) of two recorders."""
+    shared = [c for c in first.columns if c in second.columns]
+    assert np.array_equal(first.times, second.times)
+    a = first.values[:, [first.columns.index(c) for c in shared]].astype(float)
+    b = second.values[:, [second.columns.index(c) for c in shared]].astype(float)
+    return len(shared), float(np.max(np.abs(a - b)))
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_packed_fmi3_systems_pass_the_schema_and_validate(editions, name):
+    from fmpy.ssp.ssd import read_ssd
+
+    path = ssp_of(editions, name, "3")
+    ssd = read_ssd(str(path), validate=True)  # FMPy's SSP 1.0 XSDs; raises on any error
+    assert len(ssd.system.elements) == 2 and len(ssd.system.connections) == 2
+    status, out, err = cli("--build-dir", str(editions), "validate", name, "--fmi", "3")
+    assert status == 0 and out.startswith(f"{path}: OK (SSP 1.0 schema; 2 components, 2 connections"), out + err
+    # the same SystemStructure.ssd and .ssv files as the FMI 2.0 edition's, other FMUs
+    import zipfile
+
+    with zipfile.ZipFile(path) as three, zipfile.ZipFile(ssp_of(editions, name, "2")) as two:
+        assert three.namelist() == two.namelist()
+        for member in three.namelist():
+            same = three.read(member) == two.read(member)
+            assert same != member.endswith(".fmu"), member
+    versions = {c.name: c.fmu for c in read_ssp(path).components}
+    from orchestrator.systems.ssp import fmi_versions
+
+    assert set(fmi_versions(versions.items()).values()) == {"3.0"}
+
+
+def scheme_grid() -> list[tuple[str, str, int, str]]:
+    """Every algorithm, exchange and extrapolation order, each plain, iterated and adaptive."""
+    return [(algorithm, exchange, k, mode) for algorithm in ("jacobi", "gauss-seidel")
+            for exchange in ("ordered", "naive") for k in (0, 1, 2) for mode in ("fixed", "iterate", "adaptive")]
+
+
+def run_scheme(path: Path, algorithm: str, exchange: str, k: int, mode: str, stop: float):
+    from orchestrator.master.adaptive import StepControl
+    from orchestrator.master.algorithms import Algorithm, Iteration
+    from orchestrator.master.exchange import ExchangeMode
+
+    options = MasterOptions(step=0.05, algorithm=Algorithm(algorithm), exchange=ExchangeMode(exchange),
+                            extrapolation=k, iteration=Iteration(tolerance=1e-10, max_iterations=20)
+                            if mode == "iterate" else None)
+    control = StepControl(1e-4, initial_step=0.01) if mode == "adaptive" else None
+    return simulate(read_ssp(path), options, stop=stop, control=control).recorder
+
+
+def check_editions_agree(editions: Path, name: str, scheme: tuple[str, str, int, str], stop: float) -> None:
+    two, three = (run_scheme(ssp_of(editions, name, fmi), *scheme, stop=stop) for fmi in ("2", "3"))
+    shared, difference = largest_difference(two, three)
+    assert shared == len(two.columns)  # every FMI 2.0 column is in the FMI 3.0 record
+    assert difference <= SAME, (scheme, difference)
+    if name == "advection-msd":  # the FMI 3.0 fluid's field: u at node 0 is the inflow u_in
+        assert np.array_equal(three.column("fluid.u[1]"), three.column("fluid.u_in"))
+
+
+@pytest.mark.parametrize("scheme", scheme_grid(), ids="-".join)
+def test_fmi3_advection_msd_gives_the_fmi2_numbers(editions, scheme):
+    """The whole grid on advection-msd, 1 s (20 steps of 0.05 s, or the adaptive step)."""
+    check_editions_agree(editions, "advection-msd", scheme, stop=1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SYSTEMS)
+@pytest.mark.parametrize("scheme", scheme_grid(), ids="-".join)
+def test_fmi3_systems_give_the_fmi2_numbers_on_longer_runs(editions, name, scheme):
+    """Every system, the whole grid, 10 s: past the wave front, the body outside [0, L]."""
+    check_editions_agree(editions, name, scheme, stop=10.0)
+
+
+def test_cli_run_fmi3_gives_the_fmi2_csv_and_takes_a_new_n(editions, tmp_path):
+    outs = {}
+    for fmi in ("2", "3"):
+        outs[fmi] = tmp_path / f"fmi{fmi}.csv"
+        status, _, err = cli("--build-dir", str(editions), "run", "advection-msd", "--fmi", fmi, "--step", "0.05",
+                             "--stop", "2", "--extrapolation", "1", "--set", "fluid.n=40", "--output", str(outs[fmi]))
+        assert status == 0, err
+    (h2, v2), (h3, v3) = read_table(outs["2"]), read_table(outs["3"])
+    assert [c for c in h3 if not c.startswith("fluid.u[")] == h2
+    assert [c for c in h3 if c.startswith("fluid.u[")] == [f"fluid.u[{k}]" for k in range(1, 41)]
+    assert np.max(np.abs(v3[:, [h3.index(c) for c in h2]] - v2)) <= SAME
+    # without --fmi a built-in name is the FMI 2.0 edition
+    status, _, err = cli("--build-dir", str(editions), "run", "advection-msd", "--step", "0.05", "--stop", "2",
+                         "--extrapolation", "1", "--set", "fluid.n=40", "--output", str(tmp_path / "default.csv"))
+    assert status == 0 and (tmp_path / "default.csv").read_bytes() == outs["2"].read_bytes()
+
+
+def test_record_field_of_the_fmi3_fluid_against_the_monolithic_field(editions, tmp_path):
+    from orchestrator.references import models as references
+
+    out, field = tmp_path / "out.csv", tmp_path / "field.csv"
+    status, _, err = cli("--build-dir", str(editions), "run", "advection-msd", "--fmi", "3", "--step", "0.05",
+                         "--stop", "20", "--extrapolation", "1", "--output", str(out), "--record-field", str(field))
+    assert status == 0, err
+    header, table = read_table(field)
+    times, u = table[:, 0], table[:, 1:]
+    reference = references.solve(references.ReferenceModel.PDE_ODE, stop=20.0)
+    x, u_ref = reference.field(times)
+    assert header == ["time", *(f"u(x={v:.12g})" for v in x)] and u.shape == (401, 20)
+    # The fluid does not feel the body (one-way coupling): its field is the monolithic model's
+    # with no coupling error. The FMU advances the linear MOL exactly (matrix exponential); the
+    # reference integrates it by DOP853 at rtol 1e-10, atol 1e-12 over 20 s, a global error of
+    # order 1e-9 on a field of size 0.5: 1e-8 bounds it with room.
+    assert np.max(np.abs(u - u_ref)) <= 1e-8, np.max(np.abs(u - u_ref))
+    # the recorded field read at the co-simulated body's position is the u_q the body felt
+    # (linear interpolation on the grid, as the fluid reads it, inside [0, L])
+    main_header, main = read_table(out)
+    q, u_q = main[:, main_header.index("body.q")], main[:, main_header.index("fluid.u_q")]
+    inside = (q >= 0) & (q <= 1)
+    felt = np.array([np.interp(qi, x, row) for qi, row in zip(q, u)])
+    assert inside.sum() > 300 and np.max(np.abs(felt - u_q)[inside]) <= 1e-14
+
+
+def test_record_field_of_an_fmi2_system_says_use_fmi3(editions, tmp_path):
+    out, field = tmp_path / "out.csv", tmp_path / "field.csv"
+    status, _, err = cli("--build-dir", str(editions), "run", "advection-msd", "--step", "0.05", "--stop", "1",
+                         "--output", str(out), "--record-field", str(field))
+    assert status == 1 and err.count("\n") == 1, err
+    assert "advection-msd has no field to record" in err and "run advection-msd with --fmi 3" in err
+    assert not out.exists() and not field.exists()
+
+
+def test_fmi_with_a_contradicting_builtin_file(editions, tmp_path):
+    path = ssp_of(editions, "advection-msd", "2")
+    status, _, err = cli("--build-dir", str(editions), "run", str(path), "--fmi", "3", "--step", "0.05", "--stop", "1",
+                         "--output", str(tmp_path / "out.csv"))
+    assert status == 1 and "fluid and body are FMI 2.0 FMUs" in err, err
+
+
+STUDY_NUMBERS = ("error_max", "error_rms", "do_steps", "balance_residual_max", "balance_residual_sum")
+
+
+def test_study_reproduces_the_fmi2_errors(editions, tmp_path):
+    tables = {}
+    for fmi in ("2", "3"):
+        status, _, err = cli("--build-dir", str(editions), "study", "advection-msd", "--fmi", fmi, "--steps", "0.2,0.1",
+                             "--algorithms", "jacobi", "--extrapolation", "0,1", "--exchange", "ordered", "--stop", "5",
+                             "--budget-n", "20,40", "--jobs", "1", "--output-dir", str(tmp_path / fmi))
+        assert status == 0, err
+        tables[fmi] = {name: list(csv.DictReader(open(tmp_path / fmi / name))) for name in ("errors.csv", "budget.csv")}
+    two, three = tables["2"]["errors.csv"], tables["3"]["errors.csv"]
+    assert len(two) == len(three) == 4
+    for a, b in zip(two, three):
+        assert (a["algorithm"], a["extrapolation"], a["step"], a["status"]) == \
+               (b["algorithm"], b["extrapolation"], b["step"], "ok")
+        for column in STUDY_NUMBERS:
+            assert abs(float(a[column]) - float(b[column])) <= SAME, (column, a[column], b[column])
+    # the budget sets fluid.n = 20, 40: the structural parameter, in Configuration Mode
+    budget2, budget3 = tables["2"]["budget.csv"], tables["3"]["budget.csv"]
+    assert {r["n"] for r in budget3} == {"20", "40"} and len(budget2) == len(budget3)
+    for a, b in zip(budget2, budget3):
+        assert abs(float(a["coupling_error"]) - float(b["coupling_error"])) <= SAME

@@ -114,7 +114,9 @@ def evenly_spaced(times: Sequence[float]) -> bool:
 
 
 class Observer(Protocol):
-    """Receives the outputs at every communication point."""
+    """Receives the outputs at every communication point. An observer may also have a method
+    ``initialized(slaves)``: ``simulate`` calls it once every FMU is initialised, before the
+    first exchange (e.g. to read fixed values such as a field's grid)."""
 
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         """Called once before the first point (``n_points`` None: not known, adaptive step)."""
@@ -360,6 +362,9 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
         execution = Execution(slaves, system.connections, options, system.balances, companions)
         for slave, given in zip(slaves, parameters):
             slave.initialize(start, stop, given)
+        for o in observers:
+            if hasattr(o, "initialized"):
+                o.initialized(slaves)
         adaptive = None
         if control is None:
             stats = execution.run(times, [recorder, *observers], nominal_step)

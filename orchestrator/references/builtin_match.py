@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Mapping
 
 from . import models as references
+from ..master.variable_types import Family, value_type
 from ..systems.system import Component, System
 from .models import ReferenceModel
 
@@ -67,15 +68,16 @@ def _identity_of(path: str, mtime_ns: int) -> FmuIdentity:
     from fmpy import read_model_description
 
     md = read_model_description(path, validate=False)
+    family = {v.name: value_type(v.type, md.fmiVersion).family for v in md.modelVariables}
     starts: dict[str, float | int] = {}
-    for v in md.modelVariables:
-        if v.causality == "parameter" and v.start is not None:
+    for v in md.modelVariables:  # parameters of both editions (the FMI 3.0 fluid's n is structural)
+        if v.causality in ("parameter", "structuralParameter") and v.start is not None:
             try:
-                starts[v.name] = int(v.start) if v.type == "Integer" else float(v.start)
+                starts[v.name] = int(v.start) if family[v.name] is Family.INTEGER else float(v.start)
             except (TypeError, ValueError):
                 continue
-    continuous = tuple(v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"
-                       and (v.variability or "continuous") == "continuous")
+    continuous = tuple(v.name for v in md.modelVariables if v.causality == "output" and family[v.name] is Family.REAL
+                       and not v.dimensions and (v.variability or "continuous") == "continuous")
     return FmuIdentity(md.modelName or "", md.author or "", {v.name: v.causality or "local" for v in md.modelVariables},
                        starts, continuous)
 

@@ -24,8 +24,8 @@ from ..master.execution import MasterOptions, RunResult, simulate
 from ..references import models as references
 from ..references.compare import error_against
 from ..references.models import ReferenceModel, ReferenceSolution
-from ..results import (POSITION, VELOCITY, Curve, FieldRecord, field_components, plot_comparison, plot_space_time,
-                       recorded_field)
+from ..results import (POSITION, VELOCITY, Curve, FieldRecord, FieldRecorder, field_components, plot_comparison,
+                       plot_space_time)
 from ..systems.system import Endpoint, System
 from .study import asymptotic_fit, captured_warnings, reference_overrides
 from .styles import series_colour
@@ -116,13 +116,15 @@ def solve_extension(extension: Extension, base: System, step: float, steps: Sequ
                 if k == 0:
                     r = run.balance_residuals()["momentum_residual"]
                     residual[H] = (float(np.max(np.abs(r))), float(np.sum(r)))
+        field = FieldRecorder(field_components(shown_system)[:1])
         shown = simulate(shown_system, MasterOptions(step=step, extrapolation=1,
-                                                     input_polynomial=extension.polynomial), stop=stop)
+                                                     input_polynomial=extension.polynomial), stop=stop,
+                         observers=[field])
         advance()
     orders = {k: asymptotic_fit(list(steps), [errors[(k, H)] for H in steps])[0] for k in ORDERS}
-    rec = shown.recorder
-    fields = [recorded_field(rec.times, rec.columns, rec.values, c) for c in field_components(shown_system)]
-    return ExtensionResult(extension, system, reference, errors, orders, residual, shown, fields[0] if fields else None)
+    records = field.records()
+    return ExtensionResult(extension, system, reference, errors, orders, residual, shown,
+                           records[0] if records else None)
 
 
 def figure_names(extension: Extension) -> list[str]:

@@ -64,7 +64,8 @@ def test_paper_writes_every_figure_and_the_report(fmu_dir, tmp_path, capsys, mon
 def test_future_work_models_converge_at_their_orders(fmu_dir, tmp_path, extension):
     """Each extension's co-simulation against its own monolithic pde-ode, on [0, 20] s."""
     result = solve_extension(extension, BuiltinSystem.ADVECTION_MSD.build(fmu_dir), 0.1,
-                             steps=(0.1, 0.05, 0.025), stop=20.0)
+                             steps=(0.1, 0.05, 0.025), stop=20.0,
+                             shown_base=BuiltinSystem.ADVECTION_MSD.build(fmu_dir / "fmi3"))
     # the reference really is the extension's model: its parameters carry the settings
     for name, value in extension.settings:
         assert result.reference.parameters[name.split(".")[1]] == value
@@ -77,6 +78,9 @@ def test_future_work_models_converge_at_their_orders(fmu_dir, tmp_path, extensio
     # the hold's momentum residual per step falls at order 2 (ratio 4 per halving; 3..5.5)
     largest = [result.residual[H][0] for H in (0.1, 0.05, 0.025)]
     assert all(3.0 <= a / b <= 5.5 for a, b in zip(largest, largest[1:])), largest
+    # the field drawn is the FMI 3.0 fluid's, recorded at every communication point of the run shown
+    assert result.field is not None and result.field.u.shape == (201, 20)
+    assert np.array_equal(result.field.times, result.shown.recorder.times)
     paths = [tmp_path / n for n in figure_names(extension)]
     draw(result, paths, 0.1)
     assert all(p.read_bytes().startswith(PNG_MAGIC) and p.stat().st_size > 20_000 for p in paths)

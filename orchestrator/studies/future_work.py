@@ -157,10 +157,12 @@ def report_section(results: Sequence[ExtensionResult], step: float) -> list[str]
     out = ["## The paper's future work: two-way coupling and the Burgers fluid", "",
            f"advection-msd with the parameters below, co-simulated from our FMUs (Jacobi, ordered "
            f"exchange) against the monolithic `pde-ode` with the same values, on [0, {results[0].reference.t1:g}] s. "
-           f"Figures: the body (monolithic and co-simulated at H = {step:g} s, linear extrapolation, each "
-           f"over the co-simulation's difference from the monolithic model) and the co-simulated field u(x, t) "
-           f"with the body's path: the field the FMI 3.0 fluid outputs as its array u, recorded at every "
-           f"communication point of that run (as `orchestrator run advection-msd --fmi 3 --record-field FILE`).", ""]
+           f"Figures, from one co-simulation per model at H = {step:g} s with linear extrapolation: the body "
+           f"(monolithic and co-simulated, over the co-simulation's difference from the monolithic model) and "
+           f"the co-simulated field u(x, t) with the body's path, the array u the fluid outputs in its FMI 3.0 "
+           f"edition, recorded at every communication point (the run `orchestrator run advection-msd --fmi 3 "
+           f"--step {step:g} --stop {results[0].reference.t1:g} --extrapolation 1 --set ... --record-field FILE` "
+           f"with the settings below).", ""]
     for r in results:
         e = r.extension
         steps = sorted({H for _, H in r.errors}, reverse=True)

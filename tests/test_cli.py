@@ -636,11 +636,12 @@ def test_build_writes_the_three_fmus_in_both_editions_and_the_ssp_files(capsys, 
     assert outcome.status == 0, outcome
     paths = sorted(Path(line) for line in outcome.out.splitlines())
     fmus = ["AdvectionMOL.fmu", "MassSpringDamper.fmu", "TravellingWave.fmu"]
-    assert sorted(p.name for p in paths) == sorted(fmus * 2 + ["advection-msd.ssp", "wave-msd.ssp",
-                                                               "wave-underwater-msd.ssp"])
+    systems = ["advection-msd.ssp", "wave-msd.ssp", "wave-underwater-msd.ssp"]
+    assert sorted(p.name for p in paths) == sorted(fmus * 2 + systems * 2)
     assert sorted(p.name for p in paths if p.parent == tmp_path / "fmus" / "fmi3") == fmus  # the FMI 3.0 edition
+    assert sorted(p.name for p in paths if p.parent == tmp_path / "ssp" / "fmi3") == systems  # packed with them
     for path in paths:
-        assert path.parent in (tmp_path / "fmus", tmp_path / "fmus" / "fmi3", tmp_path / "ssp")
+        assert path.parent in (tmp_path / "fmus", tmp_path / "fmus" / "fmi3", tmp_path / "ssp", tmp_path / "ssp" / "fmi3")
         assert path.stat().st_size > 1000
 
 

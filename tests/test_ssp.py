@@ -200,8 +200,9 @@ def test_cli_build_packs_the_ssp_files(build_dir, fmu_dir, monkeypatch):
     status, out, err = cli("--build-dir", str(build_dir), "build")
     assert status == 0, err
     for name in builtin_names():
-        assert str(build_dir / "ssp" / f"{name}.ssp") in out
-        assert validate_ssp(build_dir / "ssp" / f"{name}.ssp").ok
+        for folder in (build_dir / "ssp", build_dir / "ssp" / "fmi3"):  # both editions
+            assert str(folder / f"{name}.ssp") in out
+            assert validate_ssp(folder / f"{name}.ssp").ok
 
 
 # --- schema: tools that are not ours -------------------------------------------------------------

@@ -540,8 +540,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--plot", help="PNG of q and qdot to write (default: none)")
     r.add_argument("--record-field", metavar="FILE", default=None,
                    help="also write the field snapshots, time by x, to this CSV file: 'time' then 'u(x=...)' per "
-                        "grid position, one row per communication point, of every component with Float64 array "
-                        "outputs u and x (the FMI 3.0 fluid: --fmi 3) (default: none)")
+                        "grid position, one row per communication point, of every component with a Float64 array "
+                        "output u and its grid x (the FMI 3.0 fluid: --fmi 3) (default: none)")
     _fmi_option(r)
 
     f = command("reference", "solve a monolithic reference model", command_reference)

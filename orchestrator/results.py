@@ -14,7 +14,9 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigurationError
-from .master.variable_types import ValueType
+from .master.components import Slave
+from .master.variable_types import REAL, REAL_CSV, Family, ValueType
+from .systems.system import System
 from .studies.styles import COSIMULATION, COSIMULATION_MARKERS, FIELD_UNIT, MONOLITHIC, Style, series_colour
 
 
@@ -157,13 +159,119 @@ def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray],
     """
     if types is None:
         data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
-        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=REAL_CSV)
         return
-    formats = [t.csv for t in types]
+    # One printf format per row formats the Real fields; the others are CSV text already.
+    row = ",".join(REAL_CSV if t.family is Family.REAL else "%s" for t in types) + "\n"
+    cells = [_cells(t, c) for t, c in zip(types, columns)]
     with open(path, "w", newline="", encoding="utf-8") as f:
         f.write(",".join(_header_field(h) for h in header) + "\n")
-        for row in zip(*columns):
-            f.write(",".join(fmt(v) for fmt, v in zip(formats, row)) + "\n")
+        f.writelines(row % values for values in zip(*cells))
+
+
+def _cells(vtype: ValueType, column: Sequence[Any]) -> list[Any]:
+    """A column as ``write_csv``'s row format takes it: Real values as numbers, others as CSV text."""
+    if vtype.family is Family.REAL:
+        return column.tolist() if isinstance(column, np.ndarray) else list(column)
+    return [vtype.csv(v) for v in column]
+
+
+#: The variables of a component with a field (the FMI 3.0 fluid): the field ``u``, a Float64
+#: array output, and its grid ``x``, a Float64 array of the same size (an output or a
+#: calculated parameter), both of one dimension.
+FIELD_OUTPUT, GRID_OUTPUT = "u", "x"
+GRID_CAUSALITIES = ("output", "calculatedParameter")
+
+
+@dataclass(frozen=True)
+class FieldRecord:
+    """The field snapshots of one component: the grid ``x`` (m) and the field ``u`` at each
+    communication point (one row per time)."""
+
+    component: str
+    x: np.ndarray
+    times: np.ndarray
+    u: np.ndarray
+
+
+def field_components(system: System) -> list[str]:
+    """The components of ``system`` that have a field: a Float64 array output ``u`` and a
+    Float64 array ``x`` of the same dimensions, an output or a calculated parameter (read from
+    their FMUs' model descriptions)."""
+    from .master.components import read_description
+
+    found = []
+    for c in system.components:
+        md = read_description(c.name, Path(c.fmu))
+        by_name = {v.name: v for v in md.modelVariables}
+        u, x = by_name.get(FIELD_OUTPUT), by_name.get(GRID_OUTPUT)
+        if (u is not None and x is not None and u.causality == "output" and x.causality in GRID_CAUSALITIES
+                and u.type == x.type == "Float64" and len(u.dimensions) == len(x.dimensions) == 1
+                and u.shape == x.shape):
+            found.append(c.name)
+    return found
+
+
+class FieldRecorder:
+    """An observer of a run (``execution.simulate``) that keeps the field of the given
+    components: the grid ``x`` read once, when every FMU is initialised (a fixed grid), and the
+    field ``u`` at every communication point from the outputs."""
+
+    def __init__(self, components: Sequence[str]) -> None:
+        self.components = list(components)
+        self._grids: dict[str, np.ndarray] = {}
+        self._columns: dict[str, list[int]] = {}
+        self._times: list[float] = []
+        self._rows: list[np.ndarray] = []
+
+    def initialized(self, slaves: Sequence[Slave]) -> None:
+        """Read each component's grid (its variables have their final shapes by now)."""
+        for slave in slaves:
+            if slave.name in self.components:
+                x = slave.variable(GRID_OUTPUT)
+                self._grids[slave.name] = np.asarray(slave.get_values(range(x.ref, x.ref + x.size)), dtype=float)
+
+    def start(self, columns: Sequence[str], n_points: int | None) -> None:
+        index = {name: k for k, name in enumerate(columns)}
+        for c in self.components:
+            self._columns[c] = [index[f"{c}.{FIELD_OUTPUT}[{k + 1}]"] for k in range(self._grids[c].size)]
+        self._times, self._rows = [], []
+
+    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+        self._times.append(t)
+        self._rows.append(np.asarray(outputs))
+
+    def records(self) -> list[FieldRecord]:
+        """One FieldRecord per component, in the order given."""
+        values = np.vstack(self._rows)
+        times = np.array(self._times)
+        return [FieldRecord(c, self._grids[c], times, np.asarray(values[:, self._columns[c]], dtype=float))
+                for c in self.components]
+
+
+def position_labels(x: np.ndarray) -> list[str]:
+    """Each grid position as short as it can be written while the positions stay distinct
+    (12 significant digits, more only if two would read alike): 0.05, 0.1, 0.15, ..."""
+    for digits in range(12, 18):
+        labels = [f"{v:.{digits}g}" for v in x]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [repr(float(v)) for v in x]
+
+
+def field_header(fields: Sequence[FieldRecord]) -> list[str]:
+    """``time`` then ``u(x=<position>)`` per grid position; with several components each
+    name is ``<component>.u(x=<position>)``."""
+    named = len(fields) > 1
+    return ["time"] + [f"{f.component + '.' if named else ''}{FIELD_OUTPUT}(x={label})"
+                       for f in fields for label in position_labels(f.x)]
+
+
+def write_field_csv(path: Path, fields: Sequence[FieldRecord]) -> None:
+    """The fields as one CSV table, time by x: one row per communication point, columns
+    ``field_header``, full precision (``write_csv``; wrap in ``atomic_paths``)."""
+    columns = [fields[0].times] + [f.u[:, k] for f in fields for k in range(f.x.size)]
+    write_csv(path, field_header(fields), columns, [REAL] * len(columns))
 
 
 def _header_field(name: str) -> str:

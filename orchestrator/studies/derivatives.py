@@ -3,7 +3,7 @@ FMUs' output derivatives (``--derivatives auto`` and ``outputs``) against the hi
 built-in systems against their monolithic references (max |body.q error|), at fixed steps
 (errors and fitted orders) and with the adaptive step (doSteps and errors for a tolerance).
 
-    python -m orchestrator.studies.derivatives --output-dir build/derivatives
+    python -m orchestrator.studies.derivatives --output-dir build/derivatives [--fmi 2|3]
 
 writes ``derivatives.md`` (the tables) and ``derivatives.csv`` (one row per run) into the folder.
 """
@@ -30,7 +30,7 @@ from ..references import models as references
 from ..references.choice import choose
 from ..references.compare import error_against
 from ..results import atomic_paths
-from ..systems.fmu_store import DEFAULT_BUILD_DIR
+from ..systems.fmu_store import DEFAULT_BUILD_DIR, FmiVersion
 from ..systems.ssp import builtin_ssp, read_ssp
 from ..systems.system import Endpoint, System
 from .report import _interpolate_loglog
@@ -54,8 +54,8 @@ class Case:
     algorithms: tuple[Algorithm, ...] = tuple(Algorithm)
     adaptive: bool = True  #: also runs with the adaptive step at TOLERANCES (Jacobi)
 
-    def system_of(self, build_dir: str) -> System:
-        packed = read_ssp(builtin_ssp(self.system, Path(build_dir)))
+    def system_of(self, build_dir: str, fmi: FmiVersion = FmiVersion.FMI2) -> System:
+        packed = read_ssp(builtin_ssp(self.system, Path(build_dir), fmi))
         return packed.with_parameters({Endpoint.parse(name): value for name, value in self.parameters})
 
 
@@ -96,13 +96,14 @@ class Run:
     derivatives: Derivatives
     step: float | None = None
     tolerance: float | None = None
+    fmi: FmiVersion = FmiVersion.FMI2
 
     def run(self) -> Outcome:
         options = MasterOptions(step=self.step or 1.0, algorithm=self.algorithm, extrapolation=self.k,
                                 derivatives=self.derivatives)
         control = StepControl(self.tolerance) if self.tolerance is not None else None
         with captured_warnings():  # the fluid's "outside [0, L]" notice, once per run
-            result = simulate(self.case.system_of(self.build_dir), options, start=0.0, stop=self.case.stop,
+            result = simulate(self.case.system_of(self.build_dir, self.fmi), options, start=0.0, stop=self.case.stop,
                               control=control)
         rejected = result.adaptive.rejected if result.adaptive is not None else 0
         balance = max((float(np.max(np.abs(r))) for r in result.balance_residuals().values()), default=math.nan)
@@ -110,11 +111,11 @@ class Run:
                        rejected, balance, ", ".join(result.derivatives))
 
 
-def runs(build_dir: str) -> list[Run]:
-    """Every run of the comparison."""
-    fixed = [Run(c, build_dir, a, k, d, step=h) for c in CASES for a in c.algorithms for k in ORDERS
+def runs(build_dir: str, fmi: FmiVersion = FmiVersion.FMI2) -> list[Run]:
+    """Every run of the comparison, with the FMUs of edition ``fmi``."""
+    fixed = [Run(c, build_dir, a, k, d, step=h, fmi=fmi) for c in CASES for a in c.algorithms for k in ORDERS
              for d in Derivatives for h in c.steps]
-    adaptive = [Run(c, build_dir, Algorithm.JACOBI, k, d, tolerance=tol) for c in CASES if c.adaptive
+    adaptive = [Run(c, build_dir, Algorithm.JACOBI, k, d, tolerance=tol, fmi=fmi) for c in CASES if c.adaptive
                 for k in ORDERS for d in Derivatives for tol in TOLERANCES]
     return fixed + adaptive
 
@@ -123,10 +124,10 @@ def tables(tasks: Sequence[Run], outcomes: Sequence[object]) -> str:
     """The markdown tables: per case the errors at fixed steps with their fitted order (and the
     balance's largest residual where there is one), then the adaptive runs."""
     done = dict(zip(tasks, outcomes))
-    build_dir = tasks[0].build_dir
+    build_dir, fmi = tasks[0].build_dir, tasks[0].fmi
     lines = []
     for case in CASES:
-        grid = [[[done[Run(case, build_dir, a, k, d, step=h)] for h in case.steps] for d in Derivatives]
+        grid = [[[done[Run(case, build_dir, a, k, d, step=h, fmi=fmi)] for h in case.steps] for d in Derivatives]
                 for a in case.algorithms for k in ORDERS]
         balances = any(isinstance(o, Outcome) and not math.isnan(o.balance)
                        for rows in grid for row in rows for o in row)
@@ -153,8 +154,8 @@ def tables(tasks: Sequence[Run], outcomes: Sequence[object]) -> str:
               "|---" * (len(TOLERANCES) + 3) + "|"]
     for case in (c for c in CASES if c.adaptive):
         for k in ORDERS:
-            row = {d: [done[Run(case, build_dir, Algorithm.JACOBI, k, d, tolerance=tol)] for tol in TOLERANCES]
-                   for d in Derivatives}
+            row = {d: [done[Run(case, build_dir, Algorithm.JACOBI, k, d, tolerance=tol, fmi=fmi)]
+                       for tol in TOLERANCES] for d in Derivatives}
             history = sorted((o.do_steps, o.error) for o in row[Derivatives.HISTORY] if isinstance(o, Outcome))
             for d, outcomes_of_d in row.items():
                 cells = []
@@ -175,9 +176,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--output-dir", required=True, help="folder for derivatives.md and derivatives.csv")
     parser.add_argument("--build-dir", default=str(DEFAULT_BUILD_DIR), help="where the FMUs and .ssp files are")
+    parser.add_argument("--fmi", choices=[v.value for v in FmiVersion], default=FmiVersion.FMI2.value,
+                        help="the FMUs' edition: 2 (FMI 2.0, the default) or 3 (FMI 3.0)")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     args = parser.parse_args(argv)
-    tasks = runs(args.build_dir)
+    tasks = runs(args.build_dir, FmiVersion(args.fmi))
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     try:

@@ -7,6 +7,7 @@ matrix-exponential solutions, so every check is against theory or an independent
 
 from __future__ import annotations
 
+import csv
 import logging
 import math
 
@@ -20,6 +21,7 @@ from orchestrator.master.execution import Execution, MasterOptions, Recorder, fi
 from orchestrator.master.extrapolation import Derivatives, Predictor
 from orchestrator.references import models as references
 from orchestrator.references.compare import error_against, fitted_order
+from orchestrator.studies import derivatives as comparison
 from orchestrator.systems.system import BuiltinSystem, Connection, Endpoint
 
 from . import mocks
@@ -324,3 +326,18 @@ def test_the_command_line_option(capsys, build_dir, tmp_path):
               "--output", str(tmp_path / "bad.csv"))
     assert bad.status == 2 and "history" in bad.err and "outputs" in bad.err
     assert not (tmp_path / "bad.csv").exists()
+
+
+def test_the_comparison_of_the_docs_runs_and_tabulates(build_dir, tmp_path, monkeypatch):
+    # python -m orchestrator.studies.derivatives on a small case: every run in the CSV, the
+    # tables with fitted orders and the adaptive runs' error at the history's cost
+    small = comparison.Case("wave-msd", "wave-msd", stop=2.0, steps=(0.1, 0.05), algorithms=(Algorithm.JACOBI,))
+    monkeypatch.setattr(comparison, "CASES", (small,))
+    monkeypatch.setattr(comparison, "TOLERANCES", (1e-3, 1e-4))
+    assert comparison.main(["--output-dir", str(tmp_path), "--build-dir", str(build_dir), "--jobs", "1"]) == 0
+    with open(tmp_path / "derivatives.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * 3 * 2 + 2 * 3 * 2 and not any(r["failure"] for r in rows)
+    text = (tmp_path / "derivatives.md").read_text()
+    assert "| jacobi | 2 | auto |" in text and "| wave-msd | 2 | history | " in text
+    assert "body.q (orders 1-2), wave.u_q (orders 1-2)" in text

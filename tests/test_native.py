@@ -1,10 +1,13 @@
-"""The project's FMI 2.0 binary (native/) in hosts we did not write: a bare C host, FMPy alone.
+"""The project's binary (native/) in hosts we did not write: a bare C host, FMPy alone.
 
-``tests/c_host/fmu_host.c`` is compiled here with the system cc against FMPy's FMI 2.0 headers
-and run in fresh processes, with neither LD_PRELOAD nor PYTHONPATH: the binary must find
-libpython, numpy and scipy from its resources/native.cfg, and the process must exit with
-status 0 (no crash at exit, no heap corruption) in every scenario (see fmu_host.c):
-a clean run, a bad parameter, a failing step with state restore, state save and restore.
+``tests/c_host/fmu_host.c`` is compiled here with the system cc against FMPy's FMI headers and
+run in fresh processes, with neither LD_PRELOAD nor PYTHONPATH: the binary must find libpython,
+numpy and scipy from its resources/native.cfg, and the process must exit with status 0 (no
+crash at exit, no heap corruption) in every scenario (see fmu_host.c), on both editions of our
+three FMUs (``Edition``: the FMI 2.0 FMUs and their FMI 3.0 edition, build/fmus/fmi3): a clean
+run, a bad parameter (Error from ExitInitializationMode), a failing step (Discard, the state
+unchanged, stepping on after SetFMUState), state save and restore, the body's output
+derivatives; in FMI 3.0 also Configuration Mode (AdvectionMOL's n and its array u).
 """
 
 from __future__ import annotations
@@ -20,25 +23,57 @@ from pathlib import Path
 
 import pytest
 from fmpy import read_model_description, simulate_fmu
+from fmpy.model_description import ModelVariable
 
 from fmus import native
 from fmus.build import FmuName
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmu_host.c"
-SCENARIOS = ("clean", "bad", "fail", "state")
 FLUID, BODY, WAVE = FmuName.ADVECTION_MOL, FmuName.MASS_SPRING_DAMPER, FmuName.TRAVELLING_WAVE
+Edition = native.FmiVersion
+FMI2, FMI3 = Edition.FMI2, Edition.FMI3
 
-#: Per FMU and scenario: the settings (name -> value) and what the failure message names.
-SETTINGS = {
-    (BODY, "clean"): {}, (BODY, "bad"): {"k": "nan"}, (BODY, "fail"): {"u": "nan"},
-    (BODY, "state"): {"gamma": "0.2", "m_a": "1"},  # drag: the DOP853 path, state with its cache
-    (WAVE, "clean"): {}, (WAVE, "bad"): {"A": "inf"}, (WAVE, "fail"): {"q": "nan"}, (WAVE, "state"): {},
-    (FLUID, "clean"): {}, (FLUID, "bad"): {"n": "1"}, (FLUID, "fail"): {"q": "nan"},
-    (FLUID, "state"): {"n": "50"},
+
+@dataclass(frozen=True)
+class HostCase:
+    """A C host scenario on an FMU: steps, settings (name -> value), what the one error message
+    logged must contain (None: no error message), the outputs read ("name" or "name:size",
+    comma-separated; None: every output of the FMU, an array at its size)."""
+
+    steps: int
+    settings: dict[str, str]
+    error: str | None = None
+    outputs: str | None = None
+
+
+STEPS = {"clean": 1000, "bad": 0, "fail": 20, "state": 20, "derivatives": 100, "config": 20}
+
+#: Per FMU and scenario, in both editions: the settings and what the one error message names.
+SETTINGS: dict[tuple[FmuName, str], tuple[dict[str, str], str | None]] = {
+    (BODY, "clean"): ({}, None), (BODY, "bad"): ({"k": "nan"}, "k = nan"), (BODY, "fail"): ({"u": "nan"}, "u = nan"),
+    (BODY, "state"): ({"gamma": "0.2", "m_a": "1"}, None),  # drag: the DOP853 path, state with its cache
+    (BODY, "derivatives"): ({"u": "1.5", "gamma": "0.2"}, None),  # q' = qdot, qdot' = the equation, impulse' = h u
+    (WAVE, "clean"): ({}, None), (WAVE, "bad"): ({"A": "inf"}, "A = inf"), (WAVE, "fail"): ({"q": "nan"}, "q = nan"),
+    (WAVE, "state"): ({}, None),
+    (FLUID, "clean"): ({}, None), (FLUID, "bad"): ({"n": "1"}, "n = 1"), (FLUID, "fail"): ({"q": "nan"}, "q = nan"),
+    (FLUID, "state"): ({"n": "50"}, None),  # FMI 3.0: n in Configuration Mode, the array u of 50
 }
-NAMED = {"bad": {BODY: "k = nan", WAVE: "A = inf", FLUID: "n = 1"}, "fail": {BODY: "u = nan", WAVE: "q = nan",
-                                                                              FLUID: "q = nan"}}
-STEPS = {"clean": 1000, "bad": 0, "fail": 20, "state": 20}
+#: What an edition adds or does otherwise. FMI 3.0: n is a structural parameter (set in
+#: Configuration Mode; n = 1 is refused by fmi3ExitConfigurationMode, tests/test_fmus3.py), so
+#: the bad parameter is L; reading u with one value more than n is fmi3Error.
+EDITION_SETTINGS: dict[Edition, dict[tuple[FmuName, str], tuple[dict[str, str], str | None]]] = {
+    FMI2: {},
+    FMI3: {(FLUID, "bad"): ({"L": "0"}, "L = 0"),
+           (FLUID, "config"): ({"n": "40"}, "get_float64 returned 40 values for 1 value references, not the 41")},
+}
+CASES = {(edition, name, scenario): HostCase(STEPS[scenario], *settings)
+         for edition in Edition for (name, scenario), settings in {**SETTINGS, **EDITION_SETTINGS[edition]}.items()}
+#: The FMU setting kinds of fmu_host (a structural parameter: "s", set in Configuration Mode).
+KIND = {"Float64": "r", "Real": "r", "Int32": "i", "Integer": "i", "Int64": "l", "UInt64": "u"}
+
+
+def case_id(key: tuple[Edition, FmuName, str]) -> str:
+    return "-".join((key[0].name, key[1].value, key[2]))
 
 
 @dataclass(frozen=True)
@@ -46,10 +81,29 @@ class Unpacked:
     """An extracted FMU and what the C host's command line needs."""
 
     binary: Path
-    resources_uri: str
-    guid: str
-    vrs: dict[str, tuple[str, int]]  #: name -> (type, value reference)
-    outputs: str  #: comma-separated value references of the outputs
+    resources: str  #: FMI 2.0: a file URI; FMI 3.0: a path with a trailing separator, as FMPy passes it
+    token: str  #: the GUID or instantiationToken
+    variables: dict[str, ModelVariable]
+    outputs: tuple[str, ...]  #: the names of the outputs
+
+
+Unpackeds = dict[tuple[Edition, FmuName], Unpacked]  #: both editions of each FMU, extracted
+
+
+def unpack(fmu: Path, folder: Path) -> Unpacked:
+    """``fmu`` extracted into ``folder``."""
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(folder)
+    return unpack_folder(folder)
+
+
+def unpack_folder(folder: Path) -> Unpacked:
+    """The extracted FMU in ``folder``."""
+    md = read_model_description(str(folder))
+    edition = Edition.of(md.fmiVersion)
+    return Unpacked(folder / "binaries" / edition.value.platform / f"{md.coSimulation.modelIdentifier}.so",
+                    f"{folder / 'resources'}/" if edition is FMI3 else (folder / "resources").as_uri(), md.guid,
+                    {v.name: v for v in md.modelVariables}, tuple(u.variable.name for u in md.outputs))
 
 
 def c_host_environment() -> dict[str, str]:
@@ -71,25 +125,37 @@ def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def unpacked(fmu_paths: dict[FmuName, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[FmuName, Unpacked]:
-    result = {}
-    for name, path in fmu_paths.items():
-        folder = tmp_path_factory.mktemp(name.value)
-        with zipfile.ZipFile(path) as archive:
-            archive.extractall(folder)
-        md = read_model_description(str(folder))
-        result[name] = Unpacked(folder / "binaries" / "linux64" / f"{name.value}.so",
-                                (folder / "resources").as_uri(), md.guid,
-                                {v.name: (v.type, v.valueReference) for v in md.modelVariables},
-                                ",".join(str(u.variable.valueReference) for u in md.outputs))
-    return result
+def unpacked(fmu_paths: dict[FmuName, Path], fmu3_paths: dict[FmuName, Path],
+             tmp_path_factory: pytest.TempPathFactory) -> Unpackeds:
+    """Both editions of each FMU, extracted."""
+    paths = {FMI2: fmu_paths, FMI3: fmu3_paths}
+    return {(edition, name): unpack(paths[edition][name], tmp_path_factory.mktemp(f"{edition.name}_{name.value}"))
+            for edition in Edition for name in FmuName}
 
 
-def host_command(host: Path, fmu: Unpacked, name: FmuName, scenario: str) -> list[str]:
-    settings = [f"{'i' if fmu.vrs[k][0] == 'Integer' else 'r'}:{fmu.vrs[k][1]}={v}"
-                for k, v in SETTINGS[(name, scenario)].items()]
-    return [str(host), str(fmu.binary), fmu.resources_uri, fmu.guid, scenario, str(STEPS[scenario]),
-            fmu.outputs, *settings]
+def every_output(fmu: Unpacked, settings: dict[str, str]) -> str:
+    """The FMU's outputs, an array as name:size at the size its structural parameter has."""
+    def size(variable: ModelVariable) -> str:
+        dimension = variable.dimensions[0]
+        return str(dimension.start or settings.get(dimension.variable.name, dimension.variable.start))
+
+    return ",".join(f"{o}:{size(fmu.variables[o])}" if fmu.variables[o].dimensions else o for o in fmu.outputs)
+
+
+def command(host: Path, fmu: Unpacked, scenario: str, case: HostCase) -> list[str]:
+    """fmu_host's command line of ``case``."""
+    vr = {name: v.valueReference for name, v in fmu.variables.items()}
+    outputs = ",".join(f"{vr[name]}{':' + size if size else ''}" for name, _, size in
+                       (o.partition(":") for o in (case.outputs or every_output(fmu, case.settings)).split(",")))
+    kinds = {name: "s" if v.causality == "structuralParameter" else KIND[v.type] for name, v in fmu.variables.items()}
+    settings = [f"{kinds[k]}:{vr[k]}={v}" for k, v in case.settings.items()]
+    return [str(host), str(fmu.binary), fmu.resources, fmu.token, scenario, str(case.steps), outputs, *settings]
+
+
+def host_command(host: Path, fmus: Unpackeds, key: tuple[Edition, FmuName, str]) -> list[str]:
+    """The command line of one of our FMUs' cases (``CASES``)."""
+    edition, name, scenario = key
+    return command(host, fmus[(edition, name)], scenario, CASES[key])
 
 
 def run_host(command: list[str]) -> subprocess.CompletedProcess[str]:
@@ -105,33 +171,33 @@ def run_in_100_processes(command: list[str]) -> list[subprocess.CompletedProcess
     return runs
 
 
-def check_run(done: subprocess.CompletedProcess[str], name: FmuName, scenario: str) -> None:
+def check(done: subprocess.CompletedProcess[str], scenario: str, case: HostCase) -> None:
+    """Exit status 0, the scenario passed, and exactly the one error message expected (naming the
+    variable and its value), or none."""
     assert done.returncode == 0, (done.returncode, done.stdout[-1500:], done.stderr[-1500:])
     assert f"fmu_host: {scenario} passed" in done.stdout
     errors = re.findall(r"^\[3\] host: (.*)$", done.stdout, re.MULTILINE)
-    if scenario in NAMED:  # exactly one error message, naming the variable and its value
-        assert len(errors) == 1 and errors[0].startswith("host: ") and NAMED[scenario][name] in errors[0], errors
-    else:
+    if case.error is None:
         assert errors == [], errors
+    else:
+        assert len(errors) == 1 and errors[0].startswith("host: ") and case.error in errors[0], errors
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("name", list(FmuName))
-def test_c_host_runs_each_scenario(c_host: Path, unpacked: dict[FmuName, Unpacked], name: FmuName,
-                                   scenario: str) -> None:
-    check_run(run_host(host_command(c_host, unpacked[name], name, scenario)), name, scenario)
+@pytest.mark.parametrize("key", list(CASES), ids=case_id)
+def test_c_host_runs_each_scenario(c_host: Path, unpacked: Unpackeds,
+                                   key: tuple[Edition, FmuName, str]) -> None:
+    check(run_host(host_command(c_host, unpacked, key)), key[2], CASES[key])
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["clean", "bad", "fail"])
-@pytest.mark.parametrize("name", list(FmuName))
-def test_c_host_exits_cleanly_in_100_of_100_processes(c_host: Path, unpacked: dict[FmuName, Unpacked],
-                                                      name: FmuName, scenario: str) -> None:
+@pytest.mark.parametrize("key", [k for k in CASES if k[2] in ("clean", "bad", "fail", "config")], ids=case_id)
+def test_c_host_exits_cleanly_in_100_of_100_processes(c_host: Path, unpacked: Unpackeds,
+                                                      key: tuple[Edition, FmuName, str]) -> None:
     # pythonfmu's own binary crashed at exit in 9 of 10 such processes (MassSpringDamper, clean
-    # run). About 1 s of CPU per process (Python, numpy and scipy start in each): 900
-    # processes, two at a time on a 2-core machine, take about 8 minutes when it is quiet.
-    for done in run_in_100_processes(host_command(c_host, unpacked[name], name, scenario)):
-        check_run(done, name, scenario)
+    # run). About 1 s of CPU per process (Python, numpy and scipy start in each), two at a time
+    # on a 2-core machine: see docs/loading-fmus.md for the measured wall time.
+    for done in run_in_100_processes(host_command(c_host, unpacked, key)):
+        check(done, key[2], CASES[key])
 
 
 def run_under_memcheck(command: list[str], log: Path) -> tuple[subprocess.CompletedProcess[str], list[str]]:
@@ -155,11 +221,14 @@ def run_under_memcheck(command: list[str], log: Path) -> tuple[subprocess.Comple
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_valgrind_finds_no_invalid_access_or_free(c_host: Path, unpacked: dict[FmuName, Unpacked],
-                                                   tmp_path: Path) -> None:
-    # The failing-step scenario (an exception-free refusal, save/restore, free) under memcheck.
-    done, problems = run_under_memcheck(host_command(c_host, unpacked[BODY], BODY, "fail"), tmp_path / "memcheck.log")
-    check_run(done, BODY, "fail")
+@pytest.mark.parametrize("key", [(FMI2, BODY, "fail"), (FMI3, BODY, "fail"), (FMI3, FLUID, "config"),
+                                 (FMI3, FLUID, "state")], ids=case_id)
+def test_valgrind_finds_no_invalid_access_or_free(c_host: Path, unpacked: Unpackeds,
+                                                   tmp_path: Path, key: tuple[Edition, FmuName, str]) -> None:
+    # The failing step (an exception-free refusal, state get/set, free) in both editions; in FMI
+    # 3.0 also Configuration Mode with the array u, and state restore with it (n = 50).
+    done, problems = run_under_memcheck(host_command(c_host, unpacked, key), tmp_path / "memcheck.log")
+    check(done, key[2], CASES[key])
     assert not problems, "\n\n".join(problems[:3])
 
 
@@ -208,12 +277,14 @@ def test_the_built_fmus_get_the_usual_file_mode(fmu_paths: dict[FmuName, Path]) 
         assert path.stat().st_mode & 0o777 == 0o666 & ~umask, (path, oct(path.stat().st_mode))
 
 
-def test_an_environment_variable_overrides_the_recorded_libpython(c_host: Path,
-                                                                  unpacked: dict[FmuName, Unpacked]) -> None:
-    command = host_command(c_host, unpacked[WAVE], WAVE, "clean")
+@pytest.mark.parametrize("edition", list(Edition), ids=lambda e: e.name)
+def test_an_environment_variable_overrides_the_recorded_libpython(c_host: Path, unpacked: Unpackeds,
+                                                                  edition: Edition) -> None:
+    command = host_command(c_host, unpacked, (edition, WAVE, "clean"))
     env = dict(c_host_environment(), COSIM_FMU_PYTHON_LIBRARY="/nonexistent/libpython3.so")
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
-    assert done.returncode == 1 and "fmi2Instantiate returned NULL" in done.stderr
+    instantiate = "fmi3InstantiateCoSimulation" if edition is FMI3 else "fmi2Instantiate"
+    assert done.returncode == 1 and f"{instantiate} returned NULL" in done.stderr
     assert "cannot load libpython (/nonexistent/libpython3.so)" in done.stdout and "COSIM_FMU_PYTHON_LIBRARY" in done.stdout
 
 
@@ -229,21 +300,21 @@ def test_orchestrator_build_without_a_c_compiler_is_a_one_line_error(tmp_path: P
     assert err.startswith("orchestrator: error: no C compiler found") and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("edition", list(Edition), ids=lambda e: e.name)
 def test_environment_variables_stand_in_for_paths_missing_on_another_machine(
-        c_host: Path, unpacked: dict[FmuName, Unpacked], tmp_path: Path) -> None:
+        c_host: Path, unpacked: Unpackeds, tmp_path: Path, edition: Edition) -> None:
     # An FMU whose recorded libpython and site-packages do not exist (as on another machine)
     # runs when the two variables name real ones.
-    fmu = unpacked[WAVE]
-    moved = tmp_path / "moved"
-    shutil.copytree(fmu.binary.parents[2], moved)
-    config = moved / "resources" / "native.cfg"
+    key = (edition, WAVE, "clean")
+    folder = unpacked[key[:2]].binary.parents[2]
+    shutil.copytree(folder, tmp_path / "moved")
+    moved = unpack_folder(tmp_path / "moved")
+    config = tmp_path / "moved" / "resources" / "native.cfg"
     recorded = dict(line.split(" = ", 1) for line in config.read_text().splitlines() if " = " in line)
     config.write_text(config.read_text().replace(recorded["python_library"], "/gone/libpython3.so")
                       .replace(recorded["site_packages"], "/gone/site-packages"))
-    command = host_command(c_host, fmu, WAVE, "clean")
-    command[1:3] = [str(moved / fmu.binary.relative_to(fmu.binary.parents[2])), (moved / "resources").as_uri()]
-    assert run_host(command).returncode != 0
+    command_line = command(c_host, moved, "clean", CASES[key])
+    assert run_host(command_line).returncode != 0
     env = dict(c_host_environment(), COSIM_FMU_PYTHON_LIBRARY=recorded["python_library"],
                COSIM_FMU_SITE_PACKAGES=recorded["site_packages"])
-    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
-    check_run(done, WAVE, "clean")
+    check(subprocess.run(command_line, capture_output=True, text=True, env=env, timeout=300), "clean", CASES[key])

@@ -17,7 +17,6 @@ import subprocess
 import sys
 import tempfile
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -26,7 +25,8 @@ from fmpy.fmi3 import FMU3Slave
 
 from fmus import native
 
-from .test_native import c_host, run_host, run_in_100_processes, run_under_memcheck  # noqa: F401 (c_host: a fixture)
+from .test_native import (HostCase, Unpacked, c_host, check, command, run_host,  # noqa: F401 (c_host: a fixture)
+                          run_in_100_processes, run_under_memcheck, unpack)
 
 NATIVE_FMUS = Path(__file__).resolve().parent / "native_fmus"
 HEADER = Path(native.fmi_headers(native.FmiVersion.FMI3)) / "fmi3Functions.h"
@@ -376,65 +376,20 @@ def test_fmi2_output_derivatives_are_the_slaves(native2_fmu: Path) -> None:
 # ---- the C host ------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class HostCase:
-    """A C host scenario on an FMU: steps, outputs (name or name:size), settings, the one error."""
-
-    steps: int
-    outputs: str
-    settings: dict[str, str]
-    error: str | None = None  #: what the one error message logged must contain; None: no error
-
-
 CASES = {
-    "clean": HostCase(1000, "x,a:3", {}),
-    "bad": HostCase(0, "x", {"k": "nan"}, "host: ModelError: k = nan must be a finite number > 0"),
-    "fail": HostCase(20, "x,a:3", {"u": "nan"}, "host: ModelError: u = nan is not a finite number"),
-    "config": HostCase(20, "x,a:5", {"n": "5"}, "host: get_float64 returned 5 values for 1 value references, "
-                                                "not the 6 asked for"),
-    "derivatives": HostCase(100, "x", {"u": "2"}),
-    "state": HostCase(20, "x,a:3", {"u": "0.25"}),
+    "clean": HostCase(1000, {}, outputs="x,a:3"),
+    "bad": HostCase(0, {"k": "nan"}, "host: ModelError: k = nan must be a finite number > 0", "x"),
+    "fail": HostCase(20, {"u": "nan"}, "host: ModelError: u = nan is not a finite number", "x,a:3"),
+    "config": HostCase(20, {"n": "5"}, "host: get_float64 returned 5 values for 1 value references, not the 6 asked for",
+                       "x,a:5"),
+    "derivatives": HostCase(100, {"u": "2"}, outputs="x"),
+    "state": HostCase(20, {"u": "0.25"}, outputs="x,a:3"),
 }
-KIND = {"Float64": "r", "Real": "r", "Int32": "i", "Integer": "i", "Int64": "l", "UInt64": "u"}
-
-
-@dataclass(frozen=True)
-class Unpacked:
-    binary: Path
-    resources: str  #: FMI 3.0: a path with a trailing separator, as FMPy passes it
-    token: str
-    variables: dict  #: name -> (type, value reference)
-
-
-def unpack(fmu: Path, folder: Path) -> Unpacked:
-    with zipfile.ZipFile(fmu) as archive:
-        archive.extractall(folder)
-    md = read_model_description(str(folder))
-    fmi3 = md.fmiVersion == "3.0"
-    identifier = md.coSimulation.modelIdentifier
-    return Unpacked(folder / "binaries" / ("x86_64-linux" if fmi3 else "linux64") / f"{identifier}.so",
-                    f"{folder / 'resources'}/" if fmi3 else (folder / "resources").as_uri(), md.guid,
-                    {v.name: (v.type, v.valueReference) for v in md.modelVariables})
 
 
 @pytest.fixture(scope="session")
 def unpacked3(native3_fmu: Path, native2_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Unpacked]:
     return {p.stem: unpack(p, tmp_path_factory.mktemp(p.stem)) for p in (native3_fmu, native2_fmu)}
-
-
-def command(host: Path, fmu: Unpacked, scenario: str, case: HostCase) -> list[str]:
-    outputs = ",".join(f"{fmu.variables[name][1]}{':' + size if size else ''}"
-                       for name, _, size in (o.partition(":") for o in case.outputs.split(",")))
-    settings = [f"{KIND[fmu.variables[k][0]]}:{fmu.variables[k][1]}={v}" for k, v in case.settings.items()]
-    return [str(host), str(fmu.binary), fmu.resources, fmu.token, scenario, str(case.steps), outputs, *settings]
-
-
-def check(done: subprocess.CompletedProcess[str], scenario: str, case: HostCase) -> None:
-    assert done.returncode == 0, (done.returncode, done.stdout[-1500:], done.stderr[-1500:])
-    assert f"fmu_host: {scenario} passed" in done.stdout
-    errors = re.findall(r"^\[3\] host: (.*)$", done.stdout, re.MULTILINE)
-    assert errors == ([] if case.error is None else errors[:1]) and len(errors) == (case.error is not None), errors
-    assert case.error is None or case.error in errors[0], errors
 
 
 @pytest.mark.parametrize("scenario", list(CASES))
@@ -445,7 +400,7 @@ def test_c_host_runs_each_scenario_on_the_fmi3_binary(c_host: Path, unpacked3: d
 
 
 def test_c_host_reads_fmi2_output_derivatives(c_host: Path, unpacked3: dict[str, Unpacked]) -> None:
-    case = HostCase(100, "x", {"u": "2"})
+    case = HostCase(100, {"u": "2"}, outputs="x")
     check(run_host(command(c_host, unpacked3["Native2"], "derivatives", case)), "derivatives", case)
 
 

@@ -10,21 +10,24 @@
  * TOKEN: the GUID (FMI 2.0) or instantiationToken (FMI 3.0).
  * OUTPUTS: comma-separated value references of Real (Float64) outputs to read after every
  *   step; VR:N for an array output of N elements (FMI 3.0).
- * SETTING: KIND:VR=VALUE with KIND r (Real, Float64), i (Integer, Int32), l (Int64, FMI 3.0) or
- *   u (UInt64, FMI 3.0), applied as the scenario says:
+ * SETTING: KIND:VR=VALUE with KIND r (Real, Float64), i (Integer, Int32), l (Int64, FMI 3.0),
+ *   u (UInt64, FMI 3.0) or s (a structural parameter, UInt64, FMI 3.0). The s settings are set
+ *   in Configuration Mode before every scenario; the others as the scenario says:
  *   clean    settings in initialisation mode; STEPS steps of 0.01; every status OK
  *   bad      settings in initialisation mode; ExitInitializationMode must return Error with an
  *            error message logged; then terminate and free
  *   fail     STEPS good steps, save the state, STEPS more (the reference), restore; the
- *            settings, then a step that must return Discard (or Error) with an error logged
- *            and the FMU not terminated (fmi2Terminated, fmi3DoStep's terminateSimulation);
- *            restore again: the STEPS steps must read bit for bit as the reference
+ *            settings (Real inputs), then a step that must return Discard with an error logged,
+ *            the FMU not terminated (fmi2Terminated, fmi3DoStep's terminateSimulation) and, in
+ *            FMI 3.0, lastSuccessfulTime the step's start. The state unchanged: from the state
+ *            got right after the refused step, with the inputs set back to their values before
+ *            the bad ones, the STEPS steps must read bit for bit as the reference; and again
+ *            after restoring the state saved before (stepping goes on after SetFMUState)
  *   state    STEPS steps, save the state (and a serialised copy), STEPS steps read, restore,
  *            the same STEPS steps must read bit for bit the same; again from the deserialised copy
- *   config   (FMI 3.0) the settings in Configuration Mode (structural parameters), then
- *            initialise and STEPS steps reading the outputs at the sizes OUTPUTS gives (the
- *            new ones); then reading the last output with one value more than its size must
- *            return fmi3Error with an error logged
+ *   config   (FMI 3.0) as clean, reading the outputs at the sizes OUTPUTS gives (after the
+ *            structural parameters' change); then reading the last output with one value more
+ *            than its size must return fmi3Error with an error logged
  *   derivatives  settings in initialisation mode; STEPS steps reading the outputs and their
  *            first derivatives (fmi2GetRealOutputDerivatives, fmi3GetOutputDerivatives; order 1);
  *            each derivative must agree with the central difference of its output over the
@@ -109,7 +112,7 @@ typedef struct {
 } Fmu;
 
 typedef struct {
-    char kind; /* 'r', 'i', 'l' or 'u' */
+    char kind; /* 'r', 'i', 'l', 'u' or 's' */
     unsigned int vr;
     double value;
 } Setting;
@@ -249,7 +252,7 @@ static int apply(const Fmu *f, const Setting *settings, int count) {
         } else if (f->version == 3 && s->kind == 'l') {
             fmi3Int64 value = (fmi3Int64)s->value;
             status = f->v3.set_int64(f->instance, &s->vr, 1, &value, 1);
-        } else if (f->version == 3 && s->kind == 'u') {
+        } else if (f->version == 3 && (s->kind == 'u' || s->kind == 's')) {
             fmi3UInt64 value = (fmi3UInt64)s->value;
             status = f->v3.set_uint64(f->instance, &s->vr, 1, &value, 1);
         } else {
@@ -406,23 +409,40 @@ static int bad(const Fmu *f, const Setting *settings, int n_settings) {
 
 static int failing_step(const Fmu *f, int steps, const Outputs *o, const Setting *settings, int n_settings,
                         double *first, double *again) {
-    void *before = NULL;
+    unsigned int inputs[MAX_VARS];
+    double good[MAX_VARS];
+    for (int i = 0; i < n_settings; i++) {
+        if (settings[i].kind != 'r') {
+            fprintf(stderr, "fmu_host: the fail scenario sets Real inputs only\n");
+            return 1;
+        }
+        inputs[i] = settings[i].vr;
+    }
+    void *before = NULL, *refused = NULL;
+    size_t size = (size_t)steps * o->n_values;
     if (initialise(f, NULL, 0) || run_steps(f, 0, steps, o, first)) return 1;
     CHECK(get_state(f, &before), "GetFMUState");
     if (run_steps(f, steps, steps, o, first)) return 1; /* the reference */
     CHECK(set_state(f, before), "SetFMUState");
+    CHECK(get_reals(f, inputs, (size_t)n_settings, good, (size_t)n_settings), "GetReal (the inputs)");
     CHECK(apply(f, settings, n_settings), "setting the bad input");
     int terminated = 1;
     int status = do_step(f, steps * H, H, 0, &terminated);
-    if ((status != DISCARD && status != ERROR) || errors_logged == 0) return fail("DoStep (bad input)", status);
+    if (status != DISCARD || errors_logged == 0) return fail("DoStep (bad input)", status);
     if (terminated) {
         fprintf(stderr, "fmu_host: the FMU terminated after a refused step\n");
         return 1;
     }
-    /* Back to the state before the bad input: the same steps must read as the reference. */
+    /* The state the refused step left, with the good inputs: the same steps as the reference. */
+    CHECK(get_state(f, &refused), "GetFMUState (after the refused step)");
+    CHECK(set_state(f, refused), "SetFMUState (after the refused step)");
+    CHECK(set_reals(f, inputs, (size_t)n_settings, good), "SetReal (the inputs back)");
+    if (run_steps(f, steps, steps, o, again) || same(first, again, size, "after the refused step")) return 1;
+    /* Back to the state before the bad input: the same steps again. */
     CHECK(set_state(f, before), "SetFMUState");
     CHECK(free_state(f, &before), "FreeFMUState");
-    return run_steps(f, steps, steps, o, again) || same(first, again, (size_t)steps * o->n_values, "after the refused step");
+    CHECK(free_state(f, &refused), "FreeFMUState");
+    return run_steps(f, steps, steps, o, again) || same(first, again, size, "restored after the refused step");
 }
 
 static int state(const Fmu *f, int steps, const Outputs *o, const Setting *settings, int n_settings, double *first,
@@ -442,16 +462,26 @@ static int state(const Fmu *f, int steps, const Outputs *o, const Setting *setti
     return 0;
 }
 
+/* The structural parameters (kind s) in Configuration Mode. */
+static int configure(const Fmu *f, const Setting *structural, int count) {
+    if (count == 0) return 0;
+    if (f->version != 3) {
+        fprintf(stderr, "fmu_host: structural parameters (s:VR=VALUE) need an FMI 3.0 binary\n");
+        return 1;
+    }
+    CHECK(f->v3.enter_configuration(f->instance), "fmi3EnterConfigurationMode");
+    CHECK(apply(f, structural, count), "setting a structural parameter");
+    CHECK(f->v3.exit_configuration(f->instance), "fmi3ExitConfigurationMode");
+    return 0;
+}
+
 static int configuration(const Fmu *f, int steps, const Outputs *o, const Setting *settings, int n_settings,
                          double *record) {
     if (f->version != 3) {
         fprintf(stderr, "fmu_host: the config scenario needs an FMI 3.0 binary\n");
         return 1;
     }
-    CHECK(f->v3.enter_configuration(f->instance), "fmi3EnterConfigurationMode");
-    CHECK(apply(f, settings, n_settings), "setting a structural parameter");
-    CHECK(f->v3.exit_configuration(f->instance), "fmi3ExitConfigurationMode");
-    if (initialise(f, NULL, 0) || run_steps(f, 0, steps, o, record)) return 1;
+    if (initialise(f, settings, n_settings) || run_steps(f, 0, steps, o, record)) return 1;
     size_t last = o->n_vr - 1;
     int status = get_reals(f, &o->vr[last], 1, record, o->size[last] + 1);
     return status != ERROR || errors_logged == 0 ? fail("fmi3GetFloat64 of one value too many", status) : 0;
@@ -480,13 +510,15 @@ static int derivatives(const Fmu *f, int steps, const Outputs *o, const Setting 
     return 0;
 }
 
-static int scenario(const Fmu *f, const char *name, int steps, const Outputs *o, const Setting *settings,
-                    int n_settings) {
+static int scenario(const Fmu *f, const char *name, int steps, const Outputs *o, const Setting *structural,
+                    int n_structural, const Setting *settings, int n_settings) {
     size_t size = (size_t)steps * o->n_values;
     double *first = calloc(size + 1, sizeof *first), *again = calloc(size + 1, sizeof *again);
     int result = 1;
     if (!first || !again) {
         fprintf(stderr, "fmu_host: out of memory\n");
+    } else if (configure(f, structural, n_structural)) {
+        result = 1;
     } else if (strcmp(name, "clean") == 0) {
         result = initialise(f, settings, n_settings) || run_steps(f, 0, steps, o, first);
     } else if (strcmp(name, "bad") == 0) {
@@ -525,7 +557,7 @@ static int parse_outputs(char *text, Outputs *o) {
 
 static int parse_setting(const char *text, Setting *s) {
     const char *equals = strchr(text, '=');
-    if (strlen(text) < 4 || text[1] != ':' || !equals || !strchr("rilu", text[0])) return 1;
+    if (strlen(text) < 4 || text[1] != ':' || !equals || !strchr("rilus", text[0])) return 1;
     s->kind = text[0];
     s->vr = (unsigned int)strtoul(text + 2, NULL, 10);
     s->value = strtod(equals + 1, NULL);
@@ -536,16 +568,19 @@ int main(int argc, char **argv) {
     Outputs outputs;
     if (argc < 7 || parse_outputs(argv[6], &outputs)) {
         fprintf(stderr, "usage: fmu_host BINARY RESOURCES TOKEN SCENARIO STEPS OUTPUTS(VR[:N],...) "
-                        "[r|i|l|u:VR=VALUE...]\n");
+                        "[r|i|l|u|s:VR=VALUE...]\n");
         return 2;
     }
-    Setting settings[MAX_VARS];
-    int n_settings = 0;
-    for (int i = 7; i < argc && n_settings < MAX_VARS; i++, n_settings++) {
-        if (parse_setting(argv[i], &settings[n_settings])) {
+    Setting settings[MAX_VARS], structural[MAX_VARS];
+    int n_settings = 0, n_structural = 0;
+    for (int i = 7; i < argc && n_settings + n_structural < MAX_VARS; i++) {
+        Setting s;
+        if (parse_setting(argv[i], &s)) {
             fprintf(stderr, "fmu_host: bad setting %s\n", argv[i]);
             return 2;
         }
+        if (s.kind == 's') structural[n_structural++] = s;
+        else settings[n_settings++] = s;
     }
     Fmu fmu;
     memset(&fmu, 0, sizeof fmu);
@@ -554,7 +589,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "fmu_host: fmi%dInstantiate%s returned NULL\n", fmu.version, fmu.version == 3 ? "CoSimulation" : "");
         return 1;
     }
-    int result = scenario(&fmu, argv[4], atoi(argv[5]), &outputs, settings, n_settings);
+    int result = scenario(&fmu, argv[4], atoi(argv[5]), &outputs, structural, n_structural, settings, n_settings);
     int terminated = terminate(&fmu);
     free_instance(&fmu);
     if (dlclose(fmu.library) != 0) result = fail("dlclose", 0); /* unloaded, as libcosim does */

@@ -147,8 +147,10 @@ def command(host: Path, fmu: Unpacked, scenario: str, case: HostCase) -> list[st
     vr = {name: v.valueReference for name, v in fmu.variables.items()}
     outputs = ",".join(f"{vr[name]}{':' + size if size else ''}" for name, _, size in
                        (o.partition(":") for o in (case.outputs or every_output(fmu, case.settings)).split(",")))
-    kinds = {name: "s" if v.causality == "structuralParameter" else KIND[v.type] for name, v in fmu.variables.items()}
-    settings = [f"{kinds[k]}:{vr[k]}={v}" for k, v in case.settings.items()]
+    def kind(v: ModelVariable) -> str:
+        return "s" if v.causality == "structuralParameter" else KIND[v.type]
+
+    settings = [f"{kind(fmu.variables[k])}:{vr[k]}={v}" for k, v in case.settings.items()]
     return [str(host), str(fmu.binary), fmu.resources, fmu.token, scenario, str(case.steps), outputs, *settings]
 
 

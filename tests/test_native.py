@@ -63,7 +63,7 @@ SETTINGS: dict[tuple[FmuName, str], tuple[dict[str, str], str | None]] = {
 #: the bad parameter is L; reading u with one value more than n is fmi3Error.
 EDITION_SETTINGS: dict[Edition, dict[tuple[FmuName, str], tuple[dict[str, str], str | None]]] = {
     FMI2: {},
-    FMI3: {(FLUID, "bad"): ({"L": "0"}, "L = 0"),
+    FMI3: {(FLUID, "bad"): ({"L": "0"}, "L = 0.0"),
            (FLUID, "config"): ({"n": "40"}, "get_float64 returned 40 values for 1 value references, not the 41")},
 }
 CASES = {(edition, name, scenario): HostCase(STEPS[scenario], *settings)

@@ -17,7 +17,7 @@ import math
 import shutil
 import threading
 from abc import ABC, abstractmethod
-from ctypes import byref, c_bool, c_double
+from ctypes import byref, c_bool, c_double, c_int32
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -52,7 +52,8 @@ class Variable:
     ``ref`` .. ``ref + size - 1``, in FMI 3.0's row-major order); ``vr`` the FMU's value
     reference. ``dependencies`` are the names of the inputs an output depends on at the same
     instant (direct feedthrough); ``None`` means the FMU did not say, which FMI reads as
-    "every input".
+    "every input". ``structural``: an FMI 3.0 structural parameter (a ``PARAMETER`` the FMU
+    takes in Configuration Mode only, e.g. an array's size; ``Fmu3Slave``).
     """
 
     name: str
@@ -64,6 +65,7 @@ class Variable:
     variability: str = "continuous"
     shape: tuple[int, ...] = ()
     vr: int | None = None
+    structural: bool = False
 
     @property
     def size(self) -> int:
@@ -91,6 +93,8 @@ class Slave(ABC):
     name: str
     variables: Mapping[str, Variable]
     may_roll_back: bool = False  #: the master may restore a state before the current point
+    #: the highest order of output derivative the component offers (FMI's maxOutputDerivativeOrder)
+    max_output_derivative_order: int = 0
 
     @abstractmethod
     def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
@@ -112,6 +116,13 @@ class Slave(ABC):
     def writer(self, refs: Sequence[int]) -> Callable[[Sequence[Any]], None]:
         """``set_values(refs, values)`` as a function of the values (buffers bound once, as ``reader``)."""
         return functools.partial(self.set_values, list(refs))
+
+    def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
+        """A function of no arguments that reads the time derivatives of the scalar Real
+        outputs ``refs`` at the current time, of ``orders`` (pairwise), at each call
+        (``max_output_derivative_order`` says up to which order there are any); SlaveError if
+        the component does not give one of them."""
+        raise SlaveError(f"{self.name}: gives no output derivatives")
 
     @abstractmethod
     def do_step(self, t: float, H: float) -> None:
@@ -226,10 +237,12 @@ def description_problem(md: Any) -> str | None:
     return None
 
 
-def variables_of(md: Any) -> dict[str, Variable]:
+def variables_of(md: Any, sizes: Mapping[int, int] | None = None) -> dict[str, Variable]:
     """The variables of a model description as the master sees them (ConfigurationError for
-    a variable of a type the master does not know)."""
-    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER}
+    a variable of a type the master does not know). An array's size from a structural
+    parameter is its value in ``sizes`` (value reference -> value), else the parameter's start."""
+    causality = {"input": Causality.INPUT, "output": Causality.OUTPUT, "parameter": Causality.PARAMETER,
+                 "structuralParameter": Causality.PARAMETER}
     deps: dict[str, tuple[str, ...] | None] = {}
     for unknown in md.outputs:
         deps[unknown.variable.name] = (None if unknown.dependencies is None
@@ -239,7 +252,7 @@ def variables_of(md: Any) -> dict[str, Variable]:
     for v in md.modelVariables:
         c = causality.get(v.causality, Causality.OTHER)
         vtype = value_type(v.type, md.fmiVersion)
-        shape = tuple(int(n) for n in (v.shape or ()))
+        shape = _shape(v, sizes or {})
         start = None
         if v.start is not None and vtype.supported and not shape:
             try:
@@ -249,9 +262,20 @@ def variables_of(md: Any) -> dict[str, Variable]:
             if vtype.family is Family.REAL and start is not None:
                 start = float(start)
         result[v.name] = Variable(v.name, ref, c, vtype, deps.get(v.name, None) if c is Causality.OUTPUT else (),
-                                  start, v.variability or "continuous", shape, v.valueReference)
+                                  start, v.variability or "continuous", shape, v.valueReference,
+                                  v.causality == "structuralParameter")
         ref += math.prod(shape)
     return result
+
+
+def _shape(v: Any, sizes: Mapping[int, int]) -> tuple[int, ...]:
+    """An FMI 3.0 array's shape: each Dimension's start, or its structural parameter's value
+    (``sizes``, else that parameter's start: FMPy's ``v.shape``); () for a scalar."""
+    dimensions = getattr(v, "dimensions", None) or []
+    if not dimensions:
+        return tuple(int(n) for n in (v.shape or ()))
+    return tuple(int(d.start) if d.start is not None else int(sizes.get(d.valueReference, d.variable.start))
+                 for d in dimensions)
 
 
 def unsupported_variables(md: Any) -> str | None:
@@ -271,10 +295,12 @@ def describe(name: str, fmu: Path) -> Description:
     return Description(name, variables_of(read_description(name, Path(fmu))))
 
 
-def open_fmu(name: str, fmu: Path) -> FmuSlave:
-    """An instance of the FMU at ``fmu``: an FMI 2.0 or an FMI 3.0 co-simulation slave."""
+def open_fmu(name: str, fmu: Path, parameters: Mapping[str, ParameterInput] | None = None) -> FmuSlave:
+    """An instance of the FMU at ``fmu``: an FMI 2.0 or an FMI 3.0 co-simulation slave. The
+    structural parameters among ``parameters`` (FMI 3.0) are set now, in Configuration Mode,
+    so that the variables have their final shapes; ``initialize`` sets the others."""
     md = read_description(name, Path(fmu))
-    return (Fmu3Slave if md.fmiVersion.startswith("3") else FmuSlave)(name, Path(fmu), md)
+    return (Fmu3Slave if md.fmiVersion.startswith("3") else FmuSlave)(name, Path(fmu), md, parameters)
 
 
 @dataclass
@@ -301,13 +327,16 @@ class FmuSlave(Slave):
     STATE = "FMUstate"  #: FMPy's spelling in get<STATE>, set<STATE>, free<STATE>
     FAST_REAL = True  #: whether an all-Real read or write takes the fmi2GetReal/SetReal path
 
-    def __init__(self, name: str, fmu: Path, md: Any = None) -> None:
+    def __init__(self, name: str, fmu: Path, md: Any = None,
+                 parameters: Mapping[str, ParameterInput] | None = None) -> None:
+        """``parameters``: those the run will set; the structural ones (FMI 3.0) are set here."""
         self.name = name
         self.fmu = Path(fmu)
         md = md if md is not None else read_description(name, self.fmu)
         self.model_description = md
         self.can_rollback = bool(md.coSimulation.canGetAndSetFMUstate)
         self.variable_step = bool(md.coSimulation.canHandleVariableCommunicationStepSize)  #: steps may differ
+        self.max_output_derivative_order = int(md.coSimulation.maxOutputDerivativeOrder or 0)
         self.variables = variables_of(md)
         unsupported = unsupported_variables(md)
         if unsupported:
@@ -333,6 +362,13 @@ class FmuSlave(Slave):
         #: False promises the FMU no state before the current point will be restored
         #: (doStep's noSetFMUStatePriorToCurrentPoint); the execution sets it for iteration.
         self.may_roll_back = False
+        #: the structural parameters set in Configuration Mode (name -> value)
+        self.structural: dict[str, Any] = {}
+        try:
+            self._configure(md, parameters or {})
+        except Exception:
+            self.close()
+            raise
 
     def _instantiate(self, md: Any) -> Any:
         from fmpy.fmi2 import FMU2Slave
@@ -374,16 +410,29 @@ class FmuSlave(Slave):
             detail = f"{self.name}: {detail}"
         return f"{detail} (in {what})"
 
+    def _configure(self, md: Any, parameters: Mapping[str, ParameterInput]) -> None:
+        """Set the structural parameters among ``parameters`` in Configuration Mode (FMI 3.0:
+        ``Fmu3Slave``; an FMI 2.0 FMU has none)."""
+
     def initialize(self, start: float, stop: float | None, parameters: Mapping[str, ParameterInput]) -> None:
         checked = [check_parameter(self, n, v) for n, v in parameters.items()]
+        for var, value in checked:
+            if var.structural and value != self.structural.get(var.name, var.start):
+                raise ConfigurationError(f"{self.name}.{var.name} is a structural parameter: it is set in "
+                                         "Configuration Mode when the FMU is opened (open_fmu(name, fmu, parameters))")
         self._enter_initialization(start, stop)
         for var, value in checked:
-            call = self._plan([var.ref])[0]
-            call.values[0] = var.type.to_c(value)
-            status = self._typed_set(call)
-            if status > 1:
-                self._raise(status, f"set {var.name}")
+            if not var.structural:
+                self._set_one(var, value)
         self._call(self._fmu.exitInitializationMode, "exitInitializationMode")
+
+    def _set_one(self, var: Variable, value: Any) -> None:
+        """Set one scalar variable (a parameter) to ``value`` (a master value of its type)."""
+        call = self._plan([var.ref])[0]
+        call.values[0] = var.type.to_c(value)
+        status = self._typed_set(call)
+        if status > 1:
+            self._raise(status, f"set {var.name}")
 
     def _enter_initialization(self, start: float, stop: float | None) -> None:
         f = self._fmu
@@ -496,6 +545,17 @@ class FmuSlave(Slave):
             if status > 1:
                 self._raise(status, f"set{call.type.function}")
 
+    def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
+        n = len(refs)
+        vrs = (fmi2ValueReference * n)(*(self.scalar(r)[0].vr for r in refs))
+        return functools.partial(self._read_derivatives, vrs, (c_int32 * n)(*orders), (c_double * n)())
+
+    def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
+        status = self._dll.fmi2GetRealOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values)
+        if status > 1:
+            self._raise(status, "getRealOutputDerivatives")
+        return values[:]
+
     def _raise(self, status: int, what: str) -> None:
         """The SlaveError of a call that returned above warning."""
         if status == 4:  # fatal: FMI allows no further call
@@ -563,6 +623,23 @@ class Fmu3Slave(FmuSlave):
         self._step_flags = (byref(self._event), byref(self._terminate), byref(self._early), byref(self._last_time))
         return fmu
 
+    def _configure(self, md: Any, parameters: Mapping[str, ParameterInput]) -> None:
+        """Enter Configuration Mode, set the structural parameters given, exit it; the arrays
+        they size get their new shapes (and references). Nothing happens if none is given."""
+        checked = [check_parameter(self, n, v) for n, v in parameters.items()
+                   if n in self.variables and self.variables[n].structural]
+        if not checked:
+            return
+        self._call(self._fmu.enterConfigurationMode, "enterConfigurationMode")
+        for var, value in checked:
+            self._set_one(var, value)
+        self._call(self._fmu.exitConfigurationMode, "exitConfigurationMode")
+        self.structural = {var.name: value for var, value in checked}
+        self.variables = variables_of(md, {var.vr: value for var, value in checked})
+        self._scalars = None  # the table of ``scalar``: the references have moved
+        self._plans.clear()
+        self._plans_by_id.clear()
+
     def _enter_initialization(self, start: float, stop: float | None) -> None:
         f = self._fmu
         self._call(lambda: f.enterInitializationMode(startTime=start, stopTime=stop), "enterInitializationMode")
@@ -572,6 +649,12 @@ class Fmu3Slave(FmuSlave):
 
     def _typed_set(self, call: _TypedCall) -> int:
         return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+
+    def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
+        status = self._dll.fmi3GetOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values, len(values))
+        if status > 1:
+            self._raise(status, "getOutputDerivatives")
+        return values[:]
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
@@ -652,6 +735,9 @@ def _shared_callbacks() -> Any:
 # ---------------------------------------------------------------------------------------
 StepFunction = Callable[[dict[str, float], Mapping[str, float], Mapping[str, float], float, float], dict[str, float]]
 OutputFunction = Callable[[Mapping[str, float], Mapping[str, float], Mapping[str, float], float], dict[str, float]]
+#: (state, inputs, parameters, t, output, order) -> that time derivative of the output, or None if not offered
+DerivativeFunction = Callable[[Mapping[str, float], Mapping[str, float], Mapping[str, float], float, str, int],
+                              float | None]
 
 
 class MockSlave(Slave):
@@ -659,16 +745,22 @@ class MockSlave(Slave):
 
     ``step(state, inputs, parameters, t, H) -> new state`` and
     ``outputs(state, inputs, parameters, t) -> {output: value}``; ``feedthrough`` maps each
-    output to the inputs it reads at the same instant. Counts its steps and state restores.
+    output to the inputs it reads at the same instant. Counts its steps, state restores and
+    output-derivative reads.
     """
 
     def __init__(self, name: str, inputs: Mapping[str, float], outputs: Mapping[str, tuple[str, ...]],
                  state: Mapping[str, float], step: StepFunction, output: OutputFunction,
                  parameters: Mapping[str, float] | None = None, types: Mapping[str, str] | None = None,
-                 discrete: Sequence[str] = ()) -> None:
+                 discrete: Sequence[str] = (), derivative: DerivativeFunction | None = None,
+                 max_derivative_order: int = 2) -> None:
         """``types``: FMI 2.0 type names of variables that are not Real; ``discrete``: names of
-        variables of variability discrete (the rest are continuous)."""
+        variables of variability discrete (the rest are continuous); ``derivative``: the
+        outputs' time derivatives, offered up to ``max_derivative_order`` (none without it)."""
         self.name = name
+        self._derivative = derivative
+        self.max_output_derivative_order = max_derivative_order if derivative is not None else 0
+        self.derivative_reads = 0
         names = list(inputs) + list(outputs) + list(parameters or {})
         self.variables = {}
         for vr, n in enumerate(names):
@@ -714,6 +806,20 @@ class MockSlave(Slave):
         for ref, v in zip(refs, values):
             name = self._names[ref]
             self._values[name] = self._typed(name, v)
+
+    def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
+        return functools.partial(self._read_derivatives, [self._names[r] for r in refs], list(orders))
+
+    def _read_derivatives(self, names: list[str], orders: list[int]) -> list[float]:
+        self.derivative_reads += 1
+        values = []
+        for name, order in zip(names, orders):
+            value = (self._derivative(self._state, self._values, self._params, self.t, name, order)
+                     if self._derivative is not None and 1 <= order <= self.max_output_derivative_order else None)
+            if value is None:
+                raise SlaveError(f"{self.name}: no output derivative of order {order} of {name}")
+            values.append(float(value))
+        return values
 
     def do_step(self, t: float, H: float) -> None:
         self._state = self._step(dict(self._state), self._values, self._params, t, H)

@@ -24,6 +24,7 @@ from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step,
 from .balance import balance_columns, check_shared, residuals
 from .components import Slave, open_fmu, parameter_values
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
+from .extrapolation import Derivatives
 from .variable_types import ValueType
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
@@ -41,6 +42,7 @@ class MasterOptions:
     exchange: ExchangeMode = ExchangeMode.ORDERED
     iteration: Iteration | None = None
     input_polynomial: InputPolynomial = InputPolynomial.AUTO
+    derivatives: Derivatives = Derivatives.HISTORY  #: where the extrapolation's slopes come from
 
     def __post_init__(self) -> None:
         if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
@@ -114,7 +116,9 @@ def evenly_spaced(times: Sequence[float]) -> bool:
 
 
 class Observer(Protocol):
-    """Receives the outputs at every communication point."""
+    """Receives the outputs at every communication point. An observer may also have a method
+    ``initialized(slaves)``: ``simulate`` calls it once every FMU is initialised, before the
+    first exchange (e.g. to read fixed values such as a field's grid)."""
 
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         """Called once before the first point (``n_points`` None: not known, adaptive step)."""
@@ -177,6 +181,8 @@ class RunResult:
     adaptive: AdaptiveStats | None = None  #: accepted steps and rejections of an adaptive run
     balances: tuple[Balance, ...] = ()  #: the system's balances (``balance_residuals``)
     column_types: tuple[ValueType, ...] = ()  #: the type of each recorded column (``Recorder.columns``)
+    #: the signals extrapolated from their FMUs' output derivatives, e.g. ``body.q (orders 1-2)``
+    derivatives: tuple[str, ...] = ()
 
     def balance_residuals(self) -> dict[str, np.ndarray]:
         """Per balance, its residual per communication point (0 at the start, N s for momentum)."""
@@ -198,7 +204,8 @@ class Execution:
             for s in slaves:
                 s.may_roll_back = True
         self.exchange = Exchange(self.interface, options.exchange, allow_loops=options.iteration is not None)
-        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation, options.input_polynomial)
+        self.coupling = Coupling(self.interface, self.exchange, options.extrapolation, options.input_polynomial,
+                                 options.derivatives)
         self.macro_step = make_step(options.algorithm, self.coupling, options.order)
 
     def run(self, times: Sequence[float], observers: Sequence[Observer],
@@ -311,11 +318,11 @@ class Execution:
 
 @contextlib.contextmanager
 def opened(system: System) -> Iterator[list[Slave]]:
-    """The system's FMUs instantiated (and freed again on exit)."""
+    """The system's FMUs instantiated, their structural parameters set (and freed again on exit)."""
     slaves: list[Slave] = []
     try:
         for c in system.components:
-            slaves.append(open_fmu(c.name, c.fmu))
+            slaves.append(open_fmu(c.name, c.fmu, c.parameters))
         yield slaves
     finally:
         for s in slaves:
@@ -360,6 +367,9 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
         execution = Execution(slaves, system.connections, options, system.balances, companions)
         for slave, given in zip(slaves, parameters):
             slave.initialize(start, stop, given)
+        for o in observers:
+            if hasattr(o, "initialized"):
+                o.initialized(slaves)
         adaptive = None
         if control is None:
             stats = execution.run(times, [recorder, *observers], nominal_step)
@@ -368,4 +378,5 @@ def simulate(system: System, options: MasterOptions, start: float | None = None,
             stats = execution.coupling.stats
     steps = len(times) - 1 if adaptive is None else adaptive.accepted
     return RunResult(recorder, stats, time.perf_counter() - began, steps, execution.coupling.polynomial, adaptive,
-                     system.balances, tuple(execution.interface.column_types))
+                     system.balances, tuple(execution.interface.column_types),
+                     tuple(execution.coupling.derivatives.used()))

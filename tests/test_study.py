@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 import subprocess
 import sys
 from dataclasses import replace
@@ -208,15 +209,18 @@ def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
 def test_the_report_names_adaptive_runs_that_lose_to_the_fixed_step(fmu_dir, tmp_path):
     # k = 2 at TOL 1e-5 on the paper's case, estimated from u_q itself (smooth off): the estimate
     # follows the kinks of u(q(t)) and loses (measured 1.50x the fixed step at equal doSteps,
-    # interpolated); the report says so and points at the smooth companion and the ripple
-    # filter. From u_q_smooth (auto) it wins (0.61x) and is not named.
+    # interpolated, on an Intel Xeon; 1.48x on an AMD EPYC: the accepted steps follow the
+    # platform's last bits); the report says so and points at the smooth companion and the
+    # ripple filter. From u_q_smooth (auto) it wins (0.61x) and is not named. Asserted: a loss
+    # of at least 1.3x, well clear of both platforms' figures and of 1.
     cfg = replace(config(fmu_dir, budget_ns=(), stop=50.0, steps=(0.1, 0.05, 0.025)), adaptive_tolerances=(1e-5,),
                   schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]),
                   adaptive_smooth_estimates=(SmoothEstimate.AUTO, SmoothEstimate.OFF))
     write_study(run_study(cfg, LocalRunner(jobs=1)), tmp_path)
     report = (tmp_path / "report.md").read_text()
-    assert ("A fixed step of the same cost was more accurate for: jacobi k=2 ordered (interface, smooth off) at "
-            "TOL 1e-05: 1.50x.") in report
+    named = re.search(r"A fixed step of the same cost was more accurate for: jacobi k=2 ordered "
+                      r"\(interface, smooth off\) at TOL 1e-05: ([0-9.]+)x\.", report)
+    assert named and float(named.group(1)) >= 1.3, report
     assert "--adaptive-smooth-estimates auto" in report and "--adaptive-ripple-times 0,0.1" in report
     assert "At loose TOL" not in report
 

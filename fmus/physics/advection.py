@@ -33,12 +33,11 @@ from enum import IntEnum
 from typing import Any, Callable
 
 import numpy as np
-from scipy import linalg, special
 
-# LAZY_SCIPY: scipy.integrate (it loads scipy.optimize), scipy.sparse and scipy.signal (it loads
-# scipy.stats) are imported in the functions that need them (two-way coupling, drag, Burgers,
-# the FFT convolution at large n), not on import. Every process that runs one of our FMUs
-# imports this package; those four cost about four times scipy.linalg and scipy.special.
+# LAZY_SCIPY: scipy (about 200 ms to import: linalg, integrate, sparse, signal) is imported in
+# the functions that need it (two-way coupling, drag, Burgers, the FFT convolution at large n),
+# not on import: every process that runs one of our FMUs imports this package, and the
+# one-way linear fluid needs none of it (its Poisson weights are ``poisson_weights``).
 
 from .errors import ModelError, require_finite
 from .wave import sine_derivative
@@ -164,6 +163,83 @@ class AdvectionParams:
         return np.full(self.n - 1, self.U0)
 
 
+@functools.lru_cache(maxsize=16)
+def log_factorials(count: int) -> np.ndarray:
+    """log k! for k = 0..count - 1 (math.lgamma(k + 1), within a few ulp), read-only."""
+    values = np.array([math.lgamma(k + 1.0) for k in range(count)])
+    values.flags.writeable = False
+    return values
+
+
+def poisson_weights(a: float | np.ndarray, k: np.ndarray) -> np.ndarray:
+    """The Poisson(a) probabilities a^k e^-a / k! = exp(k log a - a - log k!) for the integers
+    k >= 0 (a 1-d array) at each a > 0 (a float or an array; shape a.shape + k.shape). The
+    exponent is a difference of terms up to about k log k: its rounding, a few ulp of those
+    terms, is the weights' relative error (~1e-15 at k ~ 20, ~1e-12 at k ~ 2000)."""
+    a = np.asarray(a, dtype=float)[..., None]
+    return np.exp(k * np.log(a) - a - log_factorials(int(k[-1]) + 1 if k.size else 0)[k])
+
+
+def poisson_tail(a: float, k_max: int) -> np.ndarray:
+    """P(k, a) for k = 1..k_max: the regularised lower incomplete gamma function of an integer
+    k, the probability that a Poisson(a) count is at least k (a > 0):
+
+        P(k, a) = int_0^a x^(k-1) e^-x / (k-1)! dx = sum_{j >= k} a^j e^-a / j!
+
+    summed the stable way from the weights w_j (``poisson_weights``): as 1 - sum_{j<k} w_j for
+    k <= a (there P >= ~1/2), as the tail sum_{j>=k} w_j, smallest first, for k > a (there P
+    can be tiny). The tail is cut at j = max(k_max, a) + 40 sqrt(a) + 40, beyond which the
+    weights fall below 1e-20 of the tail they would add to (ratio w_{j+1} / w_j = a / (j + 1))."""
+    top = int(max(k_max, a) + 40.0 * math.sqrt(a) + 40.0)
+    w = poisson_weights(a, np.arange(top + 1))
+    k = np.arange(1, k_max + 1)
+    below = np.cumsum(w[:k_max])            # sum_{j<k} w_j for k = 1..k_max
+    tail = np.cumsum(w[::-1])[::-1][1 : k_max + 1]
+    return np.where(k <= a, 1.0 - below, tail)
+
+
+def lower_toeplitz(first: int, weights: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """y_i = sum_k weights[k] x_(i - first - k) (x_j = 0 for j < 0): the lower-triangular
+    Toeplitz matrix with diagonals first, first + 1, ... = weights applied to x (real or
+    complex). Direct up to ``Upwind1.DIRECT_CONVOLUTION_LIMIT`` multiply-adds, else by FFT."""
+    kept = x[: x.size - first]   # only these reach the grid
+    if not (weights.size and kept.size):
+        return np.zeros_like(x)
+    if kept.size * weights.size <= Upwind1.DIRECT_CONVOLUTION_LIMIT:
+        body = np.convolve(kept, weights)[: kept.size]
+    else:  # FFT: O(n log n); its rounding (~1e-16 of the largest value) is far below 1e-8
+        from scipy.signal import oaconvolve  # LAZY_SCIPY
+
+        body = oaconvolve(kept, weights)[: kept.size]
+    return body if first == 0 else np.concatenate([np.zeros(first, dtype=body.dtype), body])
+
+
+@dataclass(frozen=True)
+class StepOperator:
+    """What ``Upwind1``'s steps of one size H use, computed once per H (a = c H, z the
+    particular solution's phasors, E = exp(M H), I_E = int_0^H exp(M s) ds, both lower-
+    triangular Toeplitz; ``lower_toeplitz`` applies them):
+
+    - ``first``, ``weights``: the significant Poisson(a) weights, the diagonals of E;
+    - ``integrated``: I_E's diagonals P(k + 1, a) / c, k = 0..n-2 (``poisson_tail``), and
+      ``integrated_reversed``, the same backwards (a contiguous dot product per node);
+    - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
+      e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
+    - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
+      Re(``integral_phasor`` e^{i omega t}) per node, with integral_constant = U0 (H - I_E 1),
+      integral_phasor = z (e^{i omega H} - 1) / (i omega) - I_E z (z H at omega = 0), as
+      Python numbers (two nodes are read per step).
+    """
+
+    first: int
+    weights: np.ndarray
+    integrated_reversed: np.ndarray
+    forcing_constant: np.ndarray
+    forcing_phasor: np.ndarray
+    integral_constant: list[float]
+    integral_phasor: list[complex]
+
+
 class Upwind1:
     """First-order upwind MOL: du_i/dt = -c (u_i - u_{i-1}), c = v / dx, i = 1..n-1.
 
@@ -173,7 +249,8 @@ class Upwind1:
     The forced part uses the particular solution u_p(t) = U0 + Re(z e^{i omega t}), with
     U(t) = U0 + Re(U_hat e^{i omega t}), U_hat = i A and z_i = U_hat r^i, r = c / (c + i omega)
     (the constant U0 is the steady state of the upwind system under constant inflow U0: M 1 +
-    b = 0).
+    b = 0). A step is u(t + H) = u_p(t + H) + exp(M H) (u(t) - u_p(t)) = exp(M H) u(t) +
+    u_p(t + H) - exp(M H) u_p(t); the last two terms are ``StepOperator``'s forcing.
     """
 
     #: Poisson weights below this are dropped (relative to 1): far below the 1e-8 budget.
@@ -187,8 +264,7 @@ class Upwind1:
         i = np.arange(1, params.n)
         ratio = self.c / (self.c + 1j * params.omega)
         self._z = (1j * params.A) * ratio**i
-        self._weights_cache: dict[float, tuple[int, np.ndarray]] = {}
-        self._integrated_cache: dict[float, np.ndarray] = {}
+        self._operators: dict[float, StepOperator] = {}
         self._particular_cache: dict[float, np.ndarray] = {}
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
@@ -203,14 +279,18 @@ class Upwind1:
         b[0] = self.c
         return M, b
 
+    def phase(self, t: float) -> complex:
+        """e^{i omega t}."""
+        angle = self.params.omega * t
+        return complex(math.cos(angle), math.sin(angle))
+
     def particular(self, t: float) -> np.ndarray:
         """The periodic particular solution u_p(t) of the forced MOL system (read-only: a step's
         end is the next step's start, so the last few times are kept)."""
         return self._remembered(self._particular_cache, t, self._particular, limit=4)
 
     def _particular(self, t: float) -> np.ndarray:
-        value = self.params.U0 + (self._z * complex(math.cos(self.params.omega * t),
-                                                    math.sin(self.params.omega * t))).real
+        value = self.params.U0 + (self._z * self.phase(t)).real
         value.flags.writeable = False
         return value
 
@@ -224,7 +304,7 @@ class Upwind1:
         if lo > k_max:
             return 0, np.zeros(0)
         k = np.arange(lo, hi + 1)
-        w = np.exp(k * math.log(a) - a - special.gammaln(k + 1.0)) if a > 0 else (k == 0).astype(float)
+        w = poisson_weights(a, k) if a > 0 else (k == 0).astype(float)
         keep = np.nonzero(w > Upwind1.WEIGHT_CUTOFF)[0]
         return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
 
@@ -239,76 +319,52 @@ class Upwind1:
             value = cache[H] = compute(H)
         return value
 
-    def _weights(self, H: float) -> tuple[int, np.ndarray]:
-        """Significant Poisson weights of exp(M H): (first diagonal index, weights)."""
-        return self._remembered(self._weights_cache, H, self._poisson_weights)
+    def operator(self, H: float) -> StepOperator:
+        """The ``StepOperator`` of step size H (kept for the next steps)."""
+        return self._remembered(self._operators, H, self._operator)
 
-    def _poisson_weights(self, H: float) -> tuple[int, np.ndarray]:
-        return self.poisson_band(self.c * H, self.params.n - 2)
-
-    def _integrated_weights(self, H: float) -> np.ndarray:
-        """int_0^H of the Poisson weights of exp(M s) ds, k = 0..n-2:
-
-            int_0^H e^(-c s) (c s)^k / k! ds = P(k + 1, c H) / c
-
-        with P the regularised lower incomplete gamma function (= the probability that a
-        Poisson(c H) count is at least k + 1)."""
-        return self._remembered(self._integrated_cache, H, self._integrated_poisson_weights)
-
-    def _integrated_poisson_weights(self, H: float) -> np.ndarray:
-        return special.gammainc(np.arange(1, self.params.n, dtype=float), self.c * H) / self.c
+    def _operator(self, H: float) -> StepOperator:
+        p = self.params
+        first, weights = self.poisson_band(self.c * H, p.n - 2)
+        integrated = poisson_tail(self.c * H, p.n - 1) / self.c
+        ones = np.ones(p.n - 1)
+        step_phase = self.phase(H)
+        growth = H if p.omega == 0.0 else (step_phase - 1.0) / (1j * p.omega)
+        integral_phasor = self._z * growth - lower_toeplitz(0, integrated, self._z)
+        return StepOperator(
+            first, weights, np.ascontiguousarray(integrated[::-1]),
+            forcing_constant=p.U0 * (1.0 - lower_toeplitz(first, weights, ones)),
+            forcing_phasor=self._z * step_phase - lower_toeplitz(first, weights, self._z),
+            integral_constant=(p.U0 * (H - lower_toeplitz(0, integrated, ones))).tolist(),
+            integral_phasor=integral_phasor.tolist())
 
     def homogeneous(self, w: np.ndarray, H: float) -> np.ndarray:
         """exp(M H) w: the unforced propagation of the state vector w over H seconds."""
-        first, weights = self._weights(H)
-        out = np.zeros_like(w)
-        if weights.size and first < w.size:
-            kept = w[: w.size - first]  # only these reach the grid
-            if kept.size * weights.size <= self.DIRECT_CONVOLUTION_LIMIT:
-                out[first:] = np.convolve(kept, weights)[: kept.size]
-            else:  # FFT: O(n log n); its rounding (~1e-16 of the largest value) is far below 1e-8
-                from scipy.signal import oaconvolve  # LAZY_SCIPY
-
-                out[first:] = oaconvolve(kept, weights)[: kept.size]
-        return out
+        operator = self.operator(H)
+        return lower_toeplitz(operator.first, operator.weights, w)
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
-        """Exact states at t + H from states at t: u_p(t+H) + exp(M H) (u(t) - u_p(t))."""
-        return self._advance(states - self.particular(t), t, H)
+        """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""
+        return self._advance(states, self.operator(H), self.phase(t))
 
-    def _advance(self, deviation: np.ndarray, t: float, H: float) -> np.ndarray:
-        """The states at t + H from their deviation u(t) - u_p(t) at t."""
-        return self.particular(t + H) + self.homogeneous(deviation, H)
+    @staticmethod
+    def _advance(states: np.ndarray, operator: StepOperator, phase: complex) -> np.ndarray:
+        """exp(M H) u(t) + the step's forcing (``StepOperator``; phase = e^{i omega t})."""
+        forcing = (operator.forcing_phasor * phase).real + operator.forcing_constant
+        return lower_toeplitz(operator.first, operator.weights, states) + forcing
 
-    def particular_integral(self, t: float, H: float) -> np.ndarray:
-        """int_0^H u_p(t + s) ds = U0 H + Re(z (e^{i omega (t+H)} - e^{i omega t}) / (i omega))."""
-        omega = self.params.omega
-        if omega == 0.0:
-            return self.particular(t) * H
-        start, end = complex(math.cos(omega * t), math.sin(omega * t)), \
-            complex(math.cos(omega * (t + H)), math.sin(omega * (t + H)))
-        return self.params.U0 * H + (self._z * ((end - start) / (1j * omega))).real
-
-    def node_integrals(self, deviation: np.ndarray, t: float, H: float, nodes: tuple[int, int]) -> np.ndarray:
-        """int_0^H u_j(t + s) ds for the two grid nodes j in ``nodes`` (0 = the inflow), exact,
-        from the deviation u(t) - u_p(t) of the states from the particular solution.
-
-        States: u_p + exp(M s) deviation, integrated with ``_integrated_weights``; the inflow:
-        int U = U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega.
-        """
+    def node_integral(self, states: np.ndarray, t: float, H: float, j: int,
+                      operator: StepOperator, phase: complex) -> float:
+        """int_0^H u_j(t + s) ds for grid node j (0 = the inflow), exact: for a state node
+        (I_E u(t))_j + the forcing's integral (``StepOperator``); for the inflow
+        U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega."""
         p = self.params
-        out = np.empty(2)
-        particular = weights = None
-        for m, j in enumerate(nodes):
-            if j == 0:
-                out[m] = p.U0 * H + (0.0 if p.omega == 0.0 else
-                                     p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega)
-                continue
-            if particular is None:
-                particular = self.particular_integral(t, H)
-                weights = self._integrated_weights(H)
-            out[m] = particular[j - 1] + float(weights[:j] @ deviation[j - 1 :: -1])
-        return out
+        if j == 0:
+            return p.U0 * H + (0.0 if p.omega == 0.0 else
+                               p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega)
+        reversed_weights = operator.integrated_reversed
+        return (float(reversed_weights[reversed_weights.size - j:].dot(states[:j]))
+                + operator.integral_constant[j - 1] + (operator.integral_phasor[j - 1] * phase).real)
 
     def node_values(self, deviation: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
         """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
@@ -318,8 +374,7 @@ class Upwind1:
         out = np.empty((s.size, 2))
         a = self.c * s
         top = min(max(nodes) - 1, int(a.max() + 40.0 * math.sqrt(a.max()) + 40.0))  # beyond: < 1e-20
-        k = np.arange(top + 1)
-        poisson = np.exp(k[None, :] * np.log(a)[:, None] - a[:, None] - special.gammaln(k + 1.0)[None, :])
+        poisson = poisson_weights(a, np.arange(top + 1))
         phase = np.exp(1j * p.omega * (t + s))
         for m, j in enumerate(nodes):
             if j == 0:
@@ -333,20 +388,22 @@ class Upwind1:
                        q_der2: float) -> float:
         """int_0^H u(q(s), t + s) ds along the in-step path q(s) (``position_path``), in u s.
 
-        A held q (both derivatives 0) is exact (``node_integrals``). A moving q is integrated
-        piece by piece between node crossings (``path_pieces``; u is smooth on each) by
-        Gauss-Legendre quadrature with 12 + 2 c H points per piece on exact node values: the
-        integrand is a sum of exponentials in c s and sinusoids, integrated to about 1e-13.
+        A held q (both derivatives 0) is exact (``node_integral`` of the two nodes around q). A
+        moving q is integrated piece by piece between node crossings (``path_pieces``; u is
+        smooth on each) by Gauss-Legendre quadrature with 12 + 2 c H points per piece on exact
+        node values: the integrand is a sum of exponentials in c s and sinusoids, integrated to
+        about 1e-13.
         """
-        return self._integral(states - self.particular(t), t, H, q, q_der1, q_der2)
+        return self._integral(states, t, H, q, q_der1, q_der2, self.operator(H), self.phase(t))
 
-    def _integral(self, deviation: np.ndarray, t: float, H: float, q: float, q_der1: float,
-                  q_der2: float) -> float:
+    def _integral(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float, q_der2: float,
+                  operator: StepOperator, phase: complex) -> float:
         p = self.params
         if q_der1 == 0.0 and q_der2 == 0.0:
             i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
-            low, high = self.node_integrals(deviation, t, H, (i, i + 1))
-            return float(w_lo * low + w_hi * high)
+            return (w_lo * self.node_integral(states, t, H, i, operator, phase)
+                    + w_hi * self.node_integral(states, t, H, i + 1, operator, phase))
+        deviation = states - self.particular(t)
         total = 0.0
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
             points, weights = _gauss_legendre(12 + 2 * math.ceil(self.c * (piece.end - piece.start)))
@@ -361,10 +418,11 @@ class Upwind1:
     def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
                        q_der2: float) -> tuple[np.ndarray, float]:
         """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
-        from one deviation u(t) - u_p(t) (the one-way fluid's step does not depend on q; the
+        with one ``StepOperator`` and phase (the one-way fluid's step does not depend on q; the
         integral does)."""
-        deviation = states - self.particular(t)
-        return self._advance(deviation, t, H), self._integral(deviation, t, H, q, q_der1, q_der2)
+        operator, phase = self.operator(H), self.phase(t)
+        return (self._advance(states, operator, phase),
+                self._integral(states, t, H, q, q_der1, q_der2, operator, phase))
 
 
 @functools.lru_cache(maxsize=64)
@@ -644,6 +702,8 @@ class TwoWay:
         N = p.n - 1
         z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t), 0.0],
                             [1.0] if p.U0 != 0.0 else []])
+        from scipy import linalg  # LAZY_SCIPY
+
         end = linalg.expm(self.generator(x) * H) @ z
         return end[:N], float(end[N + 2])
 

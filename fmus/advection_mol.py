@@ -84,24 +84,28 @@ class AdvectionMOLModel(Model):
                                                 U0=self.U0)
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
-        self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_nodes``
+        self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_node_values``
 
     def initial_state(self) -> None:
         self.field = self.params.initial_states()
         self.impulse = 0.0
 
-    def _nodes(self) -> np.ndarray:
-        """The n nodes now (read-only), kept until the time, the field or the parameters change:
-        the outputs read after a step share them."""
+    def _node_values(self) -> list[float]:
+        """The n nodes now as Python floats (node 0: the inflow U(t); read-only), kept until the
+        time, the field or the parameters change: the outputs read after a step share them."""
         time, field, params, nodes = self.nodes_read
         if time != self.time or field is not self.field or params is not self.params:
-            nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
-            nodes.flags.writeable = False
+            nodes = [advection.inflow(self.time, self.params.A, self.params.omega, self.params.U0),
+                     *self.field.tolist()]
             self.nodes_read = (self.time, self.field, self.params, nodes)
         return nodes
 
+    def _nodes(self) -> np.ndarray:
+        """The n nodes now as an array (the output ``u``, the output derivatives)."""
+        return np.array(self._node_values())
+
     def _u_in(self) -> float:
-        return float(self._nodes()[0])  # inflow(time)
+        return self._node_values()[0]  # inflow(time)
 
     def _u_q(self) -> float:
         return self._read_at_q(advection.interpolate)
@@ -121,10 +125,10 @@ class AdvectionMOLModel(Model):
     def _read_at_q(self, interpolation, order: int = 0) -> float:
         """The field (order 0) or its order-th time derivative at q (q held) by ``interpolation``."""
         x = self._position()
-        nodes = self._nodes()
-        if order:
-            nodes = fluid.field_derivative(self.scheme_impl, nodes, self.time, x if self.params.two_way else None,
-                                           order)
+        if not order:
+            return interpolation(self._node_values(), self.params.dx, x)
+        nodes = fluid.field_derivative(self.scheme_impl, self._nodes(), self.time,
+                                       x if self.params.two_way else None, order)
         return interpolation(nodes, self.params.dx, x)
 
     def step(self, t: float, H: float) -> None:

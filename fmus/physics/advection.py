@@ -30,7 +30,7 @@ import functools
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
 
@@ -85,8 +85,9 @@ def _member(kind: type[IntEnum], name: str, value: float, known: str) -> IntEnum
 
 def inflow(t: float | np.ndarray, A: float, omega: float, U0: float = 0.0) -> float | np.ndarray:
     """Inflow boundary value U(t) = U0 + A sin(-omega t) (the travelling wave at x = 0 on the
-    base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit)."""
-    return U0 + A * np.sin(-omega * t)
+    base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit).
+    A float t gives a float (math.sin: a numpy call costs more than the sum)."""
+    return U0 + A * (math.sin(-omega * t) if isinstance(t, float) else np.sin(-omega * t))
 
 
 def inflow_derivative(t: float, A: float, omega: float, order: int) -> float:
@@ -215,24 +216,50 @@ def lower_toeplitz(first: int, weights: np.ndarray, x: np.ndarray) -> np.ndarray
 
 
 @dataclass(frozen=True)
-class StepOperator:
-    """What ``Upwind1``'s steps of one size H use, computed once per H (a = c H, z the
-    particular solution's phasors, E = exp(M H), I_E = int_0^H exp(M s) ds, both lower-
-    triangular Toeplitz; ``lower_toeplitz`` applies them):
+class Exponential:
+    """E = exp(M H) of one step size H: lower-triangular Toeplitz, its diagonals ``first``,
+    first + 1, ... the significant Poisson(c H) ``weights``; ``dense`` is E as a matrix up to
+    ``DENSE_LIMIT`` states (None beyond), where one matrix-vector product costs less than a
+    convolution's calls (0.5 against 2.5 us at n = 20)."""
 
-    - ``first``, ``weights``: the significant Poisson(a) weights, the diagonals of E;
-    - ``integrated``: I_E's diagonals P(k + 1, a) / c, k = 0..n-2 (``poisson_tail``), and
-      ``integrated_reversed``, the same backwards (a contiguous dot product per node);
-    - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
-      e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
-    - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
-      Re(``integral_phasor`` e^{i omega t}) per node, with integral_constant = U0 (H - I_E 1),
-      integral_phasor = z (e^{i omega H} - 1) / (i omega) - I_E z (z H at omega = 0), as
-      Python numbers (two nodes are read per step).
-    """
+    #: Up to this many states E is applied as a dense matrix (at most 64^2 multiply-adds).
+    DENSE_LIMIT: ClassVar[int] = 64
 
     first: int
     weights: np.ndarray
+    dense: np.ndarray | None
+
+    @classmethod
+    def of(cls, first: int, weights: np.ndarray, size: int) -> Exponential:
+        """E of ``size`` states from its diagonals (``Upwind1.poisson_band``)."""
+        dense = None
+        if size <= cls.DENSE_LIMIT:
+            dense = np.column_stack([lower_toeplitz(first, weights, e) for e in np.eye(size)])
+        return cls(first, weights, dense)
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """E x (x real or complex)."""
+        return self.dense.dot(x) if self.dense is not None else lower_toeplitz(self.first, self.weights, x)
+
+
+@dataclass(frozen=True)
+class StepOperator:
+    """What ``Upwind1``'s steps of one size H use, computed once per H (z the particular
+    solution's phasors, I_E = int_0^H exp(M s) ds, lower-triangular Toeplitz as E is):
+
+    - ``exponential``: E = exp(M H) (``Exponential``);
+    - ``integrated_reversed``: I_E's diagonals P(k + 1, c H) / c, k = 0..n-2 (``poisson_tail``),
+      last first (a contiguous dot product per node);
+    - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
+      e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
+    - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
+      Re(``integral_phasor`` e^{i omega t}) per grid node j = 0..n-1, with integral_constant =
+      U0 (H - I_E 1), integral_phasor = z (e^{i omega H} - 1) / (i omega) - I_E z (z H at
+      omega = 0), as Python numbers (two nodes are read per step). Node 0, the inflow U(t) =
+      U0 + Re(i A e^{i omega t}), is the node with z_0 = i A and no state part.
+    """
+
+    exponential: Exponential
     integrated_reversed: np.ndarray
     forcing_constant: np.ndarray
     forcing_phasor: np.ndarray
@@ -327,21 +354,22 @@ class Upwind1:
         p = self.params
         first, weights = self.poisson_band(self.c * H, p.n - 2)
         integrated = poisson_tail(self.c * H, p.n - 1) / self.c
+        E = Exponential.of(first, weights, p.n - 1)
         ones = np.ones(p.n - 1)
         step_phase = self.phase(H)
         growth = H if p.omega == 0.0 else (step_phase - 1.0) / (1j * p.omega)
-        integral_phasor = self._z * growth - lower_toeplitz(0, integrated, self._z)
+        state_part = lower_toeplitz(0, integrated, self._z)   # I_E z, and I_E 1 below; node 0 has none
+        integral_phasor = np.append(1j * p.A, self._z) * growth - np.append(0.0, state_part)
         return StepOperator(
-            first, weights, np.ascontiguousarray(integrated[::-1]),
-            forcing_constant=p.U0 * (1.0 - lower_toeplitz(first, weights, ones)),
-            forcing_phasor=self._z * step_phase - lower_toeplitz(first, weights, self._z),
-            integral_constant=(p.U0 * (H - lower_toeplitz(0, integrated, ones))).tolist(),
+            E, np.ascontiguousarray(integrated[::-1]),
+            forcing_constant=p.U0 * (1.0 - E.apply(ones)),
+            forcing_phasor=self._z * step_phase - E.apply(self._z),
+            integral_constant=(p.U0 * (H - np.append(0.0, lower_toeplitz(0, integrated, ones)))).tolist(),
             integral_phasor=integral_phasor.tolist())
 
     def homogeneous(self, w: np.ndarray, H: float) -> np.ndarray:
         """exp(M H) w: the unforced propagation of the state vector w over H seconds."""
-        operator = self.operator(H)
-        return lower_toeplitz(operator.first, operator.weights, w)
+        return self.operator(H).exponential.apply(w)
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""
@@ -351,20 +379,15 @@ class Upwind1:
     def _advance(states: np.ndarray, operator: StepOperator, phase: complex) -> np.ndarray:
         """exp(M H) u(t) + the step's forcing (``StepOperator``; phase = e^{i omega t})."""
         forcing = (operator.forcing_phasor * phase).real + operator.forcing_constant
-        return lower_toeplitz(operator.first, operator.weights, states) + forcing
+        return operator.exponential.apply(states) + forcing
 
-    def node_integral(self, states: np.ndarray, t: float, H: float, j: int,
-                      operator: StepOperator, phase: complex) -> float:
-        """int_0^H u_j(t + s) ds for grid node j (0 = the inflow), exact: for a state node
-        (I_E u(t))_j + the forcing's integral (``StepOperator``); for the inflow
-        U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega."""
-        p = self.params
-        if j == 0:
-            return p.U0 * H + (0.0 if p.omega == 0.0 else
-                               p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega)
+    @staticmethod
+    def node_integral(states: np.ndarray, j: int, operator: StepOperator, phase: complex) -> float:
+        """int_0^H u_j(t + s) ds for grid node j (0 = the inflow), exact: (I_E u(t))_j (none for
+        node 0) + the forcing's integral (``StepOperator``; phase = e^{i omega t})."""
         reversed_weights = operator.integrated_reversed
         return (float(reversed_weights[reversed_weights.size - j:].dot(states[:j]))
-                + operator.integral_constant[j - 1] + (operator.integral_phasor[j - 1] * phase).real)
+                + operator.integral_constant[j] + (operator.integral_phasor[j] * phase).real)
 
     def node_values(self, deviation: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
         """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
@@ -401,8 +424,8 @@ class Upwind1:
         p = self.params
         if q_der1 == 0.0 and q_der2 == 0.0:
             i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
-            return (w_lo * self.node_integral(states, t, H, i, operator, phase)
-                    + w_hi * self.node_integral(states, t, H, i + 1, operator, phase))
+            return (w_lo * self.node_integral(states, i, operator, phase)
+                    + w_hi * self.node_integral(states, i + 1, operator, phase))
         deviation = states - self.particular(t)
         total = 0.0
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
@@ -457,15 +480,15 @@ def clamp_position(q: float, L: float, rule: Outside) -> tuple[float, bool]:
     return min(max(q, 0.0), L), True
 
 
-def interpolate(nodes: np.ndarray, dx: float, x: float) -> float:
+def interpolate(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:
     """Field value at x in [0, L] by linear interpolation between the two nodes around it."""
     s = x / dx
-    i = min(int(s), nodes.size - 2)
+    i = min(int(s), len(nodes) - 2)
     theta = s - i
     return float((1.0 - theta) * nodes[i] + theta * nodes[i + 1])
 
 
-def interpolate_cubic(nodes: np.ndarray, dx: float, x: float) -> float:
+def interpolate_cubic(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:
     """Field value at x in [0, L] by the cubic through the four nodes around it (nodes i - 1 ..
     i + 2 for x in cell i, shifted inwards at the ends; linear below 4 nodes).
 
@@ -475,13 +498,13 @@ def interpolate_cubic(nodes: np.ndarray, dx: float, x: float) -> float:
     for linear interpolation, so u(q(t)) read this way has no kinks of the grid's size. The
     FMU's ``u_q_smooth``: a smooth companion of ``u_q`` for the coupling-error estimate.
     """
-    n = nodes.size
+    n = len(nodes)
     if n < 4:
         return interpolate(nodes, dx, x)
     s = x / dx
     j0 = min(max(int(s) - 1, 0), n - 4)
     s -= j0
-    u0, u1, u2, u3 = nodes[j0:j0 + 4].tolist()   # Python floats: numpy scalars would cost more than the sum
+    u0, u1, u2, u3 = nodes[j0:j0 + 4]   # Python floats (a list of them) cost less than numpy scalars
     a, b, c, d = s, s - 1.0, s - 2.0, s - 3.0
     return (-u0 * b * c * d + u3 * a * b * c) / 6.0 + (u1 * a * c * d - u2 * a * b * d) / 2.0
 

@@ -85,6 +85,7 @@ class AdvectionMOLModel(Model):
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
         self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_node_values``
+        self.position_read = (None, None, 0.0)      # (q, params, x) of the last ``_position``
 
     def initial_state(self) -> None:
         self.field = self.params.initial_states()
@@ -108,27 +109,31 @@ class AdvectionMOLModel(Model):
         return self._node_values()[0]  # inflow(time)
 
     def _u_q(self) -> float:
-        return self._read_at_q(advection.interpolate)
+        return advection.interpolate(self._node_values(), self.params.dx, self._position())
 
     def _u_q_smooth(self) -> float:
-        return self._read_at_q(advection.interpolate_cubic)
+        return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position())
 
     def _position(self) -> float:
-        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1)."""
-        x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
-        if outside and not self.warned_outside:
-            self.warned_outside = True
-            self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
-                      f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
+        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1);
+        kept while q and the parameters stay (u_q and u_q_smooth share it)."""
+        q, params, x = self.position_read
+        if q != self.q or params is not self.params:   # a NaN q differs from itself: refused anew
+            x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
+            if outside and not self.warned_outside:
+                self.warned_outside = True
+                self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
+                          f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
+            self.position_read = (self.q, self.params, x)
         return x
 
     def _read_at_q(self, interpolation, order: int = 0) -> float:
         """The field (order 0) or its order-th time derivative at q (q held) by ``interpolation``."""
         x = self._position()
-        if not order:
-            return interpolation(self._node_values(), self.params.dx, x)
-        nodes = fluid.field_derivative(self.scheme_impl, self._nodes(), self.time,
-                                       x if self.params.two_way else None, order)
+        nodes = self._nodes()
+        if order:
+            nodes = fluid.field_derivative(self.scheme_impl, nodes, self.time, x if self.params.two_way else None,
+                                           order)
         return interpolation(nodes, self.params.dx, x)
 
     def step(self, t: float, H: float) -> None:

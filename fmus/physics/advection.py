@@ -154,10 +154,12 @@ class AdvectionParams:
         """Grid spacing L / (n - 1) in m."""
         return self.L / (self.n - 1)
 
-    @property
+    @functools.cached_property
     def grid(self) -> np.ndarray:
-        """Node positions x_0..x_{n-1} in m."""
-        return np.linspace(0.0, self.L, self.n)
+        """Node positions x_0..x_{n-1} in m (read-only: computed once)."""
+        grid = np.linspace(0.0, self.L, self.n)
+        grid.flags.writeable = False
+        return grid
 
     def initial_states(self) -> np.ndarray:
         """The n - 1 state nodes at rest relative to the base flow: u(x, 0) = U0."""

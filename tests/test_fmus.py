@@ -461,6 +461,36 @@ def test_reset_after_a_failed_initialisation_gives_a_working_instance(open_fmu: 
     assert (fluid.get("u_in"), fluid.get("u_q")) == (ref.u_in(), ref.u_at(0.5))
 
 
+CHILD_IMPORTS = """
+import sys
+sys.path.insert(0, sys.argv[2])
+from tests.fmi_helpers import Fmu
+assert "scipy" not in sys.modules, "the host imported scipy itself"
+fmu = Fmu(sys.argv[1], "fluid")
+fmu.initialise({"n": int(sys.argv[3])})
+for k in range(20):   # held q (the default run), then q moving inside the step (extrapolation)
+    fmu.set("q", 0.5 + 0.01 * k)
+    fmu.set("q_der1", 0.0 if k < 10 else 0.3)
+    fmu.set("q_der2", 0.0 if k < 10 else -0.1)
+    fmu.do_step(0.1 * k, 0.1)
+    [fmu.get(name) for name in ("u_q", "u_q_smooth", "u_in", "impulse")]
+print(sorted(name for name in sys.modules if name == "scipy" or name.startswith("scipy.")))
+"""
+
+
+@pytest.mark.parametrize("n", [20, 2000])
+def test_one_way_linear_fluid_imports_no_scipy(fmu_paths: dict[FmuName, Path], n: int) -> None:
+    # scipy costs ~0.2 s to import; the one-way linear fluid (held or moving q, its Poisson
+    # weights) needs none of it, up to the FFT convolution at large n (scipy.signal, imported
+    # where used). In a child process: modules once imported stay in sys.modules.
+    root = Path(__file__).resolve().parent.parent
+    child = subprocess.run([sys.executable, "-c", CHILD_IMPORTS, str(fmu_paths[FLUID]), str(root), str(n)],
+                           capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, child.stderr[-2000:]
+    scipy_modules = child.stdout.strip().splitlines()[-1]
+    assert (scipy_modules == "[]") == (n == 20), scipy_modules
+
+
 CHILD_FAILURES = """
 import gc, math, sys
 sys.path.insert(0, sys.argv[3])

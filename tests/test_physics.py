@@ -1,7 +1,7 @@
 """Tests of the plain-numpy physics core (fmus/physics), each against an independent reference.
 
 References used: the exact characteristic solution of the advection PDE, scipy's DOP853 on the
-semi-discrete ODEs, the closed-form solution of the linear oscillator derived below, scipy's
+semi-discrete ODEs, scipy's Poisson probabilities and incomplete gamma function, the closed-form solution of the linear oscillator derived below, scipy's
 Radau (an implicit method, unlike the DOP853 inside BodyPropagator) on the drag equation.
 """
 
@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import special, stats
 from scipy.integrate import solve_ivp
 
 from fmus.physics import advection, body
@@ -113,6 +114,77 @@ def test_nodes_with_inflow_prepends_the_boundary_value() -> None:
     nodes = nodes_with_inflow(np.array([1.0, 2.0, 3.0]), 0.4, p)
     assert nodes[0] == 0.7 * math.sin(-2.0 * 0.4)
     assert list(nodes[1:]) == [1.0, 2.0, 3.0]
+
+
+EPS = np.finfo(float).eps
+#: Poisson means c H over the cases the fluid meets: tiny steps, the default n = 20 at H = 0.01
+#: (a = 0.095), n = 200, 2000 at small and large H (a up to 5000).
+POISSON_MEANS = [1e-9, 1e-3, 0.095, 0.5, 1.0, 9.5, 100.0, 999.5, 2000.0, 5000.0]
+
+
+def exponent_scale(a: float, k: np.ndarray) -> np.ndarray:
+    """1 + the magnitudes of the terms of the weights' exponent k log a - a - log k!: each is
+    rounded to within an ulp or so (lgamma to a few), so the exponent's absolute error, and
+    hence the weight's relative error, is a small multiple of EPS times this."""
+    return 1.0 + np.abs(k * math.log(a)) + a + special.gammaln(k + 1.0)
+
+
+@pytest.mark.parametrize("a", POISSON_MEANS)
+@pytest.mark.parametrize("k_max", [19, 199, 1999])
+def test_poisson_weights_match_scipy_stats(a: float, k_max: int) -> None:
+    # scipy.stats.poisson.pmf is an independent implementation (not exp of a log-difference).
+    k = np.arange(k_max + 1)
+    ours, reference = advection.poisson_weights(a, k), stats.poisson.pmf(k, a)
+    normal = reference > 1e-290   # below, subnormal numbers carry fewer digits
+    # Measured up to 1.9 EPS * exponent_scale; 4 leaves room for another libm's lgamma.
+    bound = 4.0 * EPS * exponent_scale(a, k)
+    assert np.all(np.abs(ours - reference)[normal] <= bound[normal] * reference[normal])
+    assert np.all(ours[~normal] < 1e-280)
+
+
+@pytest.mark.parametrize("a", POISSON_MEANS)
+@pytest.mark.parametrize("k_max", [1, 19, 199, 1999])
+def test_poisson_tail_matches_scipy_gammainc(a: float, k_max: int) -> None:
+    # P(k, a) summed from the weights (each with the relative error above) against scipy's
+    # regularised lower incomplete gamma function (series, continued fraction, asymptotics).
+    ours = advection.poisson_tail(a, k_max)
+    reference = special.gammainc(np.arange(1, k_max + 1, dtype=float), a)
+    top = max(k_max, a) + 40.0 * math.sqrt(a) + 40.0   # the largest weight index summed
+    # A sum of weights each within 4 EPS * exponent_scale (at most its value at ``top``):
+    # measured up to 0.8 of 2 EPS * that; 4 leaves the same room as above.
+    bound = 4.0 * EPS * float(exponent_scale(a, np.array([top]))[0])
+    normal = reference > 1e-290
+    assert np.all(np.abs(ours - reference)[normal] <= bound * reference[normal])
+    assert np.all(ours[~normal] < 1e-280)
+
+
+@pytest.mark.parametrize("n", [20, 65, 66])
+@pytest.mark.parametrize("H", [0.01, 3.0])
+def test_dense_and_toeplitz_exponentials_agree(n: int, H: float) -> None:
+    # E = exp(M H) as a dense matrix (up to DENSE_LIMIT states) and as the convolution of its
+    # diagonals are the same sums in another order: they agree to rounding (~1e-16 of the
+    # largest term; 1e-14 leaves a factor 100).
+    p = AdvectionParams(n=n)
+    scheme = Upwind1(p)
+    first, weights = scheme.poisson_band(scheme.c * H, n - 2)
+    x = np.random.default_rng(n).standard_normal(n - 1)
+    dense = advection.Exponential.of(first, weights, n - 1)
+    toeplitz = advection.Exponential(first, weights, None)
+    assert (dense.dense is not None) == (n - 1 <= advection.Exponential.DENSE_LIMIT)
+    np.testing.assert_allclose(dense.apply(x), toeplitz.apply(x), rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("U0", [0.0, 0.8])
+@pytest.mark.parametrize("omega", [1.0, 0.0])
+def test_held_field_integral_at_the_inflow_is_the_inflows_integral(U0: float, omega: float) -> None:
+    # At q = 0 the field is the inflow U(t) = U0 + A sin(-omega t), whatever the states:
+    # int_0^H U(t + s) ds = U0 H + A (cos(omega (t + H)) - cos(omega t)) / omega (U0 H at
+    # omega = 0), to rounding.
+    p = AdvectionParams(n=20, U0=U0, omega=omega, A=0.5)
+    states = np.random.default_rng(3).standard_normal(19)
+    t, H = 2.3, 0.7
+    expected = U0 * H + (0.0 if omega == 0.0 else p.A * (math.cos(omega * (t + H)) - math.cos(omega * t)) / omega)
+    assert Upwind1(p).field_integral(states, t, H, 0.0, 0.0, 0.0) == pytest.approx(expected, rel=1e-14, abs=1e-15)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -116,6 +116,25 @@ def test_nodes_with_inflow_prepends_the_boundary_value() -> None:
     assert list(nodes[1:]) == [1.0, 2.0, 3.0]
 
 
+def test_many_steps_stay_on_the_periodic_solution() -> None:
+    # After the start-up transient (gone by t = 10: Poisson weights of mean c t >= 95 at lags
+    # <= 19) the exact semi-discrete field is the particular solution u_p(t) = Re(z e^{i omega t}).
+    # 20,000 steps of H = 0.01 (the default run) must stay on it to rounding: each step adds
+    # ~1e-16, and exp(M H) forgets it within the ~2 s a disturbance takes to leave the grid
+    # (~200 steps), so ~4e-14 at most; 1e-13 leaves a factor 2. A step that mixed the times
+    # t + H and (k + 1) H (different floats) drifted by ulp(t): 8e-13 at t = 200.
+    p = AdvectionParams()
+    scheme = Upwind1(p)
+    states, H = p.initial_states(), 0.01
+    worst = 0.0
+    for k in range(20_000):
+        states = scheme.propagate(states, k * H, H)
+        t = (k + 1) * H
+        if t >= 10.0 and k % 100 == 99:
+            worst = max(worst, float(np.max(np.abs(states - scheme.particular(t)))))
+    assert worst < 1e-13, worst
+
+
 EPS = np.finfo(float).eps
 #: Poisson means c H over the cases the fluid meets: tiny steps, the default n = 20 at H = 0.01
 #: (a = 0.095), n = 200, 2000 at small and large H (a up to 5000).

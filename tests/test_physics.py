@@ -177,8 +177,8 @@ def test_poisson_tail_matches_scipy_gammainc(a: float, k_max: int) -> None:
     assert np.all(ours[~normal] < 1e-280)
 
 
-@pytest.mark.parametrize("n", [20, 65, 66])
-@pytest.mark.parametrize("H", [0.01, 3.0])
+@pytest.mark.parametrize("n", [2, 20, 65, 66])
+@pytest.mark.parametrize("H", [0.01, 3.0, 100.0])
 def test_dense_and_toeplitz_exponentials_agree(n: int, H: float) -> None:
     # E = exp(M H) as a dense matrix (up to DENSE_LIMIT states) and as the convolution of its
     # diagonals are the same sums in another order: they agree to rounding (~1e-16 of the
@@ -187,10 +187,12 @@ def test_dense_and_toeplitz_exponentials_agree(n: int, H: float) -> None:
     scheme = Upwind1(p)
     first, weights = scheme.poisson_band(scheme.c * H, n - 2)
     x = np.random.default_rng(n).standard_normal(n - 1)
-    dense = advection.Exponential.of(first, weights, n - 1)
-    toeplitz = advection.Exponential(first, weights, None)
-    assert (dense.dense is not None) == (n - 1 <= advection.Exponential.DENSE_LIMIT)
+    toeplitz = advection.Exponential(n - 1, first, weights)
+    dense = toeplitz.densified()
     np.testing.assert_allclose(dense.apply(x), toeplitz.apply(x), rtol=0, atol=1e-14)
+    # The steps use the dense E from a step size's second step on, up to DENSE_LIMIT states:
+    once, twice = scheme.operator(H).exponential, scheme.operator(H).exponential
+    assert once.dense is None and (twice.dense is not None) == (n - 1 <= advection.Exponential.DENSE_LIMIT)
 
 
 @pytest.mark.parametrize("U0", [0.0, 0.8])

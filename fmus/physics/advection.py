@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import Any, Callable, ClassVar, Sequence
 
@@ -219,25 +219,28 @@ def lower_toeplitz(first: int, weights: np.ndarray, x: np.ndarray) -> np.ndarray
 
 @dataclass(frozen=True)
 class Exponential:
-    """E = exp(M H) of one step size H: lower-triangular Toeplitz, its diagonals ``first``,
-    first + 1, ... the significant Poisson(c H) ``weights``; ``dense`` is E as a matrix up to
-    ``DENSE_LIMIT`` states (None beyond), where one matrix-vector product costs less than a
-    convolution's calls (0.5 against 2.5 us at n = 20)."""
+    """E = exp(M H) of one step size H on ``size`` states: lower-triangular Toeplitz, its
+    diagonals ``first``, first + 1, ... the significant Poisson(c H) ``weights``; ``dense`` is E
+    as a matrix (``densified``, up to ``DENSE_LIMIT`` states; None: not built), where one
+    matrix-vector product costs less than a convolution's calls (0.5 against 2.5 us at n = 20)."""
 
     #: Up to this many states E is applied as a dense matrix (at most 64^2 multiply-adds).
     DENSE_LIMIT: ClassVar[int] = 64
 
+    size: int
     first: int
     weights: np.ndarray
-    dense: np.ndarray | None
+    dense: np.ndarray | None = None
 
-    @classmethod
-    def of(cls, first: int, weights: np.ndarray, size: int) -> Exponential:
-        """E of ``size`` states from its diagonals (``Upwind1.poisson_band``)."""
-        dense = None
-        if size <= cls.DENSE_LIMIT:
-            dense = np.column_stack([lower_toeplitz(first, weights, e) for e in np.eye(size)])
-        return cls(first, weights, dense)
+    def densified(self) -> Exponential:
+        """This E with its dense matrix (``DENSE_LIMIT`` states at most)."""
+        size = self.size
+        column = np.zeros(2 * size - 1)   # size - 1 zeros, then E's first column
+        reach = self.weights[: max(size - self.first, 0)]
+        column[size - 1 + self.first : size - 1 + self.first + reach.size] = reach
+        # E[i, j] = column[size - 1 + i - j]: windows of the column, read backwards
+        dense = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(column, size)[:, ::-1])
+        return replace(self, dense=dense)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """E x (x real or complex)."""
@@ -293,6 +296,7 @@ class Upwind1:
         i = np.arange(1, params.n)
         ratio = self.c / (self.c + 1j * params.omega)
         self._z = (1j * params.A) * ratio**i
+        self._z_nodes = np.append(1j * params.A, self._z)   # z_0 = i A: the inflow U(t) = U0 + Re(i A e^{i omega t})
         self._operators: dict[float, StepOperator] = {}
         self._particular_cache: dict[float, np.ndarray] = {}
 
@@ -349,29 +353,32 @@ class Upwind1:
         return value
 
     def operator(self, H: float) -> StepOperator:
-        """The ``StepOperator`` of step size H (kept for the next steps)."""
-        return self._remembered(self._operators, H, self._operator)
+        """The ``StepOperator`` of step size H, kept for the next steps: from its second step on
+        with E dense where that pays (``Exponential.DENSE_LIMIT``; a step size that an adaptive
+        run takes once does not pay for the matrix)."""
+        operator = self._operators.get(H)
+        if operator is None:
+            operator = self._remembered(self._operators, H, self._operator)
+        elif operator.exponential.dense is None and operator.exponential.size <= Exponential.DENSE_LIMIT:
+            operator = self._operators[H] = replace(operator, exponential=operator.exponential.densified())
+        return operator
 
     def _operator(self, H: float) -> StepOperator:
         p = self.params
         first, weights = self.poisson_band(self.c * H, p.n - 2)
         integrated = poisson_tail(self.c * H, p.n - 1) / self.c
-        E = Exponential.of(first, weights, p.n - 1)
-        ones = np.ones(p.n - 1)
+        E = Exponential(p.n - 1, first, weights)
         step_phase = self.phase(H)
         growth = H if p.omega == 0.0 else (step_phase - 1.0) / (1j * p.omega)
-        state_part = lower_toeplitz(0, integrated, self._z)   # I_E z, and I_E 1 below; node 0 has none
-        integral_phasor = np.append(1j * p.A, self._z) * growth - np.append(0.0, state_part)
+        integral_phasor = self._z_nodes * growth          # node 0 (the inflow) has no state part
+        integral_phasor[1:] -= lower_toeplitz(0, integrated, self._z)
+        integral_constant = np.full(p.n, p.U0 * H)
+        integral_constant[1:] = p.U0 * (H - np.cumsum(integrated))   # I_E 1: partial sums of the diagonals
         return StepOperator(
             E, np.ascontiguousarray(integrated[::-1]),
-            forcing_constant=p.U0 * (1.0 - E.apply(ones)),
+            forcing_constant=p.U0 * (1.0 - E.apply(np.ones(p.n - 1))),
             forcing_phasor=self._z * step_phase - E.apply(self._z),
-            integral_constant=(p.U0 * (H - np.append(0.0, lower_toeplitz(0, integrated, ones)))).tolist(),
-            integral_phasor=integral_phasor.tolist())
-
-    def homogeneous(self, w: np.ndarray, H: float) -> np.ndarray:
-        """exp(M H) w: the unforced propagation of the state vector w over H seconds."""
-        return self.operator(H).exponential.apply(w)
+            integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist())
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""

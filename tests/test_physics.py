@@ -190,9 +190,8 @@ def test_dense_and_toeplitz_exponentials_agree(n: int, H: float) -> None:
     toeplitz = advection.Exponential(n - 1, first, weights)
     dense = toeplitz.densified()
     np.testing.assert_allclose(dense.apply(x), toeplitz.apply(x), rtol=0, atol=1e-14)
-    # The steps use the dense E from a step size's second step on, up to DENSE_LIMIT states:
-    once, twice = scheme.operator(H).exponential, scheme.operator(H).exponential
-    assert once.dense is None and (twice.dense is not None) == (n - 1 <= advection.Exponential.DENSE_LIMIT)
+    # The steps use the dense E up to DENSE_LIMIT states:
+    assert (scheme.operator(H).exponential.dense is not None) == (n - 1 <= advection.Exponential.DENSE_LIMIT)
 
 
 @pytest.mark.parametrize("U0", [0.0, 0.8])

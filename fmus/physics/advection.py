@@ -353,21 +353,16 @@ class Upwind1:
         return value
 
     def operator(self, H: float) -> StepOperator:
-        """The ``StepOperator`` of step size H, kept for the next steps: from its second step on
-        with E dense where that pays (``Exponential.DENSE_LIMIT``; a step size that an adaptive
-        run takes once does not pay for the matrix)."""
-        operator = self._operators.get(H)
-        if operator is None:
-            operator = self._remembered(self._operators, H, self._operator)
-        elif operator.exponential.dense is None and operator.exponential.size <= Exponential.DENSE_LIMIT:
-            operator = self._operators[H] = replace(operator, exponential=operator.exponential.densified())
-        return operator
+        """The ``StepOperator`` of step size H (kept for the next steps)."""
+        return self._remembered(self._operators, H, self._operator)
 
     def _operator(self, H: float) -> StepOperator:
         p = self.params
         first, weights = self.poisson_band(self.c * H, p.n - 2)
         integrated = poisson_tail(self.c * H, p.n - 1) / self.c
         E = Exponential(p.n - 1, first, weights)
+        if E.size <= Exponential.DENSE_LIMIT:   # the same E every time: a step's result never depends on the cache
+            E = E.densified()
         step_phase = self.phase(H)
         growth = H if p.omega == 0.0 else (step_phase - 1.0) / (1j * p.omega)
         integral_phasor = self._z_nodes * growth          # node 0 (the inflow) has no state part

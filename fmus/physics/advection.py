@@ -217,6 +217,16 @@ def lower_toeplitz(first: int, weights: np.ndarray, x: np.ndarray) -> np.ndarray
     return body if first == 0 else np.concatenate([np.zeros(first, dtype=body.dtype), body])
 
 
+@functools.lru_cache(maxsize=8)
+def _toeplitz_index(size: int) -> np.ndarray:
+    """size - 1 + i - j for i, j = 0..size-1: a Toeplitz matrix T[i, j] = column[size - 1 + i - j]
+    is column[this] (``column`` holding size - 1 zeros, then T's first column)."""
+    rows = np.arange(size)
+    index = size - 1 + rows[:, None] - rows[None, :]
+    index.flags.writeable = False
+    return index
+
+
 @dataclass(frozen=True)
 class Exponential:
     """E = exp(M H) of one step size H on ``size`` states: lower-triangular Toeplitz, its
@@ -234,13 +244,10 @@ class Exponential:
 
     def densified(self) -> Exponential:
         """This E with its dense matrix (``DENSE_LIMIT`` states at most)."""
-        size = self.size
-        column = np.zeros(2 * size - 1)   # size - 1 zeros, then E's first column
-        reach = self.weights[: max(size - self.first, 0)]
-        column[size - 1 + self.first : size - 1 + self.first + reach.size] = reach
-        # E[i, j] = column[size - 1 + i - j]: windows of the column, read backwards
-        dense = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(column, size)[:, ::-1])
-        return replace(self, dense=dense)
+        column = np.zeros(2 * self.size - 1)   # size - 1 zeros, then E's first column
+        reach = self.weights[: max(self.size - self.first, 0)]
+        column[self.size - 1 + self.first : self.size - 1 + self.first + reach.size] = reach
+        return replace(self, dense=column[_toeplitz_index(self.size)])
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """E x (x real or complex)."""

@@ -84,38 +84,47 @@ class AdvectionMOLModel(Model):
                                                 U0=self.U0)
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
-        self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_nodes``
+        self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_node_values``
+        self.position_read = (None, None, 0.0)      # (q, params, x) of the last ``_position``
 
     def initial_state(self) -> None:
         self.field = self.params.initial_states()
         self.impulse = 0.0
 
-    def _nodes(self) -> np.ndarray:
-        """The n nodes now (read-only), kept until the time, the field or the parameters change:
-        the outputs read after a step share them."""
+    def _node_values(self) -> list[float]:
+        """The n nodes now as Python floats (node 0: the inflow U(t); read-only), kept until the
+        time, the field or the parameters change: the outputs read after a step share them."""
         time, field, params, nodes = self.nodes_read
         if time != self.time or field is not self.field or params is not self.params:
-            nodes = advection.nodes_with_inflow(self.field, self.time, self.params)
-            nodes.flags.writeable = False
+            nodes = [advection.inflow(self.time, self.params.A, self.params.omega, self.params.U0),
+                     *self.field.tolist()]
             self.nodes_read = (self.time, self.field, self.params, nodes)
         return nodes
 
+    def _nodes(self) -> np.ndarray:
+        """The n nodes now as an array (the output ``u``, the output derivatives)."""
+        return np.array(self._node_values())
+
     def _u_in(self) -> float:
-        return float(self._nodes()[0])  # inflow(time)
+        return self._node_values()[0]  # inflow(time)
 
     def _u_q(self) -> float:
-        return self._read_at_q(advection.interpolate)
+        return advection.interpolate(self._node_values(), self.params.dx, self._position())
 
     def _u_q_smooth(self) -> float:
-        return self._read_at_q(advection.interpolate_cubic)
+        return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position())
 
     def _position(self) -> float:
-        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1)."""
-        x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
-        if outside and not self.warned_outside:
-            self.warned_outside = True
-            self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
-                      f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
+        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1);
+        kept while q and the parameters stay (u_q and u_q_smooth share it)."""
+        q, params, x = self.position_read
+        if q != self.q or params is not self.params:   # a NaN q differs from itself: refused anew
+            x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
+            if outside and not self.warned_outside:
+                self.warned_outside = True
+                self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
+                          f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
+            self.position_read = (self.q, self.params, x)
         return x
 
     def _read_at_q(self, interpolation, order: int = 0) -> float:

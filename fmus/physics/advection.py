@@ -28,17 +28,16 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
-from scipy import linalg, special
 
-# LAZY_SCIPY: scipy.integrate (it loads scipy.optimize), scipy.sparse and scipy.signal (it loads
-# scipy.stats) are imported in the functions that need them (two-way coupling, drag, Burgers,
-# the FFT convolution at large n), not on import. Every process that runs one of our FMUs
-# imports this package; those four cost about four times scipy.linalg and scipy.special.
+# LAZY_SCIPY: scipy (about 200 ms to import: linalg, integrate, sparse, signal) is imported in
+# the functions that need it (two-way coupling, drag, Burgers, the FFT convolution at large n),
+# not on import: every process that runs one of our FMUs imports this package, and the
+# one-way linear fluid needs none of it (its Poisson weights are ``poisson_weights``).
 
 from .errors import ModelError, require_finite
 from .wave import sine_derivative
@@ -86,8 +85,9 @@ def _member(kind: type[IntEnum], name: str, value: float, known: str) -> IntEnum
 
 def inflow(t: float | np.ndarray, A: float, omega: float, U0: float = 0.0) -> float | np.ndarray:
     """Inflow boundary value U(t) = U0 + A sin(-omega t) (the travelling wave at x = 0 on the
-    base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit)."""
-    return U0 + A * np.sin(-omega * t)
+    base flow U0; U0 = 0 adds an exact 0.0, so the paper's values are unchanged bit for bit).
+    A float t gives a float (math.sin: a numpy call costs more than the sum)."""
+    return U0 + A * (math.sin(-omega * t) if isinstance(t, float) else np.sin(-omega * t))
 
 
 def inflow_derivative(t: float, A: float, omega: float, order: int) -> float:
@@ -154,14 +154,129 @@ class AdvectionParams:
         """Grid spacing L / (n - 1) in m."""
         return self.L / (self.n - 1)
 
-    @property
+    @functools.cached_property
     def grid(self) -> np.ndarray:
-        """Node positions x_0..x_{n-1} in m."""
-        return np.linspace(0.0, self.L, self.n)
+        """Node positions x_0..x_{n-1} in m (read-only: computed once)."""
+        grid = np.linspace(0.0, self.L, self.n)
+        grid.flags.writeable = False
+        return grid
 
     def initial_states(self) -> np.ndarray:
         """The n - 1 state nodes at rest relative to the base flow: u(x, 0) = U0."""
         return np.full(self.n - 1, self.U0)
+
+
+@functools.lru_cache(maxsize=16)
+def log_factorials(count: int) -> np.ndarray:
+    """log k! for k = 0..count - 1 (math.lgamma(k + 1), within a few ulp), read-only."""
+    values = np.array([math.lgamma(k + 1.0) for k in range(count)])
+    values.flags.writeable = False
+    return values
+
+
+def poisson_weights(a: float | np.ndarray, k: np.ndarray) -> np.ndarray:
+    """The Poisson(a) probabilities a^k e^-a / k! = exp(k log a - a - log k!) for the integers
+    k >= 0 (a 1-d array) at each a > 0 (a float or an array; shape a.shape + k.shape). The
+    exponent is a difference of terms up to about k log k: its rounding, a few ulp of those
+    terms, is the weights' relative error (~1e-15 at k ~ 20, ~1e-12 at k ~ 2000)."""
+    a = np.asarray(a, dtype=float)[..., None]
+    return np.exp(k * np.log(a) - a - log_factorials(int(k[-1]) + 1 if k.size else 0)[k])
+
+
+def poisson_tail(a: float, k_max: int) -> np.ndarray:
+    """P(k, a) for k = 1..k_max: the regularised lower incomplete gamma function of an integer
+    k, the probability that a Poisson(a) count is at least k (a > 0):
+
+        P(k, a) = int_0^a x^(k-1) e^-x / (k-1)! dx = sum_{j >= k} a^j e^-a / j!
+
+    summed the stable way from the weights w_j (``poisson_weights``): as 1 - sum_{j<k} w_j for
+    k <= a (there P >= ~1/2), as the tail sum_{j>=k} w_j, smallest first, for k > a (there P
+    can be tiny). The tail is cut at j = max(k_max, a) + 40 sqrt(a) + 40, beyond which the
+    weights fall below 1e-20 of the tail they would add to (ratio w_{j+1} / w_j = a / (j + 1))."""
+    top = int(max(k_max, a) + 40.0 * math.sqrt(a) + 40.0)
+    w = poisson_weights(a, np.arange(top + 1))
+    k = np.arange(1, k_max + 1)
+    below = np.cumsum(w[:k_max])            # sum_{j<k} w_j for k = 1..k_max
+    tail = np.cumsum(w[::-1])[::-1][1 : k_max + 1]
+    return np.where(k <= a, 1.0 - below, tail)
+
+
+def lower_toeplitz(first: int, weights: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """y_i = sum_k weights[k] x_(i - first - k) (x_j = 0 for j < 0): the lower-triangular
+    Toeplitz matrix with diagonals first, first + 1, ... = weights applied to x (real or
+    complex). Direct up to ``Upwind1.DIRECT_CONVOLUTION_LIMIT`` multiply-adds, else by FFT."""
+    kept = x[: x.size - first]   # only these reach the grid
+    if not (weights.size and kept.size):
+        return np.zeros_like(x)
+    if kept.size * weights.size <= Upwind1.DIRECT_CONVOLUTION_LIMIT:
+        body = np.convolve(kept, weights)[: kept.size]
+    else:  # FFT: O(n log n); its rounding (~1e-16 of the largest value) is far below 1e-8
+        from scipy.signal import oaconvolve  # LAZY_SCIPY
+
+        body = oaconvolve(kept, weights)[: kept.size]
+    return body if first == 0 else np.concatenate([np.zeros(first, dtype=body.dtype), body])
+
+
+@functools.lru_cache(maxsize=8)
+def _toeplitz_index(size: int) -> np.ndarray:
+    """size - 1 + i - j for i, j = 0..size-1: a Toeplitz matrix T[i, j] = column[size - 1 + i - j]
+    is column[this] (``column`` holding size - 1 zeros, then T's first column)."""
+    rows = np.arange(size)
+    index = size - 1 + rows[:, None] - rows[None, :]
+    index.flags.writeable = False
+    return index
+
+
+@dataclass(frozen=True)
+class Exponential:
+    """E = exp(M H) of one step size H on ``size`` states: lower-triangular Toeplitz, its
+    diagonals ``first``, first + 1, ... the significant Poisson(c H) ``weights``; ``dense`` is E
+    as a matrix (``densified``, up to ``DENSE_LIMIT`` states; None: not built), where one
+    matrix-vector product costs less than a convolution's calls (0.5 against 2.5 us at n = 20)."""
+
+    #: Up to this many states E is applied as a dense matrix (at most 64^2 multiply-adds).
+    DENSE_LIMIT: ClassVar[int] = 64
+
+    size: int
+    first: int
+    weights: np.ndarray
+    dense: np.ndarray | None = None
+
+    def densified(self) -> Exponential:
+        """This E with its dense matrix (``DENSE_LIMIT`` states at most)."""
+        column = np.zeros(2 * self.size - 1)   # size - 1 zeros, then E's first column
+        reach = self.weights[: max(self.size - self.first, 0)]
+        column[self.size - 1 + self.first : self.size - 1 + self.first + reach.size] = reach
+        return replace(self, dense=column[_toeplitz_index(self.size)])
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """E x (x real or complex)."""
+        return self.dense.dot(x) if self.dense is not None else lower_toeplitz(self.first, self.weights, x)
+
+
+@dataclass(frozen=True)
+class StepOperator:
+    """What ``Upwind1``'s steps of one size H use, computed once per H (z the particular
+    solution's phasors, I_E = int_0^H exp(M s) ds, lower-triangular Toeplitz as E is):
+
+    - ``exponential``: E = exp(M H) (``Exponential``);
+    - ``integrated_reversed``: I_E's diagonals P(k + 1, c H) / c, k = 0..n-2 (``poisson_tail``),
+      last first (a contiguous dot product per node);
+    - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
+      e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
+    - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
+      Re(``integral_phasor`` e^{i omega t}) per grid node j = 0..n-1, with integral_constant =
+      U0 (H - I_E 1), integral_phasor = z (e^{i omega H} - 1) / (i omega) - I_E z (z H at
+      omega = 0), as Python numbers (two nodes are read per step). Node 0, the inflow U(t) =
+      U0 + Re(i A e^{i omega t}), is the node with z_0 = i A and no state part.
+    """
+
+    exponential: Exponential
+    integrated_reversed: np.ndarray
+    forcing_constant: np.ndarray
+    forcing_phasor: np.ndarray
+    integral_constant: list[float]
+    integral_phasor: list[complex]
 
 
 class Upwind1:
@@ -173,7 +288,8 @@ class Upwind1:
     The forced part uses the particular solution u_p(t) = U0 + Re(z e^{i omega t}), with
     U(t) = U0 + Re(U_hat e^{i omega t}), U_hat = i A and z_i = U_hat r^i, r = c / (c + i omega)
     (the constant U0 is the steady state of the upwind system under constant inflow U0: M 1 +
-    b = 0).
+    b = 0). A step is u(t + H) = u_p(t + H) + exp(M H) (u(t) - u_p(t)) = exp(M H) u(t) +
+    u_p(t + H) - exp(M H) u_p(t); the last two terms are ``StepOperator``'s forcing.
     """
 
     #: Poisson weights below this are dropped (relative to 1): far below the 1e-8 budget.
@@ -187,8 +303,8 @@ class Upwind1:
         i = np.arange(1, params.n)
         ratio = self.c / (self.c + 1j * params.omega)
         self._z = (1j * params.A) * ratio**i
-        self._weights_cache: dict[float, tuple[int, np.ndarray]] = {}
-        self._integrated_cache: dict[float, np.ndarray] = {}
+        self._z_nodes = np.append(1j * params.A, self._z)   # z_0 = i A: the inflow U(t) = U0 + Re(i A e^{i omega t})
+        self._operators: dict[float, StepOperator] = {}
         self._particular_cache: dict[float, np.ndarray] = {}
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
@@ -203,14 +319,18 @@ class Upwind1:
         b[0] = self.c
         return M, b
 
+    def phase(self, t: float) -> complex:
+        """e^{i omega t}."""
+        angle = self.params.omega * t
+        return complex(math.cos(angle), math.sin(angle))
+
     def particular(self, t: float) -> np.ndarray:
         """The periodic particular solution u_p(t) of the forced MOL system (read-only: a step's
         end is the next step's start, so the last few times are kept)."""
         return self._remembered(self._particular_cache, t, self._particular, limit=4)
 
     def _particular(self, t: float) -> np.ndarray:
-        value = self.params.U0 + (self._z * complex(math.cos(self.params.omega * t),
-                                                    math.sin(self.params.omega * t))).real
+        value = self.params.U0 + (self._z * self.phase(t)).real
         value.flags.writeable = False
         return value
 
@@ -224,7 +344,7 @@ class Upwind1:
         if lo > k_max:
             return 0, np.zeros(0)
         k = np.arange(lo, hi + 1)
-        w = np.exp(k * math.log(a) - a - special.gammaln(k + 1.0)) if a > 0 else (k == 0).astype(float)
+        w = poisson_weights(a, k) if a > 0 else (k == 0).astype(float)
         keep = np.nonzero(w > Upwind1.WEIGHT_CUTOFF)[0]
         return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
 
@@ -239,76 +359,46 @@ class Upwind1:
             value = cache[H] = compute(H)
         return value
 
-    def _weights(self, H: float) -> tuple[int, np.ndarray]:
-        """Significant Poisson weights of exp(M H): (first diagonal index, weights)."""
-        return self._remembered(self._weights_cache, H, self._poisson_weights)
+    def operator(self, H: float) -> StepOperator:
+        """The ``StepOperator`` of step size H (kept for the next steps)."""
+        return self._remembered(self._operators, H, self._operator)
 
-    def _poisson_weights(self, H: float) -> tuple[int, np.ndarray]:
-        return self.poisson_band(self.c * H, self.params.n - 2)
-
-    def _integrated_weights(self, H: float) -> np.ndarray:
-        """int_0^H of the Poisson weights of exp(M s) ds, k = 0..n-2:
-
-            int_0^H e^(-c s) (c s)^k / k! ds = P(k + 1, c H) / c
-
-        with P the regularised lower incomplete gamma function (= the probability that a
-        Poisson(c H) count is at least k + 1)."""
-        return self._remembered(self._integrated_cache, H, self._integrated_poisson_weights)
-
-    def _integrated_poisson_weights(self, H: float) -> np.ndarray:
-        return special.gammainc(np.arange(1, self.params.n, dtype=float), self.c * H) / self.c
-
-    def homogeneous(self, w: np.ndarray, H: float) -> np.ndarray:
-        """exp(M H) w: the unforced propagation of the state vector w over H seconds."""
-        first, weights = self._weights(H)
-        out = np.zeros_like(w)
-        if weights.size and first < w.size:
-            kept = w[: w.size - first]  # only these reach the grid
-            if kept.size * weights.size <= self.DIRECT_CONVOLUTION_LIMIT:
-                out[first:] = np.convolve(kept, weights)[: kept.size]
-            else:  # FFT: O(n log n); its rounding (~1e-16 of the largest value) is far below 1e-8
-                from scipy.signal import oaconvolve  # LAZY_SCIPY
-
-                out[first:] = oaconvolve(kept, weights)[: kept.size]
-        return out
+    def _operator(self, H: float) -> StepOperator:
+        p = self.params
+        first, weights = self.poisson_band(self.c * H, p.n - 2)
+        integrated = poisson_tail(self.c * H, p.n - 1) / self.c
+        E = Exponential(p.n - 1, first, weights)
+        if E.size <= Exponential.DENSE_LIMIT:   # the same E every time: a step's result never depends on the cache
+            E = E.densified()
+        step_phase = self.phase(H)
+        growth = H if p.omega == 0.0 else (step_phase - 1.0) / (1j * p.omega)
+        integral_phasor = self._z_nodes * growth          # node 0 (the inflow) has no state part
+        integral_phasor[1:] -= lower_toeplitz(0, integrated, self._z)
+        integral_constant = np.full(p.n, p.U0 * H)
+        integral_constant[1:] = p.U0 * (H - np.cumsum(integrated))   # I_E 1: partial sums of the diagonals
+        return StepOperator(
+            E, np.ascontiguousarray(integrated[::-1]),
+            forcing_constant=p.U0 * (1.0 - E.apply(np.ones(p.n - 1))),
+            forcing_phasor=self._z * step_phase - E.apply(self._z),
+            integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist())
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
-        """Exact states at t + H from states at t: u_p(t+H) + exp(M H) (u(t) - u_p(t))."""
-        return self._advance(states - self.particular(t), t, H)
+        """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""
+        return self._advance(states, self.operator(H), self.phase(t))
 
-    def _advance(self, deviation: np.ndarray, t: float, H: float) -> np.ndarray:
-        """The states at t + H from their deviation u(t) - u_p(t) at t."""
-        return self.particular(t + H) + self.homogeneous(deviation, H)
+    @staticmethod
+    def _advance(states: np.ndarray, operator: StepOperator, phase: complex) -> np.ndarray:
+        """exp(M H) u(t) + the step's forcing (``StepOperator``; phase = e^{i omega t})."""
+        forcing = (operator.forcing_phasor * phase).real + operator.forcing_constant
+        return operator.exponential.apply(states) + forcing
 
-    def particular_integral(self, t: float, H: float) -> np.ndarray:
-        """int_0^H u_p(t + s) ds = U0 H + Re(z (e^{i omega (t+H)} - e^{i omega t}) / (i omega))."""
-        omega = self.params.omega
-        if omega == 0.0:
-            return self.particular(t) * H
-        start, end = complex(math.cos(omega * t), math.sin(omega * t)), \
-            complex(math.cos(omega * (t + H)), math.sin(omega * (t + H)))
-        return self.params.U0 * H + (self._z * ((end - start) / (1j * omega))).real
-
-    def node_integrals(self, deviation: np.ndarray, t: float, H: float, nodes: tuple[int, int]) -> np.ndarray:
-        """int_0^H u_j(t + s) ds for the two grid nodes j in ``nodes`` (0 = the inflow), exact,
-        from the deviation u(t) - u_p(t) of the states from the particular solution.
-
-        States: u_p + exp(M s) deviation, integrated with ``_integrated_weights``; the inflow:
-        int U = U0 H + A (cos(omega (t+H)) - cos(omega t)) / omega.
-        """
-        p = self.params
-        out = np.empty(2)
-        particular = weights = None
-        for m, j in enumerate(nodes):
-            if j == 0:
-                out[m] = p.U0 * H + (0.0 if p.omega == 0.0 else
-                                     p.A * (math.cos(p.omega * (t + H)) - math.cos(p.omega * t)) / p.omega)
-                continue
-            if particular is None:
-                particular = self.particular_integral(t, H)
-                weights = self._integrated_weights(H)
-            out[m] = particular[j - 1] + float(weights[:j] @ deviation[j - 1 :: -1])
-        return out
+    @staticmethod
+    def node_integral(states: np.ndarray, j: int, operator: StepOperator, phase: complex) -> float:
+        """int_0^H u_j(t + s) ds for grid node j (0 = the inflow), exact: (I_E u(t))_j (none for
+        node 0) + the forcing's integral (``StepOperator``; phase = e^{i omega t})."""
+        reversed_weights = operator.integrated_reversed
+        return (float(reversed_weights[reversed_weights.size - j:].dot(states[:j]))
+                + operator.integral_constant[j] + (operator.integral_phasor[j] * phase).real)
 
     def node_values(self, deviation: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
         """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
@@ -318,8 +408,7 @@ class Upwind1:
         out = np.empty((s.size, 2))
         a = self.c * s
         top = min(max(nodes) - 1, int(a.max() + 40.0 * math.sqrt(a.max()) + 40.0))  # beyond: < 1e-20
-        k = np.arange(top + 1)
-        poisson = np.exp(k[None, :] * np.log(a)[:, None] - a[:, None] - special.gammaln(k + 1.0)[None, :])
+        poisson = poisson_weights(a, np.arange(top + 1))
         phase = np.exp(1j * p.omega * (t + s))
         for m, j in enumerate(nodes):
             if j == 0:
@@ -333,20 +422,22 @@ class Upwind1:
                        q_der2: float) -> float:
         """int_0^H u(q(s), t + s) ds along the in-step path q(s) (``position_path``), in u s.
 
-        A held q (both derivatives 0) is exact (``node_integrals``). A moving q is integrated
-        piece by piece between node crossings (``path_pieces``; u is smooth on each) by
-        Gauss-Legendre quadrature with 12 + 2 c H points per piece on exact node values: the
-        integrand is a sum of exponentials in c s and sinusoids, integrated to about 1e-13.
+        A held q (both derivatives 0) is exact (``node_integral`` of the two nodes around q). A
+        moving q is integrated piece by piece between node crossings (``path_pieces``; u is
+        smooth on each) by Gauss-Legendre quadrature with 12 + 2 c H points per piece on exact
+        node values: the integrand is a sum of exponentials in c s and sinusoids, integrated to
+        about 1e-13.
         """
-        return self._integral(states - self.particular(t), t, H, q, q_der1, q_der2)
+        return self._integral(states, t, H, q, q_der1, q_der2, self.operator(H), self.phase(t))
 
-    def _integral(self, deviation: np.ndarray, t: float, H: float, q: float, q_der1: float,
-                  q_der2: float) -> float:
+    def _integral(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float, q_der2: float,
+                  operator: StepOperator, phase: complex) -> float:
         p = self.params
         if q_der1 == 0.0 and q_der2 == 0.0:
             i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
-            low, high = self.node_integrals(deviation, t, H, (i, i + 1))
-            return float(w_lo * low + w_hi * high)
+            return (w_lo * self.node_integral(states, i, operator, phase)
+                    + w_hi * self.node_integral(states, i + 1, operator, phase))
+        deviation = states - self.particular(t)
         total = 0.0
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
             points, weights = _gauss_legendre(12 + 2 * math.ceil(self.c * (piece.end - piece.start)))
@@ -361,10 +452,11 @@ class Upwind1:
     def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
                        q_der2: float) -> tuple[np.ndarray, float]:
         """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
-        from one deviation u(t) - u_p(t) (the one-way fluid's step does not depend on q; the
+        with one ``StepOperator`` and phase (the one-way fluid's step does not depend on q; the
         integral does)."""
-        deviation = states - self.particular(t)
-        return self._advance(deviation, t, H), self._integral(deviation, t, H, q, q_der1, q_der2)
+        operator, phase = self.operator(H), self.phase(t)
+        return (self._advance(states, operator, phase),
+                self._integral(states, t, H, q, q_der1, q_der2, operator, phase))
 
 
 @functools.lru_cache(maxsize=64)
@@ -399,15 +491,15 @@ def clamp_position(q: float, L: float, rule: Outside) -> tuple[float, bool]:
     return min(max(q, 0.0), L), True
 
 
-def interpolate(nodes: np.ndarray, dx: float, x: float) -> float:
+def interpolate(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:
     """Field value at x in [0, L] by linear interpolation between the two nodes around it."""
     s = x / dx
-    i = min(int(s), nodes.size - 2)
+    i = min(int(s), len(nodes) - 2)
     theta = s - i
     return float((1.0 - theta) * nodes[i] + theta * nodes[i + 1])
 
 
-def interpolate_cubic(nodes: np.ndarray, dx: float, x: float) -> float:
+def interpolate_cubic(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:
     """Field value at x in [0, L] by the cubic through the four nodes around it (nodes i - 1 ..
     i + 2 for x in cell i, shifted inwards at the ends; linear below 4 nodes).
 
@@ -417,13 +509,13 @@ def interpolate_cubic(nodes: np.ndarray, dx: float, x: float) -> float:
     for linear interpolation, so u(q(t)) read this way has no kinks of the grid's size. The
     FMU's ``u_q_smooth``: a smooth companion of ``u_q`` for the coupling-error estimate.
     """
-    n = nodes.size
+    n = len(nodes)
     if n < 4:
         return interpolate(nodes, dx, x)
     s = x / dx
     j0 = min(max(int(s) - 1, 0), n - 4)
     s -= j0
-    u0, u1, u2, u3 = nodes[j0:j0 + 4].tolist()   # Python floats: numpy scalars would cost more than the sum
+    u0, u1, u2, u3 = nodes[j0:j0 + 4]   # Python floats (a list of them) cost less than numpy scalars
     a, b, c, d = s, s - 1.0, s - 2.0, s - 3.0
     return (-u0 * b * c * d + u3 * a * b * c) / 6.0 + (u1 * a * c * d - u2 * a * b * d) / 2.0
 
@@ -644,6 +736,8 @@ class TwoWay:
         N = p.n - 1
         z = np.concatenate([states, [p.A * math.sin(-p.omega * t), p.A * math.cos(-p.omega * t), 0.0],
                             [1.0] if p.U0 != 0.0 else []])
+        from scipy import linalg  # LAZY_SCIPY
+
         end = linalg.expm(self.generator(x) * H) @ z
         return end[:N], float(end[N + 2])
 

@@ -92,6 +92,7 @@ class Coupling:
         #: the signals' output derivatives read at each communication point (``--derivatives``)
         self.derivatives = OutputDerivatives(interface, interface.signals, derivatives, extrapolation)
         self.all_links = interface.link_groups()
+        self._do_steps = [s.do_step for s in interface.slaves]
         self.stats = StepStats()
         #: the fixed macro step, if there is one (set by the execution)
         self.nominal_step: float | None = None
@@ -139,9 +140,9 @@ class Coupling:
     def step_all(self, t0: float, t1: float) -> None:
         """doStep every slave from t0 to t1 (in system order), counting them."""
         H = self.step_size(t0, t1)
-        for slave in self.interface.slaves:
-            slave.do_step(t0, H)
-        self.stats.do_steps += len(self.interface.slaves)
+        for do_step in self._do_steps:
+            do_step(t0, H)
+        self.stats.do_steps += len(self._do_steps)
 
 
 class MacroStep:
@@ -149,6 +150,12 @@ class MacroStep:
 
     def __init__(self, coupling: Coupling) -> None:
         self.c = coupling
+
+    @property
+    def uses_history(self) -> bool:
+        """Whether the step extrapolates the signals from the communication points recorded
+        before it (``Coupling.record``)."""
+        return True
 
     def advance(self, t0: float, t1: float) -> None:
         """Step every slave from t0 to t1 (without the final exchange)."""
@@ -163,13 +170,16 @@ class MacroStep:
 class Jacobi(MacroStep):
     """All slaves step in parallel on extrapolated inputs."""
 
+    @property
+    def uses_history(self) -> bool:
+        # The hold (order 0) needs none: the exchange at t0 (or the state restored to just
+        # after it) has set every connected input to exactly the newest values; derivative
+        # inputs stay 0.
+        return self.c.order > 0
+
     def advance(self, t0: float, t1: float) -> None:
         c = self.c
-        if c.order == 0:
-            # The hold: the exchange at t0 (or the state restored to just after it) has set
-            # every connected input to exactly the newest values; derivative inputs stay 0.
-            pass
-        else:
+        if c.order:
             c.set_step_inputs(c.predictor.extrapolation(t0, t1), c.all_links)
         c.step_all(t0, t1)
 

@@ -350,6 +350,7 @@ class FmuSlave(Slave):
             _HANDLERS.pop(self.instance_name, None)
             raise
         self._open = True
+        self._component = self._fmu.component  #: the instance handle every FMI call takes
         # The per-step calls go straight to the binary's ctypes functions (argument types set
         # by FMPy) with value-reference and value buffers made once per set of variables:
         # FMPy's wrappers rebuild both and re-check the status on every call.
@@ -482,10 +483,10 @@ class FmuSlave(Slave):
         return [where[r] for r in refs]
 
     def _typed_get(self, call: _TypedCall) -> int:
-        return call.function[0](self._fmu.component, call.vrs, len(call.vrs), call.values)
+        return call.function[0](self._component, call.vrs, len(call.vrs), call.values)
 
     def _typed_set(self, call: _TypedCall) -> int:
-        return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values)
+        return call.function[1](self._component, call.vrs, len(call.vrs), call.values)
 
     def get_values(self, refs: Sequence[int]) -> list[Any]:
         return self.reader(refs)()
@@ -495,11 +496,11 @@ class FmuSlave(Slave):
         plan = self._plan(refs)
         if self.FAST_REAL and len(plan) == 1 and plan[0].function[0] is self._get_real \
                 and [self.scalar(r)[0].ref for r in refs] == [v.ref for v in plan[0].variables]:
-            return functools.partial(self._read, plan[0].vrs, plan[0].values)  # the all-Real path
+            return functools.partial(self._read, plan[0].vrs, len(plan[0].vrs), plan[0].values)  # the all-Real path
         return functools.partial(self._read_typed, plan, self._positions(refs, plan))
 
-    def _read(self, vr: Any, value: Any) -> list[float]:
-        status = self._get_real(self._fmu.component, vr, len(vr), value)
+    def _read(self, vr: Any, n: int, value: Any) -> list[float]:
+        status = self._get_real(self._component, vr, n, value)
         if status > 1:
             self._raise(status, f"get{REAL.function}")
         return value[:]
@@ -528,12 +529,12 @@ class FmuSlave(Slave):
             raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
         if self.FAST_REAL and len(plan) == 1 and plan[0].function[1] is self._set_real \
                 and positions == [(0, k) for k in range(len(refs))]:
-            return functools.partial(self._write, plan[0].vrs, plan[0].values)  # the all-Real path
+            return functools.partial(self._write, plan[0].vrs, len(plan[0].vrs), plan[0].values)  # the all-Real path
         return functools.partial(self._write_typed, plan, positions)
 
-    def _write(self, vr: Any, value: Any, values: Sequence[float]) -> None:
+    def _write(self, vr: Any, n: int, value: Any, values: Sequence[float]) -> None:
         value[:] = values
-        status = self._set_real(self._fmu.component, vr, len(vr), value)
+        status = self._set_real(self._component, vr, n, value)
         if status > 1:
             self._raise(status, f"set{REAL.function}")
 
@@ -551,7 +552,7 @@ class FmuSlave(Slave):
         return functools.partial(self._read_derivatives, vrs, (c_int32 * n)(*orders), (c_double * n)())
 
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
-        status = self._dll.fmi2GetRealOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values)
+        status = self._dll.fmi2GetRealOutputDerivatives(self._component, vrs, len(vrs), orders, values)
         if status > 1:
             self._raise(status, "getRealOutputDerivatives")
         return values[:]
@@ -564,7 +565,7 @@ class FmuSlave(Slave):
         raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
 
     def do_step(self, t: float, H: float) -> None:
-        status = self._do_step(self._fmu.component, t, H, 0 if self.may_roll_back else 1)
+        status = self._do_step(self._component, t, H, 0 if self.may_roll_back else 1)
         if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
@@ -645,19 +646,19 @@ class Fmu3Slave(FmuSlave):
         self._call(lambda: f.enterInitializationMode(startTime=start, stopTime=stop), "enterInitializationMode")
 
     def _typed_get(self, call: _TypedCall) -> int:
-        return call.function[0](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+        return call.function[0](self._component, call.vrs, len(call.vrs), call.values, len(call.values))
 
     def _typed_set(self, call: _TypedCall) -> int:
-        return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+        return call.function[1](self._component, call.vrs, len(call.vrs), call.values, len(call.values))
 
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
-        status = self._dll.fmi3GetOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values, len(values))
+        status = self._dll.fmi3GetOutputDerivatives(self._component, vrs, len(vrs), orders, values, len(values))
         if status > 1:
             self._raise(status, "getOutputDerivatives")
         return values[:]
 
     def do_step(self, t: float, H: float) -> None:
-        status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
+        status = self._do_step(self._component, t, H, not self.may_roll_back, *self._step_flags)
         if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
         if self._event.value or self._terminate.value or self._early.value:

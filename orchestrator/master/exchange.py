@@ -18,7 +18,6 @@ Values are read and written with one FMI call per component, stage and type.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from dataclasses import dataclass, field
@@ -77,17 +76,39 @@ class Output:
     variable: str = ""
 
 
+def write_changed(last: dict[int, Any], refs: Sequence[int], values: list[Any],
+                  write: Callable[[Sequence[Any]], None]) -> None:
+    """``write(values)`` into ``refs`` unless ``last`` (reference -> the value the master set
+    last) says they hold these values already; then remember them."""
+    if list(map(last.get, refs)) != values:
+        write(values)
+        last.update(zip(refs, values))
+
+
 @dataclass
 class LinkGroup:
     """The links into one slave, set with one FMI call."""
 
     slave: int
     refs: list[int]
-    terms: list[tuple[int, float, float]]  #: (signal, factor, offset) of each link, in refs order
+    #: (source, factor, offset) of each link, in refs order; the source is the link's signal
+    #: (``Interface.set_inputs``) or, in the exchange's groups, its output column
+    terms: list[tuple[int, float, float]]
     #: per link: the references of its input's ``_der1``, ``_der2`` inputs, or None
     derivatives: list[tuple[int, int] | None]
     #: sets the values of ``refs`` (the slave's ``writer``)
     write: Callable[[Sequence[float]], None]
+    #: the target slave's inputs as the master set them last (reference -> value; shared by
+    #: every group into that slave)
+    last: dict[int, Any] = field(default_factory=dict)
+    #: ``refs`` followed by the ``_der1``, ``_der2`` references of each link that has them, and
+    #: their writer (None if no link has them): the in-step polynomial's call
+    polynomial_refs: list[int] | None = None
+    polynomial_write: Callable[[Sequence[float]], None] | None = None
+
+    def set(self, source: Sequence[float]) -> None:
+        """Set each input to factor * source[k] + offset (no FMI call if it holds that already)."""
+        write_changed(self.last, self.refs, [f * source[k] + o for k, f, o in self.terms], self.write)
 
 
 @dataclass(frozen=True)
@@ -110,6 +131,12 @@ class HeldGroup:
     refs: list[int]
     terms: list[tuple[int, float | None, float]]  #: (output column, factor or None, offset) per link
     write: Callable[[Sequence[Any]], None]
+    last: dict[int, Any] = field(default_factory=dict)  #: as ``LinkGroup.last``
+
+    def set(self, values: Sequence[Any]) -> None:
+        """Set the inputs from the output values just read (by column), unless they hold them already."""
+        write_changed(self.last, self.refs, [values[c] if f is None else f * values[c] + o for c, f, o in self.terms],
+                      self.write)
 
 
 class Interface:
@@ -180,13 +207,16 @@ class Interface:
         #: (``adaptive.SmoothEstimate``)
         self.smooth_columns = np.array([column.get(Endpoint(s.endpoint.component, s.endpoint.variable + SMOOTH_SUFFIX),
                                                    column[s.endpoint]) for s in self.signals], dtype=int)
+        #: per slave: input reference -> the value the master set last
+        self._last_set: list[dict[int, Any]] = [{} for _ in self.slaves]
         #: the held links, by target slave
         self.held: list[HeldGroup] = []
         for i in range(len(self.slaves)):
             mine = [h for h in held if h[1] == i]
             if mine:
                 refs = [h[2] for h in mine]
-                self.held.append(HeldGroup(i, refs, [(h[0], h[3], h[4]) for h in mine], self.slaves[i].writer(refs)))
+                self.held.append(HeldGroup(i, refs, [(h[0], h[3], h[4]) for h in mine], self.slaves[i].writer(refs),
+                                           self._last_set[i]))
         self.columns = [str(o.endpoint) for o in self.outputs]
         #: the type of each column
         self.column_types = [o.type for o in self.outputs]
@@ -194,8 +224,6 @@ class Interface:
         self.objects = needs_objects(self.column_types)
         #: columns whose values are numbers (all of them unless ``objects``)
         self.number_columns = [k for k, o in enumerate(self.outputs) if o.type.family is not Family.STRING]
-        #: per slave: input reference -> the value the master set last
-        self._last_set: list[dict[int, Any]] = [{} for _ in self.slaves]
 
     def feeding_columns(self, slave: int, input_name: str) -> list[int]:
         """The output columns connected to an input (none if it is not connected)."""
@@ -211,17 +239,24 @@ class Interface:
         """Index of the slave that produces each signal."""
         return np.array([s.slave for s in self.signals], dtype=int)
 
-    def link_groups(self, links: Sequence[Link] | None = None,
-                    slaves: Sequence[int] | None = None) -> list[LinkGroup]:
-        """Links (default all) grouped by target slave (only these slaves, if given)."""
+    def link_groups(self, links: Sequence[Link] | None = None, slaves: Sequence[int] | None = None,
+                    by_column: bool = False) -> list[LinkGroup]:
+        """Links (default all) grouped by target slave (only these slaves, if given); their
+        terms' sources are signals, or with ``by_column`` the signals' output columns."""
         links = self.links if links is None else links
         groups = []
         for i in range(len(self.slaves)) if slaves is None else slaves:
             mine = [l for l in links if l.slave == i]
             if mine:
-                refs = [l.ref for l in mine]
-                groups.append(LinkGroup(i, refs, [(l.signal, l.factor, l.offset) for l in mine],
-                                        [self._derivative_refs(l) for l in mine], self.slaves[i].writer(refs)))
+                slave, refs = self.slaves[i], [l.ref for l in mine]
+                derivatives = [self._derivative_refs(l) for l in mine]
+                polynomial_refs = refs + [r for d in derivatives if d is not None for r in d]
+                polynomial = len(polynomial_refs) > len(refs)
+                groups.append(LinkGroup(i, refs, [(int(self.signal_columns[l.signal]) if by_column else l.signal,
+                                                   l.factor, l.offset) for l in mine],
+                                        derivatives, slave.writer(refs), self._last_set[i],
+                                        polynomial_refs if polynomial else None,
+                                        slave.writer(polynomial_refs) if polynomial else None))
         return groups
 
     def held_groups(self, columns: set[int] | None = None) -> list[HeldGroup]:
@@ -233,7 +268,8 @@ class Interface:
             keep = [j for j, (c, _, _) in enumerate(g.terms) if c in columns]
             if keep:
                 refs = [g.refs[j] for j in keep]
-                groups.append(HeldGroup(g.slave, refs, [g.terms[j] for j in keep], self.slaves[g.slave].writer(refs)))
+                groups.append(HeldGroup(g.slave, refs, [g.terms[j] for j in keep], self.slaves[g.slave].writer(refs),
+                                        g.last))
         return groups
 
     def _derivative_refs(self, link: Link) -> tuple[int, int] | None:
@@ -267,32 +303,21 @@ class Interface:
             signal_values = signal_values.tolist()
         rows = taylor.tolist() if taylor is not None else None
         for g in groups:
-            refs, values = g.refs, [f * signal_values[s] + o for s, f, o in g.terms]
-            write = g.write
-            if rows is not None and any(g.derivatives):
-                refs = list(refs)
-                for j, ((s, f, o), ders) in enumerate(zip(g.terms, g.derivatives)):
-                    if ders is not None:
-                        values[j] = f * rows[0][s] + o
-                        refs += ders
-                        values += [f * rows[1][s], f * rows[2][s]]
-                write = functools.partial(self.slaves[g.slave].set_values, refs)
-            last = self._last_set[g.slave]
-            if [last.get(ref) for ref in refs] == values:
+            if rows is None or g.polynomial_refs is None:
+                g.set(signal_values)
                 continue
-            write(values)
-            last.update(zip(refs, values))
+            values = [f * signal_values[s] + o for s, f, o in g.terms]
+            for j, ((s, f, o), ders) in enumerate(zip(g.terms, g.derivatives)):
+                if ders is not None:
+                    values[j] = f * rows[0][s] + o
+                    values += [f * rows[1][s], f * rows[2][s]]
+            write_changed(g.last, g.polynomial_refs, values, g.polynomial_write)  # type: ignore[arg-type]
 
     def set_held(self, values: Sequence[Any], groups: Sequence[HeldGroup]) -> None:
         """Set held inputs to the output values just read (``values``: by column), skipping a
         group whose values equal the ones it set last."""
         for g in groups:
-            given = [values[c] if f is None else f * values[c] + o for c, f, o in g.terms]
-            last = self._last_set[g.slave]
-            if [last.get(ref) for ref in g.refs] == given:
-                continue
-            g.write(given)
-            last.update(zip(g.refs, given))
+            g.set(values)
 
     def forget_inputs(self) -> None:
         """Forget the values set last (after a slave's state, inputs included, was restored)."""
@@ -402,7 +427,7 @@ class Stage:
     """Outputs read together (per slave), then the inputs fed by outputs among them set."""
 
     reads: tuple[tuple[int, list[int], list[int]], ...]  # (slave, refs, columns)
-    writes: list[LinkGroup]  # inputs fed by the signals read in this stage (ordered mode)
+    writes: list[LinkGroup]  # inputs fed by the signals read in this stage (by column; ordered mode)
     readers: tuple[tuple[Callable[[], list[Any]], list[int]], ...] = ()  # (read the refs, columns), per read
     held: list[HeldGroup] = field(default_factory=list)  # held inputs fed by outputs read in this stage
 
@@ -439,12 +464,17 @@ class Exchange:
             read_cols = {k for k, lv in enumerate(levels) if lv == level}
             links = [l for l in interface.links if interface.signal_columns[l.signal] in read_cols]
             readers = tuple((interface.slaves[i].reader(refs), cols) for i, refs, cols in reads)
-            self.stages.append(Stage(tuple(reads), interface.link_groups(links), readers,
+            self.stages.append(Stage(tuple(reads), interface.link_groups(links, by_column=True), readers,
                                      interface.held_groups(read_cols)))
-        self._all_links = interface.link_groups()
-        self._signal_columns = interface.signal_columns.tolist()
-        #: what ``run`` walks: per stage its readers, link groups and held groups
-        self._walk = [(stage.readers, stage.writes, stage.held) for stage in self.stages]
+        #: what ``run`` does, in order, each a function of the list of output values (by
+        #: column): per stage (naive: one stage) read its outputs, then set the inputs they feed
+        self._actions: list[Callable[[list[Any]], None]] = []
+        for stage in self.stages:
+            self._actions += [_storing(read, cols) for read, cols in stage.readers]
+            if mode is ExchangeMode.ORDERED:
+                self._actions += [g.set for g in [*stage.writes, *stage.held]]
+        if mode is ExchangeMode.NAIVE:
+            self._actions += [g.set for g in [*interface.link_groups(by_column=True), *interface.held]]
         #: all outputs Real: a plain float array (numpy picks float64 from the floats read)
         self._all_real = all(o.type.family is Family.REAL for o in interface.outputs)
         self._dtype = object if interface.objects else float
@@ -455,22 +485,23 @@ class Exchange:
 
         Afterwards each connected input holds factor * source + offset of the values read.
         """
-        itf, signal_columns = self.interface, self._signal_columns
-        values: list[Any] = [math.nan] * len(itf.outputs)
-        ordered = self.mode is ExchangeMode.ORDERED
-        for readers, writes, held in self._walk:
-            for read, cols in readers:
-                for col, value in zip(cols, read()):
-                    values[col] = value
-            if ordered:
-                if writes:
-                    itf.set_inputs([values[c] for c in signal_columns], writes)
-                if held:
-                    itf.set_held(values, held)
-        if not ordered:
-            itf.set_inputs([values[c] for c in signal_columns], self._all_links)
-            itf.set_held(values, itf.held)
+        values: list[Any] = [math.nan] * len(self.interface.outputs)
+        for action in self._actions:
+            action(values)
         return np.array(values) if self._all_real else np.array(values, dtype=self._dtype)
+
+
+def _storing(read: Callable[[], list[Any]], columns: list[int]) -> Callable[[list[Any]], None]:
+    """A function that puts the values ``read()`` returns into a list of values at ``columns``."""
+    first, end = columns[0], columns[0] + len(columns)
+    if columns == list(range(first, end)):  # one slice: the usual case, a slave's outputs in a row
+        def store(values: list[Any]) -> None:
+            values[first:end] = read()
+    else:
+        def store(values: list[Any]) -> None:
+            for col, value in zip(columns, read()):
+                values[col] = value
+    return store
 
 
 def _levels(interface: Interface, allow_loops: bool) -> list[int]:

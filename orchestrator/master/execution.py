@@ -222,11 +222,14 @@ class Execution:
         self._observe(observers, 0, times[0], outputs)
         iteration = self.options.iteration
         step = self.macro_step.step if iteration is None else functools.partial(iterate_step, self.macro_step, iteration)
-        record, observing = self.coupling.record, [o.observe for o in observers]   # the loop's hot path
+        # the loop's hot path: the history is recorded only if something extrapolates from it
+        record = self.coupling.record if iteration is not None or self.macro_step.uses_history else None
+        observing = [o.observe for o in observers]
         for i in range(1, len(times)):
             t1 = times[i]
             outputs = step(times[i - 1], t1)
-            record(t1, outputs)
+            if record is not None:
+                record(t1, outputs)
             for observe in observing:
                 observe(i, t1, outputs)
         return self.coupling.stats

@@ -492,18 +492,26 @@ class FmuSlave(Slave):
         return self.reader(refs)()
 
     def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
+        # Closures rather than partials: a call from Python code to a Python function stays in
+        # the interpreter's loop, where a partial goes through C (which costs more than the closure).
         refs = list(refs)
         plan = self._plan(refs)
         if self.FAST_REAL and len(plan) == 1 and plan[0].function[0] is self._get_real \
                 and [self.scalar(r)[0].ref for r in refs] == [v.ref for v in plan[0].variables]:
-            return functools.partial(self._read, plan[0].vrs, len(plan[0].vrs), plan[0].values)  # the all-Real path
-        return functools.partial(self._read_typed, plan, self._positions(refs, plan))
+            return self._real_reader(plan[0].vrs, plan[0].values)  # the all-Real path
+        positions = self._positions(refs, plan)
+        return lambda: self._read_typed(plan, positions)
 
-    def _read(self, vr: Any, n: int, value: Any) -> list[float]:
-        status = self._get_real(self._component, vr, n, value)
-        if status > 1:
-            self._raise(status, f"get{REAL.function}")
-        return value[:]
+    def _real_reader(self, vrs: Any, values: Any) -> Callable[[], list[float]]:
+        """fmi2GetReal of ``vrs`` into the buffer ``values``, as a function returning the values."""
+        get_real, component, n, fail = self._get_real, self._component, len(vrs), self._raise
+
+        def read() -> list[float]:
+            status = get_real(component, vrs, n, values)
+            if status > 1:
+                fail(status, f"get{REAL.function}")
+            return values[:]
+        return read
 
     def _read_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]]) -> list[Any]:
         read = []
@@ -529,14 +537,19 @@ class FmuSlave(Slave):
             raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
         if self.FAST_REAL and len(plan) == 1 and plan[0].function[1] is self._set_real \
                 and positions == [(0, k) for k in range(len(refs))]:
-            return functools.partial(self._write, plan[0].vrs, len(plan[0].vrs), plan[0].values)  # the all-Real path
-        return functools.partial(self._write_typed, plan, positions)
+            return self._real_writer(plan[0].vrs, plan[0].values)  # the all-Real path
+        return lambda values: self._write_typed(plan, positions, values)
 
-    def _write(self, vr: Any, n: int, value: Any, values: Sequence[float]) -> None:
-        value[:] = values
-        status = self._set_real(self._component, vr, n, value)
-        if status > 1:
-            self._raise(status, f"set{REAL.function}")
+    def _real_writer(self, vrs: Any, buffer: Any) -> Callable[[Sequence[float]], None]:
+        """fmi2SetReal of ``vrs`` through the buffer ``buffer``, as a function of the values."""
+        set_real, component, n, fail = self._set_real, self._component, len(vrs), self._raise
+
+        def write(values: Sequence[float]) -> None:
+            buffer[:] = values
+            status = set_real(component, vrs, n, buffer)
+            if status > 1:
+                fail(status, f"set{REAL.function}")
+        return write
 
     def _write_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]], values: Sequence[Any]) -> None:
         for (c, k), value in zip(positions, values):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 from enum import Enum
 from pathlib import Path
+from typing import Iterable
 
 
 log = logging.getLogger("orchestrator")
@@ -41,13 +42,17 @@ class FmiVersion(Enum):
         return Path(root) if self is FmiVersion.FMI2 else Path(root) / "fmi3"
 
 
-def fmu_dir(build_dir: Path = DEFAULT_BUILD_DIR, fmi: FmiVersion = FmiVersion.FMI2) -> Path:
+def fmu_dir(build_dir: Path = DEFAULT_BUILD_DIR, fmi: FmiVersion = FmiVersion.FMI2,
+            needed: Iterable[str] | None = None) -> Path:
     """The folder of the built FMUs of one edition, ``build_dir/fmus`` (FMI 2.0) or
-    ``build_dir/fmus/fmi3`` (FMI 3.0); both are built (with a log line) if any is missing."""
-    from fmus.build import FmuName, build_all  # pythonfmu's builder: only where FMUs may be built
-
+    ``build_dir/fmus/fmi3`` (FMI 3.0); both are built (with a log line) if any is missing:
+    any of the ``needed`` FMU file names (e.g. ``AdvectionMOL.fmu``), by default any of ours."""
     root = Path(build_dir) / "fmus"
     folder = fmi.folder(root)
+    if needed is not None and all((folder / name).is_file() for name in needed):
+        return folder  # all there: no need for the builder (pythonfmu's, slow to import)
+    from fmus.build import FmuName, build_all  # pythonfmu's builder: only where FMUs may be built
+
     if not all((folder / f"{n.value}.fmu").is_file() for n in FmuName):
         log.warning("building the FMUs into %s (first use)", root)
         build_all(root)

@@ -1044,10 +1044,11 @@ def builtin_ssp(name: str, build_dir: Path, fmi: FmiVersion = FmiVersion.FMI2) -
     (re)packed with a log line if missing or older than its inputs."""
     from .fmu_store import fmu_dir
 
-    fmus = fmu_dir(build_dir, fmi)
-    path = fmi.folder(Path(build_dir) / "ssp") / f"{name}.ssp"
     source = SOURCE_DIR / name
-    inputs = [p for _, p in _source_files(source)] + [fmus / Path(m).name for m in fmus_named(source)]
+    named = [Path(m).name for m in fmus_named(source)]
+    fmus = fmu_dir(build_dir, fmi, named)
+    path = fmi.folder(Path(build_dir) / "ssp") / f"{name}.ssp"
+    inputs = [p for _, p in _source_files(source)] + [fmus / n for n in named]
     if not path.is_file() or path.stat().st_mtime < max(p.stat().st_mtime for p in inputs if p.exists()):
         log.warning("packing %s (%s)", path, "first use" if not path.is_file() else "its FMUs or sources changed")
         pack_all(fmus, path.parent, [name], fmi)

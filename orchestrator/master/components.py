@@ -215,18 +215,30 @@ def read_description(name: str, fmu: Path) -> Any:
     ConfigurationError naming the FMU for a missing or unreadable file, another FMI version,
     and an FMU without a co-simulation interface (Model Exchange or Scheduled Execution only).
     """
-    from fmpy import read_model_description
-
     if not fmu.is_file():
         raise ConfigurationError(f"{fmu}: FMU file not found (component {name!r}; run 'orchestrator build')")
     try:
-        md = read_model_description(str(fmu), validate=False)
+        md = model_description(fmu)
     except Exception as error:  # fmpy raises assorted errors for bad archives
         raise ConfigurationError(f"{fmu}: not a readable FMU ({error})") from None
     problem = description_problem(md)
     if problem:
         raise ConfigurationError(f"{fmu}: {problem}")
     return md
+
+
+def model_description(fmu: Path | str) -> Any:
+    """FMPy's model description of an FMU file (its errors for a bad one), read once per process
+    and version of the file: the same object for every caller, to be read, not changed."""
+    info = os.stat(fmu)
+    return _model_description(os.path.realpath(fmu), info.st_mtime_ns, info.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _model_description(path: str, mtime_ns: int, size: int) -> Any:
+    from fmpy import read_model_description
+
+    return read_model_description(path, validate=False)
 
 
 def description_problem(md: Any) -> str | None:

@@ -42,7 +42,7 @@ from typing import Any, Iterable, Sequence
 from lxml import etree
 
 from ..errors import ConfigurationError
-from ..master.components import description_problem, unsupported_variables
+from ..master.components import description_problem, model_description, unsupported_variables
 from ..master.variable_types import Family, ValueType, connect_problem, value_type
 from .fmu_store import FmiVersion
 from .system import Balance, Component, Connection, Endpoint, ParameterValue, System
@@ -890,10 +890,8 @@ def _cached_fmu(archive: SspArchive, member: str) -> Path:
 def _fmu_variables(fmu: Path) -> dict[str, FmuVariable]:
     """The variables of an FMI 2.0 or 3.0 co-simulation FMU the master can run (ConfigurationError
     saying why if it cannot: the same checks as ``components.open_fmu``)."""
-    from fmpy import read_model_description
-
     try:
-        md = read_model_description(str(fmu), validate=False)
+        md = model_description(fmu)
     except Exception as error:  # fmpy raises assorted errors for damaged FMUs
         raise ConfigurationError(f"not a readable FMU ({error})") from None
     problem = description_problem(md) or unsupported_variables(md)
@@ -1023,9 +1021,7 @@ def pack_editions(fmu_root: Path, dest_root: Path) -> list[Path]:
 
 def fmi_versions(fmus: Iterable[tuple[str, Path]]) -> dict[str, str]:
     """component -> the ``fmiVersion`` of its FMU (``2.0``, ``3.0``), for (component, FMU file) pairs."""
-    from fmpy import read_model_description
-
-    return {name: read_model_description(str(fmu), validate=False).fmiVersion for name, fmu in fmus}
+    return {name: model_description(fmu).fmiVersion for name, fmu in fmus}
 
 
 def edition_problem(versions: dict[str, str], fmi: FmiVersion) -> str | None:

@@ -12,14 +12,9 @@ from __future__ import annotations
 
 import atexit
 import functools
-import hashlib
-import io
 import logging
 import math
-import os
 import shutil
-import stat
-import tempfile
 import threading
 from abc import ABC, abstractmethod
 from ctypes import byref, c_bool, c_double, c_int32
@@ -704,55 +699,16 @@ class Fmu3Slave(FmuSlave):
 #: that every instance of one FMU shares one loaded binary (never unloaded; see close()).
 _EXTRACTED: dict[tuple[str, float], str] = {}
 
-#: Where FMUs stay unpacked between processes: one folder per FMU content (its sha256), this
-#: user's only (as a compiler's cache, or libcosim's persistent file cache): each FMU is unpacked
-#: once, and the bytecode Python compiles for a Python FMU's sources is kept beside them.
-UNPACKED_ROOT = Path(tempfile.gettempdir()) / f"cosim-pde-ode-unpacked-{os.getuid() if hasattr(os, 'getuid') else 0}"
-
 
 def _extracted(fmu: Path) -> str:
-    """The folder the FMU is unpacked in (looked up once per process and FMU version)."""
-    key = (str(fmu.resolve()), fmu.stat().st_mtime)
-    if key not in _EXTRACTED:
-        _EXTRACTED[key] = _unpacked(fmu.read_bytes())
-    return _EXTRACTED[key]
-
-
-def _unpacked(data: bytes) -> str:
-    """The FMU archive ``data`` unpacked in its folder under ``UNPACKED_ROOT`` (unpacked now if it
-    is not there yet; a folder there is complete: it is renamed into place when it is). Where
-    that folder cannot be used (not this user's alone, not writable), in a temporary folder
-    removed at exit."""
+    """The folder the FMU is unpacked in (unpacked once per process and FMU version)."""
     from fmpy import extract
 
-    try:
-        root = _private_folder(UNPACKED_ROOT)
-        folder = root / hashlib.sha256(data).hexdigest()
-        if not folder.is_dir():
-            partial = Path(tempfile.mkdtemp(prefix=".unpacking-", dir=root))
-            try:
-                extract(io.BytesIO(data), partial)
-                os.rename(partial, folder)
-            except OSError:
-                if not folder.is_dir():  # else another process has just put it there
-                    raise
-            finally:
-                shutil.rmtree(partial, ignore_errors=True)
-        return str(folder)
-    except OSError:
-        unzip = extract(io.BytesIO(data))
-        atexit.register(shutil.rmtree, unzip, ignore_errors=True)
-        return str(unzip)
-
-
-def _private_folder(folder: Path) -> Path:
-    """``folder``, created if missing; OSError unless it is a folder of this user's that
-    nobody else can write in (FMU binaries are loaded from it)."""
-    folder.mkdir(mode=0o700, exist_ok=True)
-    info = os.lstat(folder)
-    if not stat.S_ISDIR(info.st_mode) or info.st_mode & 0o022 or (hasattr(os, "getuid") and info.st_uid != os.getuid()):
-        raise OSError(f"{folder} is not this user's private folder")
-    return folder
+    key = (str(fmu.resolve()), fmu.stat().st_mtime)
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = extract(str(fmu))
+        atexit.register(shutil.rmtree, _EXTRACTED[key], ignore_errors=True)
+    return _EXTRACTED[key]
 
 
 #: FMPy's native logger proxy holds one Python logger per process, so one set of callbacks

@@ -210,18 +210,30 @@ def read_description(name: str, fmu: Path) -> Any:
     ConfigurationError naming the FMU for a missing or unreadable file, another FMI version,
     and an FMU without a co-simulation interface (Model Exchange or Scheduled Execution only).
     """
-    from fmpy import read_model_description
-
     if not fmu.is_file():
         raise ConfigurationError(f"{fmu}: FMU file not found (component {name!r}; run 'orchestrator build')")
     try:
-        md = read_model_description(str(fmu), validate=False)
+        md = model_description(fmu)
     except Exception as error:  # fmpy raises assorted errors for bad archives
         raise ConfigurationError(f"{fmu}: not a readable FMU ({error})") from None
     problem = description_problem(md)
     if problem:
         raise ConfigurationError(f"{fmu}: {problem}")
     return md
+
+
+def model_description(fmu: Path | str) -> Any:
+    """FMPy's model description of an FMU file (its errors for a bad one), read once per process
+    and version of the file: the same object for every caller, to be read, not changed."""
+    info = os.stat(fmu)
+    return _model_description(os.path.realpath(fmu), info.st_mtime_ns, info.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _model_description(path: str, mtime_ns: int, size: int) -> Any:
+    from fmpy import read_model_description
+
+    return read_model_description(path, validate=False)
 
 
 def description_problem(md: Any) -> str | None:
@@ -350,6 +362,7 @@ class FmuSlave(Slave):
             _HANDLERS.pop(self.instance_name, None)
             raise
         self._open = True
+        self._component = self._fmu.component  #: the instance handle every FMI call takes
         # The per-step calls go straight to the binary's ctypes functions (argument types set
         # by FMPy) with value-reference and value buffers made once per set of variables:
         # FMPy's wrappers rebuild both and re-check the status on every call.
@@ -482,27 +495,35 @@ class FmuSlave(Slave):
         return [where[r] for r in refs]
 
     def _typed_get(self, call: _TypedCall) -> int:
-        return call.function[0](self._fmu.component, call.vrs, len(call.vrs), call.values)
+        return call.function[0](self._component, call.vrs, len(call.vrs), call.values)
 
     def _typed_set(self, call: _TypedCall) -> int:
-        return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values)
+        return call.function[1](self._component, call.vrs, len(call.vrs), call.values)
 
     def get_values(self, refs: Sequence[int]) -> list[Any]:
         return self.reader(refs)()
 
     def reader(self, refs: Sequence[int]) -> Callable[[], list[Any]]:
+        # Closures rather than partials: a call from Python code to a Python function stays in
+        # the interpreter's loop, where a partial goes through C (which costs more than the closure).
         refs = list(refs)
         plan = self._plan(refs)
         if self.FAST_REAL and len(plan) == 1 and plan[0].function[0] is self._get_real \
                 and [self.scalar(r)[0].ref for r in refs] == [v.ref for v in plan[0].variables]:
-            return functools.partial(self._read, plan[0].vrs, plan[0].values)  # the all-Real path
-        return functools.partial(self._read_typed, plan, self._positions(refs, plan))
+            return self._real_reader(plan[0].vrs, plan[0].values)  # the all-Real path
+        positions = self._positions(refs, plan)
+        return lambda: self._read_typed(plan, positions)
 
-    def _read(self, vr: Any, value: Any) -> list[float]:
-        status = self._get_real(self._fmu.component, vr, len(vr), value)
-        if status > 1:
-            self._raise(status, f"get{REAL.function}")
-        return value[:]
+    def _real_reader(self, vrs: Any, values: Any) -> Callable[[], list[float]]:
+        """fmi2GetReal of ``vrs`` into the buffer ``values``, as a function returning the values."""
+        get_real, component, n, fail = self._get_real, self._component, len(vrs), self._raise
+
+        def read() -> list[float]:
+            status = get_real(component, vrs, n, values)
+            if status > 1:
+                fail(status, f"get{REAL.function}")
+            return values[:]
+        return read
 
     def _read_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]]) -> list[Any]:
         read = []
@@ -528,14 +549,19 @@ class FmuSlave(Slave):
             raise ConfigurationError(f"{self.name}: the array input(s) {', '.join(names)} must be set whole")
         if self.FAST_REAL and len(plan) == 1 and plan[0].function[1] is self._set_real \
                 and positions == [(0, k) for k in range(len(refs))]:
-            return functools.partial(self._write, plan[0].vrs, plan[0].values)  # the all-Real path
-        return functools.partial(self._write_typed, plan, positions)
+            return self._real_writer(plan[0].vrs, plan[0].values)  # the all-Real path
+        return lambda values: self._write_typed(plan, positions, values)
 
-    def _write(self, vr: Any, value: Any, values: Sequence[float]) -> None:
-        value[:] = values
-        status = self._set_real(self._fmu.component, vr, len(vr), value)
-        if status > 1:
-            self._raise(status, f"set{REAL.function}")
+    def _real_writer(self, vrs: Any, buffer: Any) -> Callable[[Sequence[float]], None]:
+        """fmi2SetReal of ``vrs`` through the buffer ``buffer``, as a function of the values."""
+        set_real, component, n, fail = self._set_real, self._component, len(vrs), self._raise
+
+        def write(values: Sequence[float]) -> None:
+            buffer[:] = values
+            status = set_real(component, vrs, n, buffer)
+            if status > 1:
+                fail(status, f"set{REAL.function}")
+        return write
 
     def _write_typed(self, plan: list[_TypedCall], positions: list[tuple[int, int]], values: Sequence[Any]) -> None:
         for (c, k), value in zip(positions, values):
@@ -551,7 +577,7 @@ class FmuSlave(Slave):
         return functools.partial(self._read_derivatives, vrs, (c_int32 * n)(*orders), (c_double * n)())
 
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
-        status = self._dll.fmi2GetRealOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values)
+        status = self._dll.fmi2GetRealOutputDerivatives(self._component, vrs, len(vrs), orders, values)
         if status > 1:
             self._raise(status, "getRealOutputDerivatives")
         return values[:]
@@ -564,7 +590,7 @@ class FmuSlave(Slave):
         raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
 
     def do_step(self, t: float, H: float) -> None:
-        status = self._do_step(self._fmu.component, t, H, 0 if self.may_roll_back else 1)
+        status = self._do_step(self._component, t, H, 0 if self.may_roll_back else 1)
         if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
@@ -645,19 +671,19 @@ class Fmu3Slave(FmuSlave):
         self._call(lambda: f.enterInitializationMode(startTime=start, stopTime=stop), "enterInitializationMode")
 
     def _typed_get(self, call: _TypedCall) -> int:
-        return call.function[0](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+        return call.function[0](self._component, call.vrs, len(call.vrs), call.values, len(call.values))
 
     def _typed_set(self, call: _TypedCall) -> int:
-        return call.function[1](self._fmu.component, call.vrs, len(call.vrs), call.values, len(call.values))
+        return call.function[1](self._component, call.vrs, len(call.vrs), call.values, len(call.values))
 
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
-        status = self._dll.fmi3GetOutputDerivatives(self._fmu.component, vrs, len(vrs), orders, values, len(values))
+        status = self._dll.fmi3GetOutputDerivatives(self._component, vrs, len(vrs), orders, values, len(values))
         if status > 1:
             self._raise(status, "getOutputDerivatives")
         return values[:]
 
     def do_step(self, t: float, H: float) -> None:
-        status = self._do_step(self._fmu.component, t, H, not self.may_roll_back, *self._step_flags)
+        status = self._do_step(self._component, t, H, not self.may_roll_back, *self._step_flags)
         if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
         if self._event.value or self._terminate.value or self._early.value:

@@ -14,6 +14,7 @@ import atexit
 import functools
 import logging
 import math
+import os
 import shutil
 import threading
 from abc import ABC, abstractmethod

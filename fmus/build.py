@@ -12,13 +12,23 @@ Each FMU is staged in a temporary folder as its script plus a private copy of th
 (``physics/``, ``model_base.py``, the model module and the edition's plumbing) named
 ``<script>_support``, so that all of an FMU's Python travels inside it and no two of our FMUs
 loaded in one process share a module name (design.md section 3; the FMI 3.0 scripts end in 3).
+
+What an FMU's Python costs at load is kept small (``load_members``): every module under
+``resources/`` travels with its bytecode, compiled here as PEP 552 checked-hash ``.pyc`` files
+in ``__pycache__/`` (valid in whatever folder a host extracts the FMU to; a changed source is
+recompiled; another Python version ignores them), and the FMU's copy of its FMI library
+imports the library's builder on first use only (``lean_package_init``).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import marshal
+import re
 import shutil
 import sys
 import tempfile
+import zipfile
 from enum import Enum
 from pathlib import Path
 
@@ -112,6 +122,66 @@ class FmuName(str, Enum):
                                    if third else "", extra_base=", Fmi3Slave" if third else "")
 
 
+#: Modules of pythonfmu and pythonfmu3 only their builders use: an FMU's copy of the package
+#: imports them when first used (the slave never does), not when it loads.
+BUILD_ONLY = ("builder",)
+
+#: The end of a lean package __init__: its build-only names, imported on first use (PEP 562).
+LAZY_EXPORTS = '''
+
+# fmus/build.py: the builder is not needed to run a slave; it is imported when first asked for.
+_BUILD_ONLY = {lazy!r}
+
+
+def __getattr__(name):
+    if name in _BUILD_ONLY:
+        import importlib
+
+        return getattr(importlib.import_module(_BUILD_ONLY[name], __name__), name)
+    raise AttributeError(f"module {{__name__!r}} has no attribute {{name!r}}")
+'''
+
+
+def lean_package_init(text: str) -> str:
+    """An FMI library's package ``__init__`` without its imports of BUILD_ONLY modules: their names
+    load on first use instead. ``text`` unchanged if it imports none."""
+    lazy: dict[str, str] = {}
+    kept = []
+    for line in text.splitlines():
+        found = re.fullmatch(r"from (\.\w+) import ([\w, ]+)", line.strip())
+        if found and found[1][1:] in BUILD_ONLY:
+            lazy.update({name.strip(): found[1] for name in found[2].split(",")})
+        else:
+            kept.append(line)
+    return "\n".join(kept) + "\n" + LAZY_EXPORTS.format(lazy=lazy) if lazy else text
+
+
+def bytecode(source: bytes, filename: str) -> bytes:
+    """The checked-hash .pyc (PEP 552) of ``source``: this interpreter's magic number, flags 0b11
+    (hash-based, checked against the source on import), the source's hash, the marshalled code."""
+    code = compile(source, filename, "exec", dont_inherit=True)
+    flags = (0b11).to_bytes(4, "little")
+    return importlib.util.MAGIC_NUMBER + flags + importlib.util.source_hash(source) + marshal.dumps(code)
+
+
+def load_members(fmu: Path, library: str) -> dict[str, bytes]:
+    """What ``fmu`` gets to load fast: ``library``'s package __init__ made lean, and the bytecode
+    of every Python module in its resources (archive name -> contents)."""
+    members: dict[str, bytes] = {}
+    with zipfile.ZipFile(fmu) as archive:
+        sources = {name: archive.read(name) for name in archive.namelist()
+                   if name.startswith("resources/") and name.endswith(".py")}
+    init = f"resources/{library}/__init__.py"
+    if init in sources:
+        lean = lean_package_init(sources[init].decode()).encode()
+        if lean != sources[init]:
+            members[init] = sources[init] = lean
+    for name, source in sources.items():
+        cached = importlib.util.cache_from_source(name)  # <folder>/__pycache__/<module>.<tag>.pyc
+        members[cached] = bytecode(source, name)
+    return members
+
+
 def build_fmu(name: FmuName, dest: Path, binary: Path, runtime: PythonRuntime,
               edition: Edition = Edition.FMI2) -> Path:
     """Build one FMU of ``edition`` with ``binary`` (of the edition's FMI version) into
@@ -135,7 +205,7 @@ def build_fmu(name: FmuName, dest: Path, binary: Path, runtime: PythonRuntime,
         (support / "__init__.py").write_text(SUPPORT_INIT.format(modules=", ".join(modules)))
         try:
             packed = edition.build(script, Path(tmp) / f"{name.value}.fmu", support)
-            install_binary(packed, binary, stem, runtime)
+            install_binary(packed, binary, stem, runtime, load_members(packed, edition.builder))
             return Path(shutil.move(packed, folder / packed.name))
         finally:  # the builder imports the staged modules; forget them so the next build is clean
             for module in [m for m in sys.modules if m == stem or m.startswith(f"{stem}_support")]:

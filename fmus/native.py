@@ -23,6 +23,7 @@ import zipfile
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
+from typing import Mapping
 from xml.etree import ElementTree
 
 NATIVE = Path(__file__).resolve().parent.parent / "native"
@@ -157,12 +158,14 @@ def config_text(module: str, slave_class: str, guid: str, runtime: PythonRuntime
     return "\n".join(lines) + "\n"
 
 
-def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime) -> None:
+def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime,
+                   members: Mapping[str, bytes] | None = None) -> None:
     """Rewrite ``fmu`` with ``binary`` as its only binary and a native.cfg in its resources.
 
     The FMU's modelDescription says its FMI version; ``binary`` must be that edition (from
     ``compile_binary(..., version)``). Every binary pythonfmu or pythonfmu3 packed (all platforms)
-    and pythonfmu3's ``sources/`` are dropped.
+    and pythonfmu3's ``sources/`` are dropped. ``members`` (archive name -> contents) replace the
+    FMU's files of those names or are added (fmus/build.py: the resources' bytecode).
     """
     with zipfile.ZipFile(fmu) as source:
         description = ElementTree.fromstring(source.read("modelDescription.xml"))
@@ -174,10 +177,14 @@ def install_binary(fmu: Path, binary: Path, module: str, runtime: PythonRuntime)
         with tempfile.NamedTemporaryFile(dir=fmu.parent, prefix=f".{fmu.name}.", delete=False) as handle:
             partial = Path(handle.name)
         try:
+            added = dict(members or {})
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as target:
                 for item in source.infolist():
                     if not item.filename.startswith(REPLACED):
-                        target.writestr(item, source.read(item))
+                        data = added.pop(item.filename) if item.filename in added else source.read(item)
+                        target.writestr(item, data)
+                for name, data in added.items():
+                    target.writestr(name, data)
                 target.write(binary, f"binaries/{edition.platform}/{identifier}.so")
                 target.writestr(f"resources/{CONFIG_FILE}", config)
             umask = os.umask(0)

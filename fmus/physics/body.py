@@ -9,7 +9,8 @@ Over a macro step the input is the polynomial u(t_k + s) = u + u_der1 s + u_der2
 constant when both derivatives are 0, as any FMI 2.0 importer leaves them). With gamma = 0 the
 equation is linear and the step is propagated exactly with a matrix exponential; with drag it
 is integrated by an adaptive 8th-order Runge-Kutta (DOP853) at rtol 1e-12, far below the
-coupling errors studied.
+coupling errors studied. The linear step needs numpy only (``expm``, plain numpy); scipy loads
+with the drag term.
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg  # integrate: where used (advection.py, LAZY_SCIPY)
 
 from .errors import ModelError, require_finite
+from .expm import expm
 
 
 @dataclass(frozen=True)
@@ -81,14 +82,15 @@ class BodyPropagator:
         self.params = params
         p = params
         self._A = np.array([[0.0, 1.0], [-p.k / p.inertia, -p.b / p.inertia]])
-        self._cache: dict[float, tuple[np.ndarray, tuple[float, ...]]] = {}
+        self._cache: dict[float, tuple[float, ...]] = {}
         # the step's fixed numbers (the same operations as written out in ``advance``)
         self._inertia = p.inertia
         self._spring = p.k * p.q_rest
 
-    def _linear_maps(self, H: float) -> tuple[np.ndarray, tuple[float, ...]]:
-        """(Phi, the second columns of E1, E2, E3 as six floats): Phi = exp(A H), E_j = int_0^H
-        exp(A (H - s)) s^(j-1)/(j-1)! ds (the input enters q'' only: their second columns).
+    def _linear_maps(self, H: float) -> tuple[float, ...]:
+        """Phi = exp(A H) and the second columns of E1, E2, E3 as ten floats (Phi row by row,
+        then E1, E2, E3 as (q, q') pairs): E_j = int_0^H exp(A (H - s)) s^(j-1)/(j-1)! ds (the
+        input enters q'' only: their second columns).
 
         From one 8x8 matrix exponential of the block chain [[A, I, 0, 0], [0, 0, I, 0],
         [0, 0, 0, I], [0, 0, 0, 0]] H (Van Loan), cached per H.
@@ -99,11 +101,11 @@ class BodyPropagator:
             aug[:2, :2] = self._A * H
             for j in range(3):
                 aug[2 * j:2 * j + 2, 2 * j + 2:2 * j + 4] = np.eye(2) * H
-            E = linalg.expm(aug)
-            columns = tuple(value for j in (1, 2, 3) for value in E[:2, 2 * j + 1].tolist())
+            E = expm(aug)
+            columns = [value for j in (1, 2, 3) for value in E[:2, 2 * j + 1].tolist()]
             if len(self._cache) > 64:
                 self._cache.clear()
-            maps = self._cache[H] = (E[:2, :2].copy(), columns)
+            maps = self._cache[H] = (*E[:2, :2].ravel().tolist(), *columns)
         return maps
 
     def advance(self, q: float, qdot: float, u: float, H: float,
@@ -111,12 +113,11 @@ class BodyPropagator:
         """State (q, q') after H seconds with the input u + u_der1 s + u_der2 s^2/2, s in [0, H]:
         x(H) = Phi x + E1 e_2 (k q_rest + h u) / M + E2 e_2 h u_der1 / M + E3 e_2 h u_der2 / M."""
         p = self.params
-        if p.gamma == 0.0:
-            phi, (e1q, e1v, e2q, e2v, e3q, e3v) = self._linear_maps(H)
-            # the 2x2 product by numpy (its BLAS rounds as plain floats would not), the rest in floats
-            free_q, free_v = (phi @ np.array([q, qdot])).tolist()
+        if p.gamma == 0.0:  # in plain floats: an FMU step is a few microseconds
+            p_qq, p_qv, p_vq, p_vv, e1q, e1v, e2q, e2v, e3q, e3v = self._linear_maps(H)
             forced = (self._spring + p.h * u) / self._inertia
-            x_q, x_v = free_q + e1q * forced, free_v + e1v * forced
+            x_q = p_qq * q + p_qv * qdot + e1q * forced
+            x_v = p_vq * q + p_vv * qdot + e1v * forced
             if u_der1 or u_der2:
                 slope, curvature = p.h * u_der1 / self._inertia, p.h * u_der2 / self._inertia
                 x_q += e2q * slope + e3q * curvature

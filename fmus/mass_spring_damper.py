@@ -15,6 +15,8 @@ u_der2 H), the input the step ended with.
 
 from __future__ import annotations
 
+from math import isfinite
+
 from .model_base import Model
 from .physics import body
 from .physics.errors import require_finite
@@ -32,9 +34,9 @@ class MassSpringDamperModel(Model):
         self.input("u", 0.0, "Field value felt by the body (force h u)", "1")
         self.input("u_der1", 0.0, "First derivative of u inside the step, 1/s (0: u held)", "1/s")
         self.input("u_der2", 0.0, "Second derivative of u inside the step, 1/s^2 (0: u held)", "1/s2")
-        self.output("q", lambda: self.position, "Position, m", "m")
-        self.output("qdot", lambda: self.velocity, "Velocity, m/s", "m/s")
-        self.output("impulse", lambda: self.impulse,
+        self.output("q", "position", "Position, m", "m")
+        self.output("qdot", "velocity", "Velocity, m/s", "m/s")
+        self.output("impulse", "impulse",
                     "Momentum received from the field since the start, int h u dt over the inputs as set, N s", "N.s")
         self.parameter("m", defaults.m, "Mass, kg", unit="kg")
         self.parameter("k", defaults.k, "Spring stiffness, N/m", unit="N/m")
@@ -60,12 +62,14 @@ class MassSpringDamperModel(Model):
         self.impulse = 0.0
         self.input_age = 0.0
 
-    def input_changed(self, name: str) -> None:
+    def input_changed(self) -> None:
         self.input_age = 0.0
 
     def step(self, t: float, H: float) -> None:
-        u = require_finite("u", self.u)
-        u_der1, u_der2 = require_finite("u_der1", self.u_der1), require_finite("u_der2", self.u_der2)
+        u, u_der1, u_der2 = self.u, self.u_der1, self.u_der2
+        if not (isfinite(u) and isfinite(u_der1) and isfinite(u_der2)):
+            for name in ("u", "u_der1", "u_der2"):  # the ModelError naming the first bad one
+                require_finite(name, getattr(self, name))
         self.position, self.velocity = self.propagator.advance(self.position, self.velocity, u, H, u_der1, u_der2)
         self.impulse += body.input_impulse(self.propagator.params.h, u, u_der1, u_der2, H)
         self.input_age = H

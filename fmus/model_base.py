@@ -32,6 +32,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum, IntEnum
+from functools import partial
+from operator import attrgetter
 from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
@@ -58,6 +60,9 @@ UNITS: dict[str, dict[str, int]] = {
     "rad/s": {"rad": 1, "s": -1},
     "rad/m": {"rad": 1, "m": -1},
 }
+
+#: ``Model.real_readers`` / ``real_writers``: value references not seen yet.
+_UNKNOWN = object()
 
 #: The DefaultExperiment of every FMU (both editions).
 EXPERIMENT = {"start_time": 0.0, "stop_time": 50.0, "step_size": 0.1}
@@ -86,7 +91,8 @@ class Variable:
 
     ``unit`` is None for an integer (FMI 2.0 Integer; FMI 3.0 Int32, or UInt64 for a structural
     parameter), else a key of UNITS (a Real / Float64). ``start`` is the default of a parameter
-    or input; ``compute`` gives an output's or calculated parameter's value when read.
+    or input; ``compute`` gives an output's or calculated parameter's value when read;
+    ``attribute`` names the model attribute an output is (then ``compute`` reads it).
     ``dimension`` names the structural parameter whose value is the length of this array
     variable; arrays exist in the FMI 3.0 edition only.
     """
@@ -98,6 +104,7 @@ class Variable:
     start: float | int | None = None
     compute: Callable[[], Any] | None = None
     dimension: str | None = None
+    attribute: str | None = None
 
     def __post_init__(self) -> None:
         if self.unit is not None and self.unit not in UNITS:
@@ -135,6 +142,11 @@ class Model:
         self.initialised = False
         self.real_getters: dict[int, Callable[[], Any]] = {}
         self.real_setters: dict[int, Callable[[Any], None]] = {}
+        self.real_attributes: dict[int, str] = {}  # scalar Reals that are plain attributes
+        self.real_settable: set[int] = set()  # the parameters and inputs among them with a setter
+        self.real_inputs: set[int] = set()  # the inputs among those
+        self.real_readers: dict[tuple[int, ...], Callable[[Any], Sequence[Any]] | None] = {}
+        self.real_writers: dict[tuple[int, ...], tuple[tuple[str, ...], bool] | None] = {}
         self.declare()
         self.build_model()
 
@@ -154,10 +166,15 @@ class Model:
         setattr(self, name, value)
         self.register(Variable(name, Causality.INPUT, description, unit, start=value))
 
-    def output(self, name: str, compute: Callable[[], float], description: str, unit: str) -> None:
+    def output(self, name: str, compute: Callable[[], float] | str, description: str, unit: str) -> None:
         """A continuous output computed by ``compute`` whenever it is read (it depends on
-        parameters, inputs or state). A ModelError from ``compute`` makes the read fail."""
-        self.register(Variable(name, Causality.OUTPUT, description, unit, compute=compute))
+        parameters, inputs or state). A ModelError from ``compute`` makes the read fail. A str
+        names the attribute holding the value (a state): read without a Python call."""
+        if isinstance(compute, str):
+            self.register(Variable(name, Causality.OUTPUT, description, unit, compute=partial(getattr, self, compute),
+                                   attribute=compute))
+        else:
+            self.register(Variable(name, Causality.OUTPUT, description, unit, compute=compute))
 
     def array(self, name: str, compute: Callable[[], np.ndarray], description: str, unit: str,
               dimension: str, causality: Causality = Causality.OUTPUT) -> None:
@@ -175,11 +192,18 @@ class Model:
         return [float(v) for v in value] if variable.dimension else float(value)
 
     # -- the lean value path (the plumbing's get_real / set_real, get_float64 / set_float64) ---
+    # The project's binary passes the value references as a tuple: the machinery for each tuple
+    # is built once (``real_readers``, ``real_writers``); pythonfmu's and pythonfmu3's generic
+    # loops (``generic_get_reals``, ``generic_set_reals``, from the plumbing) answer the rest.
+    generic_get_reals: Callable[[Any, list[int]], list[Any]]
+    generic_set_reals: Callable[[Any, list[int], list[Any]], None]
+
     def remember_real(self, vr: int, variable: Variable, getter: Callable[[], Any] | None,
                       setter: Callable[[Any], None] | None) -> None:
         """Note the library's getter and setter of scalar Real variable ``vr`` (an output is read
-        by its ``compute``, which is what ``read`` calls once initialised) for ``read_reals`` and
-        ``write_reals``."""
+        by its ``compute``, which is what ``read`` calls once initialised) and, for a parameter,
+        an input or an attribute output, the attribute holding it, for ``get_reals`` and
+        ``set_reals``."""
         if variable.unit is None or variable.dimension is not None:
             return
         compute = variable.compute if variable.causality is Causality.OUTPUT else getter
@@ -187,43 +211,81 @@ class Model:
             self.real_getters[vr] = compute
         if setter is not None:
             self.real_setters[vr] = setter
+        if variable.causality in (Causality.PARAMETER, Causality.INPUT):  # the library's getter reads the attribute
+            self.real_attributes[vr] = variable.name
+            if setter is not None:
+                self.real_settable.add(vr)
+                if variable.causality is Causality.INPUT:
+                    self.real_inputs.add(vr)
+        elif variable.attribute is not None:
+            self.real_attributes[vr] = variable.attribute
 
-    def read_reals(self, vrs: Sequence[int]) -> list[float] | None:
-        """The values of the scalar Real variables ``vrs`` straight from their getters, the same
-        values as the library's generic loop; None where that loop must answer: before
-        initialisation ends (``read`` then builds the state) or for a reference that is not a
-        scalar Real (its error)."""
-        if not self.initialised:
-            return None
-        getters = self.real_getters
-        try:
-            found = [getters[vr] for vr in vrs]
-        except KeyError:
-            return None
-        return [float(get()) for get in found]
+    def get_reals(self, vrs: Sequence[int]) -> Sequence[Any]:
+        """The values of the Real variables ``vrs`` (convertible to float), the same values as the
+        library's generic loop, which answers before initialisation ends (``read`` then builds
+        the state) and for a reference that is not a scalar Real (its error). Scalar Reals are
+        read straight from their getters, attributes by one ``operator.attrgetter``."""
+        if type(vrs) is not tuple:
+            vrs = tuple(vrs)
+        reader = self.real_readers.get(vrs, _UNKNOWN)
+        if reader is _UNKNOWN:
+            reader = self._real_reader(vrs)
+        if reader is None or not self.initialised:
+            return self.generic_get_reals(list(vrs))
+        return reader(self)
 
-    def write_reals(self, vrs: Sequence[int], values: Sequence[Any]) -> bool:
-        """Set the scalar Real variables ``vrs`` by their setters (the library's, in order); False,
-        setting nothing, where the library's generic loop must answer (a reference that is not a
-        settable scalar Real, or as many values as references not given)."""
-        setters = self.real_setters
-        try:
-            found = [setters[vr] for vr in vrs]
-        except KeyError:
-            return False
-        if len(found) != len(values):
-            return False
-        for set_value, value in zip(found, values):
-            set_value(value)
-        return True
+    def _real_reader(self, vrs: tuple[int, ...]) -> Callable[[Any], Sequence[Any]] | None:
+        getters = [self.real_getters.get(vr) for vr in vrs]
+        if not vrs or any(get is None for get in getters):
+            reader = None
+        elif all(vr in self.real_attributes for vr in vrs):
+            get = attrgetter(*(self.real_attributes[vr] for vr in vrs))
+            reader = get if len(vrs) > 1 else lambda model: (get(model),)
+        else:
+            found = tuple(getters)
+            reader = lambda model: [get() for get in found]  # noqa: E731
+        if len(self.real_readers) > 256:
+            self.real_readers.clear()
+        self.real_readers[vrs] = reader
+        return reader
+
+    def set_reals(self, vrs: Sequence[int], values: Sequence[Any]) -> None:
+        """Set the Real variables ``vrs``: parameters and inputs as their setters do (the
+        attribute; ``input_changed`` once if an input was among them); the library's generic
+        loop for anything else (a reference that is not a settable scalar Real, or as many values
+        as references not given: its error)."""
+        if type(vrs) is not tuple:
+            vrs = tuple(vrs)
+        writer = self.real_writers.get(vrs, _UNKNOWN)
+        if writer is _UNKNOWN:
+            writer = self._real_writer(vrs)
+        if writer is None or len(values) != len(vrs):
+            self.generic_set_reals(list(vrs), list(values))
+            return
+        names, inputs = writer
+        for name, value in zip(names, values):
+            setattr(self, name, value)
+        if inputs:
+            self.input_changed()
+
+    def _real_writer(self, vrs: tuple[int, ...]) -> tuple[tuple[str, ...], bool] | None:
+        """The attributes of ``vrs`` if all are settable parameters or inputs, and whether an
+        input is among them; None otherwise."""
+        writer = None
+        if vrs and all(vr in self.real_settable for vr in vrs):
+            writer = tuple(self.real_attributes[vr] for vr in vrs), any(vr in self.real_inputs for vr in vrs)
+        if len(self.real_writers) > 256:
+            self.real_writers.clear()
+        self.real_writers[vrs] = writer
+        return writer
 
     def set_input(self, name: str, value: float) -> None:
         """The setter of every input: the value, then ``input_changed``."""
         setattr(self, name, value)
-        self.input_changed(name)
+        self.input_changed()
 
-    def input_changed(self, name: str) -> None:
-        """Hook: the importer set input ``name`` (the body restarts its input polynomial)."""
+    def input_changed(self) -> None:
+        """Hook: the importer set one or more inputs (the body restarts its input polynomial)."""
 
     # -- the model (subclasses) ------------------------------------------------------------
     def declare(self) -> None:
@@ -268,19 +330,17 @@ class Model:
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
-            self._checked_step(current_time, step_size)
+            if not self.initialised:
+                raise ModelError("doStep called before initialisation")
+            if not (step_size > 0 and math.isfinite(step_size)):
+                raise ModelError(f"step size = {step_size!r} must be a finite number > 0")
+            t, H = float(current_time), float(step_size)
+            self.step(t, H)
         except ModelError as error:  # worded as the binary words an exception (native/python_slave.c)
             self.report(Severity.ERROR, f"{self.instance_name}: ModelError: {error}")
             return False
+        self.time = t + H
         return True
-
-    def _checked_step(self, current_time: float, step_size: float) -> None:
-        if not self.initialised:
-            raise ModelError("doStep called before initialisation")
-        if not (step_size > 0 and math.isfinite(step_size)):
-            raise ModelError(f"step size = {step_size!r} must be a finite number > 0")
-        self.step(float(current_time), float(step_size))
-        self.time = float(current_time) + float(step_size)
 
     def warn(self, message: str) -> None:
         """Log a warning the importer shows."""

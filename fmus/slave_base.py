@@ -37,7 +37,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real
 
-from .model_base import EXPERIMENT, UNITS, Causality, Severity, Variable
+from .model_base import EXPERIMENT, UNITS, Causality, Model, Severity, Variable
 
 
 class ProjectSlave(Fmi2Slave):
@@ -70,16 +70,12 @@ class ProjectSlave(Fmi2Slave):
         self.register_variable(fmi)
         self.remember_real(fmi.value_reference, variable, fmi.getter, fmi.setter)
 
-    def get_real(self, vrs: list[int]) -> list[float]:
-        """pythonfmu's get_real without its per-variable type checks once initialised (the
-        model's ``read_reals``)."""
-        values = self.read_reals(vrs)
-        return super().get_real(vrs) if values is None else values
-
-    def set_real(self, vrs: list[int], values: list[float]) -> None:
-        """pythonfmu's set_real without its per-variable type checks (``write_reals``)."""
-        if not self.write_reals(vrs, values):
-            super().set_real(vrs, values)
+    # get_real and set_real: the model's lean value path, pythonfmu's own loops behind it
+    # (``Model.get_reals``: the values come as a sequence of numbers, which the binary converts)
+    get_real = Model.get_reals
+    set_real = Model.set_reals
+    generic_get_reals = Fmi2Slave.get_real
+    generic_set_reals = Fmi2Slave.set_real
 
     def report(self, severity: Severity, message: str) -> None:
         self.log(message, Fmi2Status(int(severity)))

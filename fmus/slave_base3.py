@@ -43,7 +43,7 @@ from xml.etree.ElementTree import Element
 from pythonfmu3 import (DefaultExperiment, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slave,
                         Fmi3Status, Fmi3Variability, Float64, Int32, UInt64, Unit)
 
-from .model_base import EXPERIMENT, UNITS, Causality, Severity, Variable
+from .model_base import EXPERIMENT, UNITS, Causality, Model, Severity, Variable
 
 #: Our causalities -> pythonfmu3's causality and variability.
 CAUSALITY = {
@@ -91,16 +91,12 @@ class ProjectSlave3(Fmi3Slave):
         self.register_variable(fmi)
         self.remember_real(fmi.value_reference, variable, fmi.getter, fmi.setter)
 
-    def get_float64(self, vrs: list[int]) -> list[float]:
-        """pythonfmu3's get_float64 without its per-variable checks for scalars once initialised
-        (the model's ``read_reals``; arrays take pythonfmu3's path)."""
-        values = self.read_reals(vrs)
-        return super().get_float64(vrs) if values is None else values
-
-    def set_float64(self, vrs: list[int], values: list[float]) -> None:
-        """pythonfmu3's set_float64 without its per-variable checks for scalars (``write_reals``)."""
-        if not self.write_reals(vrs, values):
-            super().set_float64(vrs, values)
+    # get_float64 and set_float64: the model's lean value path for scalars, pythonfmu3's own
+    # loops behind it (arrays; ``Model.get_reals``: a sequence of numbers, which the binary converts)
+    get_float64 = Model.get_reals
+    set_float64 = Model.set_reals
+    generic_get_reals = Fmi3Slave.get_float64
+    generic_set_reals = Fmi3Slave.set_float64
 
     def _vr(self, name: str) -> int:
         return next(vr for vr, v in self.vars.items() if v.name == name)

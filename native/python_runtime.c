@@ -80,6 +80,9 @@ static int resolve_all(void *scope, char *error, size_t error_size) {
     RESOLVE(PyObject_IsTrue);
     RESOLVE(PyObject_Str);
     RESOLVE(PyTuple_New);
+    RESOLVE(PyTuple_SetItem);
+    RESOLVE(PySequence_Size);
+    RESOLVE(PySequence_GetItem);
     RESOLVE(PyList_New);
     RESOLVE(PyList_SetItem);
     RESOLVE(PyList_GetItem);

@@ -41,6 +41,9 @@ typedef struct {
     int (*PyObject_IsTrue)(PyObject *);
     PyObject *(*PyObject_Str)(PyObject *);
     PyObject *(*PyTuple_New)(Py_ssize_t);
+    int (*PyTuple_SetItem)(PyObject *, Py_ssize_t, PyObject *);
+    Py_ssize_t (*PySequence_Size)(PyObject *);
+    PyObject *(*PySequence_GetItem)(PyObject *, Py_ssize_t);
     PyObject *(*PyList_New)(Py_ssize_t);
     int (*PyList_SetItem)(PyObject *, Py_ssize_t, PyObject *);
     PyObject *(*PyList_GetItem)(PyObject *, Py_ssize_t);

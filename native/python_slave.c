@@ -17,6 +17,7 @@ struct PythonSlave {
     PyObject *instance;
     PyObject *log_queue;        /* the slave's list of pending LogMsg objects */
     PyObject *get_float, *set_float, *do_step; /* bound methods of the hot path, looked up once */
+    char get_float_name[32], set_float_name[32]; /* their names (for messages) */
     PyObject *true_value, *false_value; /* Python's True and False: do_step's plain results */
     PyObject *strings;          /* the last get_string result (keeps its UTF-8 buffers alive) */
     PyObject *serialized;       /* the last serialised state */
@@ -135,13 +136,14 @@ static int accessor_name(const PythonSlave *slave, const char *prefix, ValueType
     return 0;
 }
 
-static PyObject *vr_list(const PythonApi *py, const unsigned int *vr, size_t n) {
-    PyObject *list = py->PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; list && i < n; i++) {
+/* The value references as a tuple of ints (hashable: the slave keys its lean paths by it). */
+static PyObject *vr_tuple(const PythonApi *py, const unsigned int *vr, size_t n) {
+    PyObject *tuple = py->PyTuple_New((Py_ssize_t)n);
+    for (size_t i = 0; tuple && i < n; i++) {
         PyObject *item = py->PyLong_FromUnsignedLong(vr[i]);
-        if (!item || py->PyList_SetItem(list, (Py_ssize_t)i, item) != 0) release(py, &list);
+        if (!item || py->PyTuple_SetItem(tuple, (Py_ssize_t)i, item) != 0) release(py, &tuple);
     }
-    return list;
+    return tuple;
 }
 
 /* Create the slave object and look up what every call needs; 0, or -1 with an exception set. */
@@ -168,11 +170,10 @@ static int instantiate(PythonSlave *slave) {
     PyObject *queue_getter = py->PyObject_GetAttrString(slave->instance, "_get_log_queue");
     slave->log_queue = queue_getter ? py->PyObject_CallFunctionObjArgs(queue_getter, NULL) : NULL;
     release(py, &queue_getter);
-    char get_name[32], set_name[32];
-    accessor_name(slave, "get_", VALUE_FLOAT64, get_name, sizeof get_name);
-    accessor_name(slave, "set_", VALUE_FLOAT64, set_name, sizeof set_name);
-    slave->get_float = py->PyObject_GetAttrString(slave->instance, get_name);
-    slave->set_float = py->PyObject_GetAttrString(slave->instance, set_name);
+    accessor_name(slave, "get_", VALUE_FLOAT64, slave->get_float_name, sizeof slave->get_float_name);
+    accessor_name(slave, "set_", VALUE_FLOAT64, slave->set_float_name, sizeof slave->set_float_name);
+    slave->get_float = py->PyObject_GetAttrString(slave->instance, slave->get_float_name);
+    slave->set_float = py->PyObject_GetAttrString(slave->instance, slave->set_float_name);
     slave->do_step = py->PyObject_GetAttrString(slave->instance, "do_step");
     slave->true_value = py->PyBool_FromLong(1);
     slave->false_value = py->PyBool_FromLong(0);
@@ -474,30 +475,36 @@ static const make_fn makers[VALUE_TYPE_COUNT] = {from_double, from_int32, from_i
                                                  from_int_bool, from_bool, from_text};
 
 /* The getter (prefix "get_") or setter ("set_") of `type`, a new reference: `float_method` for
- * VALUE_FLOAT64 (looked up once), else looked up now; NULL with a Python error set, or without
- * one if the FMI version has no such type. Its name, or why there is none, in `name`. */
-static PyObject *accessor(PythonSlave *slave, const char *prefix, ValueType type, PyObject *float_method, char *name,
-                          size_t size) {
-    if (accessor_name(slave, prefix, type, name, size) != 0) {
-        snprintf(name, size, "no %svalue of this type", prefix);
+ * VALUE_FLOAT64 (looked up once, its name `float_name`), else looked up now by its name, written
+ * to `buffer`; NULL with a Python error set, or without one if the FMI version has no such type.
+ * *name: the method's name, or why there is none. */
+static PyObject *accessor(PythonSlave *slave, const char *prefix, ValueType type, PyObject *float_method,
+                          const char *float_name, char *buffer, size_t size, const char **name) {
+    if (type == VALUE_FLOAT64) { /* the hot path: no lookup, no formatting */
+        *name = float_name;
+        slave->py->Py_IncRef(float_method);
+        return float_method;
+    }
+    *name = buffer;
+    if (accessor_name(slave, prefix, type, buffer, size) != 0) {
+        snprintf(buffer, size, "no %svalue of this type", prefix);
         return NULL;
     }
-    if (type != VALUE_FLOAT64) return slave->py->PyObject_GetAttrString(slave->instance, name);
-    slave->py->Py_IncRef(float_method);
-    return float_method;
+    return slave->py->PyObject_GetAttrString(slave->instance, buffer);
 }
 
-/* Call method(vrs[, extra]) and convert the n_values items of the returned list into values.
- * With `keep`, the list is kept there (its items own what the values point to). */
+/* Call method(vrs[, extra]) and convert the n_values items of the returned list (or other
+ * sequence: the lean paths return tuples) into values. With `keep`, the result is kept there
+ * (its items own what the values point to). */
 static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *name, const unsigned int *vr,
                               size_t n_vr, PyObject *extra, convert_fn convert, void *values, size_t n_values,
                               PyObject **keep) {
     const PythonApi *py = slave->py;
-    PyObject *vrs = vr_list(py, vr, n_vr);
+    PyObject *vrs = vr_tuple(py, vr, n_vr);
     PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, extra, NULL) : NULL;
     release(py, &vrs);
     if (!result) return fail(slave, name);
-    Py_ssize_t count = py->PyList_Size(result);
+    Py_ssize_t count = py->PySequence_Size(result);
     char what[256] = "";
     if (count < 0) {
         py->PyErr_Clear();
@@ -507,10 +514,12 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *
                  "(nValues)", name, count, n_vr, n_values);
     }
     for (size_t i = 0; !*what && i < n_values; i++) {
-        if (convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) != 0) {
+        PyObject *item = py->PySequence_GetItem(result, (Py_ssize_t)i); /* held by the list or tuple too */
+        if (!item || convert(py, item, i, values) != 0) {
             snprintf(what, sizeof what, "%s returned a value (number %zu) of the wrong type or out of range",
                      name, i + 1);
         }
+        release(py, &item);
     }
     if (*what) {
         release(py, &result);
@@ -530,8 +539,10 @@ SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    char name[32];
-    PyObject *method = accessor(slave, "get_", type, slave->get_float, name, sizeof name);
+    char buffer[32];
+    const char *name;
+    PyObject *method = accessor(slave, "get_", type, slave->get_float, slave->get_float_name, buffer, sizeof buffer,
+                                &name);
     SlaveResult outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
                                      type == VALUE_STRING ? &slave->strings : NULL);
     release(py, &method);
@@ -543,9 +554,11 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    char name[32];
-    PyObject *method = accessor(slave, "set_", type, slave->set_float, name, sizeof name);
-    PyObject *vrs = vr_list(py, vr, n_vr);
+    char buffer[32];
+    const char *name;
+    PyObject *method = accessor(slave, "set_", type, slave->set_float, slave->set_float_name, buffer, sizeof buffer,
+                                &name);
+    PyObject *vrs = vr_tuple(py, vr, n_vr);
     PyObject *list = py->PyList_New((Py_ssize_t)n_values);
     for (size_t i = 0; list && i < n_values; i++) {
         PyObject *item = makers[type](py, i, values);

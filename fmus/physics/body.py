@@ -114,7 +114,7 @@ class BodyPropagator:
         x(H) = Phi x + E1 e_2 (k q_rest + h u) / M + E2 e_2 h u_der1 / M + E3 e_2 h u_der2 / M."""
         p = self.params
         if p.gamma == 0.0:  # in plain floats: an FMU step is a few microseconds
-            p_qq, p_qv, p_vq, p_vv, e1q, e1v, e2q, e2v, e3q, e3v = self._linear_maps(H)
+            p_qq, p_qv, p_vq, p_vv, e1q, e1v, e2q, e2v, e3q, e3v = self._cache.get(H) or self._linear_maps(H)
             forced = (self._spring + p.h * u) / self._inertia
             x_q = p_qq * q + p_qv * qdot + e1q * forced
             x_v = p_vq * q + p_vv * qdot + e1v * forced

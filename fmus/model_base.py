@@ -279,6 +279,22 @@ class Model:
         self.real_writers[vrs] = writer
         return writer
 
+    def value_plan(self, vrs: tuple[int, ...], write: bool) -> tuple[tuple[str, ...], Callable[[], None] | None] | None:
+        """For the project's binary (native/python_slave.c): the attributes holding the Real
+        variables ``vrs`` if reading (``write`` False: once initialised) or writing them is plain
+        attribute access, and what to call once after a write; None where ``get_reals`` /
+        ``set_reals`` must answer. The binary then reads or sets the attributes itself, with no
+        Python call, and drops the plan at any call but a get, a set, a step or the output
+        derivatives (those change neither the variables nor ``initialised``)."""
+        if write:
+            writer = self.real_writers.get(vrs, _UNKNOWN)
+            if writer is _UNKNOWN:
+                writer = self._real_writer(vrs)
+            return None if writer is None else (writer[0], self.input_changed if writer[1] else None)
+        if not (self.initialised and vrs and all(vr in self.real_attributes and vr in self.real_getters for vr in vrs)):
+            return None
+        return tuple(self.real_attributes[vr] for vr in vrs), None
+
     def set_input(self, name: str, value: float) -> None:
         """The setter of every input: the value, then ``input_changed``."""
         setattr(self, name, value)

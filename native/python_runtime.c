@@ -75,12 +75,16 @@ static int resolve_all(void *scope, char *error, size_t error_size) {
     RESOLVE(Py_DecRef);
     RESOLVE(PyImport_ImportModule);
     RESOLVE(PyObject_GetAttrString);
+    RESOLVE(PyObject_GetAttr);
+    RESOLVE(PyObject_SetAttr);
     RESOLVE(PyObject_Call);
     RESOLVE(PyObject_CallFunctionObjArgs);
     RESOLVE(PyObject_IsTrue);
     RESOLVE(PyObject_Str);
     RESOLVE(PyTuple_New);
     RESOLVE(PyTuple_SetItem);
+    RESOLVE(PyTuple_GetItem);
+    RESOLVE(PyTuple_Size);
     RESOLVE(PySequence_Size);
     RESOLVE(PySequence_GetItem);
     RESOLVE(PyList_New);

@@ -36,12 +36,16 @@ typedef struct {
     void (*Py_DecRef)(PyObject *);
     PyObject *(*PyImport_ImportModule)(const char *);
     PyObject *(*PyObject_GetAttrString)(PyObject *, const char *);
+    PyObject *(*PyObject_GetAttr)(PyObject *, PyObject *);
+    int (*PyObject_SetAttr)(PyObject *, PyObject *, PyObject *);
     PyObject *(*PyObject_Call)(PyObject *, PyObject *, PyObject *);
     PyObject *(*PyObject_CallFunctionObjArgs)(PyObject *, ...);
     int (*PyObject_IsTrue)(PyObject *);
     PyObject *(*PyObject_Str)(PyObject *);
     PyObject *(*PyTuple_New)(Py_ssize_t);
     int (*PyTuple_SetItem)(PyObject *, Py_ssize_t, PyObject *);
+    PyObject *(*PyTuple_GetItem)(PyObject *, Py_ssize_t);
+    Py_ssize_t (*PyTuple_Size)(PyObject *);
     Py_ssize_t (*PySequence_Size)(PyObject *);
     PyObject *(*PySequence_GetItem)(PyObject *, Py_ssize_t);
     PyObject *(*PyList_New)(Py_ssize_t);

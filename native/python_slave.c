@@ -5,6 +5,19 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* How the Float64 values of one value-reference array are read or written, learnt from the
+ * slave's optional value_plan(vrs, write) (see python_slave.h): the attributes that hold them
+ * and, for a write, what to call after; without attributes, the getter or setter answers. */
+typedef struct {
+    unsigned int *vr; /* a copy of the array; NULL: the slot is free */
+    size_t n;
+    int write;
+    PyObject *names; /* a tuple of n attribute names, or NULL: call the getter / setter */
+    PyObject *after; /* called once after a write, or NULL */
+} Plan;
+
+#define PLAN_SLOTS 8 /* per instance: a host reads and writes a few fixed arrays each step */
+
 struct PythonSlave {
     const PythonApi *py;
     FmiVersion version;
@@ -19,6 +32,9 @@ struct PythonSlave {
     PyObject *get_float, *set_float, *do_step; /* bound methods of the hot path, looked up once */
     char get_float_name[32], set_float_name[32]; /* their names (for messages) */
     PyObject *true_value, *false_value; /* Python's True and False: do_step's plain results */
+    PyObject *value_plan;       /* the slave's value_plan method, or NULL if it has none */
+    Plan plans[PLAN_SLOTS];
+    size_t next_plan;           /* the slot a new plan replaces */
     PyObject *strings;          /* the last get_string result (keeps its UTF-8 buffers alive) */
     PyObject *serialized;       /* the last serialised state */
 };
@@ -175,13 +191,30 @@ static int instantiate(PythonSlave *slave) {
     slave->get_float = py->PyObject_GetAttrString(slave->instance, slave->get_float_name);
     slave->set_float = py->PyObject_GetAttrString(slave->instance, slave->set_float_name);
     slave->do_step = py->PyObject_GetAttrString(slave->instance, "do_step");
+    slave->value_plan = py->PyObject_GetAttrString(slave->instance, "value_plan");
+    if (!slave->value_plan) py->PyErr_Clear(); /* optional: the getters and setters answer */
     slave->true_value = py->PyBool_FromLong(1);
     slave->false_value = py->PyBool_FromLong(0);
     return slave->log_queue && slave->get_float && slave->set_float && slave->do_step ? 0 : -1;
 }
 
+/* Drop every plan (called with the GIL held): before any call that may change what a plan
+ * assumes (see python_slave.h), and with the slave object. */
+static void forget_plans(PythonSlave *slave) {
+    for (size_t i = 0; i < PLAN_SLOTS; i++) {
+        Plan *plan = &slave->plans[i];
+        free(plan->vr);
+        plan->vr = NULL;
+        release(slave->py, &plan->names);
+        release(slave->py, &plan->after);
+    }
+    slave->next_plan = 0;
+}
+
 static void release_instance(PythonSlave *slave) {
     const PythonApi *py = slave->py;
+    forget_plans(slave);
+    release(py, &slave->value_plan);
     release(py, &slave->get_float);
     release(py, &slave->set_float);
     release(py, &slave->do_step);
@@ -288,6 +321,7 @@ SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_sto
                                    int has_tolerance, double tolerance) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     PyObject *method = py->PyObject_GetAttrString(slave->instance, "setup_experiment");
     PyObject *start_value = py->PyFloat_FromDouble(start);
     PyObject *result = NULL;
@@ -311,6 +345,7 @@ SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_sto
 SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     SlaveResult outcome = finish(slave, call_method(slave, method_name, NULL), method_name);
     py->PyGILState_Release(gil);
     return outcome;
@@ -319,6 +354,7 @@ SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
 SlaveResult slave_call_if_defined(PythonSlave *slave, const char *method_name) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     PyObject *method = py->PyObject_GetAttrString(slave->instance, method_name);
     if (!method) py->PyErr_Clear(); /* no such method: nothing to do */
     PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
@@ -535,10 +571,89 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *
     return SLAVE_OK;
 }
 
+/* The plan of reading (write 0) or writing the Float64 values of vr[0..n), learnt now if
+ * needed; NULL if these are to go through the getter or setter (no value_plan, it returned
+ * None or no tuple (names, after) of n names, or no memory). Called with the GIL held. */
+static const Plan *plan_of(PythonSlave *slave, const unsigned int *vr, size_t n, int write) {
+    const PythonApi *py = slave->py;
+    if (!slave->value_plan) return NULL;
+    for (size_t i = 0; i < PLAN_SLOTS; i++) {
+        const Plan *plan = &slave->plans[i];
+        if (plan->vr && plan->write == write && plan->n == n && memcmp(plan->vr, vr, n * sizeof *vr) == 0) {
+            return plan->names ? plan : NULL;
+        }
+    }
+    Plan *plan = &slave->plans[slave->next_plan];
+    slave->next_plan = (slave->next_plan + 1) % PLAN_SLOTS;
+    free(plan->vr);
+    release(py, &plan->names);
+    release(py, &plan->after);
+    plan->vr = malloc(n * sizeof *vr);
+    if (!plan->vr) return NULL;
+    memcpy(plan->vr, vr, n * sizeof *vr);
+    plan->n = n;
+    plan->write = write;
+    PyObject *vrs = vr_tuple(py, vr, n);
+    PyObject *flag = write ? slave->true_value : slave->false_value;
+    PyObject *answer = vrs ? py->PyObject_CallFunctionObjArgs(slave->value_plan, vrs, flag, NULL) : NULL;
+    release(py, &vrs);
+    PyObject *names = answer && answer != py->None && py->PyTuple_Size(answer) == 2 ? py->PyTuple_GetItem(answer, 0)
+                                                                                   : NULL;
+    PyObject *after = names ? py->PyTuple_GetItem(answer, 1) : NULL;
+    if (names && after && py->PyTuple_Size(names) == (Py_ssize_t)n) {
+        py->Py_IncRef(names);
+        plan->names = names;
+        if (after != py->None) {
+            py->Py_IncRef(after);
+            plan->after = after;
+        }
+    }
+    if (py->PyErr_Occurred()) py->PyErr_Clear(); /* no usable plan: the getter or setter answers (and errs) */
+    release(py, &answer);
+    return plan->names ? plan : NULL;
+}
+
+/* Read the attributes of `plan` into values (doubles): 0, or -1 with a Python error set. */
+static int read_by_plan(PythonSlave *slave, const Plan *plan, double *values) {
+    const PythonApi *py = slave->py;
+    for (size_t i = 0; i < plan->n; i++) {
+        PyObject *value = py->PyObject_GetAttr(slave->instance, py->PyTuple_GetItem(plan->names, (Py_ssize_t)i));
+        int failed = !value || to_double(py, value, i, values) != 0;
+        release(py, &value);
+        if (failed) return -1;
+    }
+    return 0;
+}
+
+/* Set the attributes of `plan` to values (doubles), then call its `after`: 0, or -1 with a Python
+ * error set. */
+static int write_by_plan(PythonSlave *slave, const Plan *plan, const double *values) {
+    const PythonApi *py = slave->py;
+    for (size_t i = 0; i < plan->n; i++) {
+        PyObject *value = py->PyFloat_FromDouble(values[i]);
+        int failed = !value || py->PyObject_SetAttr(slave->instance, py->PyTuple_GetItem(plan->names, (Py_ssize_t)i),
+                                                    value) != 0;
+        release(py, &value);
+        if (failed) return -1;
+    }
+    if (!plan->after) return 0;
+    PyObject *result = py->PyObject_CallFunctionObjArgs(plan->after, NULL);
+    int failed = !result;
+    release(py, &result);
+    return failed ? -1 : 0;
+}
+
 SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, void *values,
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    const Plan *plan = type == VALUE_FLOAT64 && n_values == n_vr ? plan_of(slave, vr, n_vr, 0) : NULL;
+    if (plan) {
+        SlaveResult outcome = read_by_plan(slave, plan, values) == 0 ? SLAVE_OK : fail(slave, slave->get_float_name);
+        if (outcome == SLAVE_OK) drain_log(slave);
+        py->PyGILState_Release(gil);
+        return outcome;
+    }
     char buffer[32];
     const char *name;
     PyObject *method = accessor(slave, "get_", type, slave->get_float, slave->get_float_name, buffer, sizeof buffer,
@@ -554,6 +669,13 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    const Plan *plan = type == VALUE_FLOAT64 && n_values == n_vr ? plan_of(slave, vr, n_vr, 1) : NULL;
+    if (plan) {
+        SlaveResult outcome = write_by_plan(slave, plan, values) == 0 ? SLAVE_OK : fail(slave, slave->set_float_name);
+        if (outcome == SLAVE_OK) drain_log(slave);
+        py->PyGILState_Release(gil);
+        return outcome;
+    }
     char buffer[32];
     const char *name;
     PyObject *method = accessor(slave, "set_", type, slave->set_float, slave->set_float_name, buffer, sizeof buffer,
@@ -604,6 +726,7 @@ SlaveResult slave_get_state(PythonSlave *slave, void **state) {
 SlaveResult slave_set_state(PythonSlave *slave, void *state) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     SlaveResult outcome = finish(slave, call_method(slave, "_set_fmu_state", (PyObject *)state),
                                  "_set_fmu_state failed");
     py->PyGILState_Release(gil);

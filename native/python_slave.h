@@ -11,6 +11,14 @@
  * enter_configuration_mode, exit_configuration_mode and get_output_derivatives(vrs, orders).
  * After every call the slave's log queue is handed to the log function.
  *
+ * Float64 values without a Python call: a slave may have value_plan(vrs, write) (our models,
+ * fmus/model_base.py) returning, for a tuple of value references, None (the getter or setter
+ * answers) or (names, after): reading (write False) or writing those variables is getting or
+ * setting the slave's attributes `names` (then calling `after()` once, if not None). The plan
+ * of each value-reference array is learnt on its first get or set and kept (a few per
+ * instance) until any call other than a get, a set, do_step, get_output_derivatives or a
+ * state get / serialise.
+ *
  * No Python exception destroys the slave: a method that raises returns SLAVE_FAILED after
  * logging, at error status, "<instance>: <ExceptionType>: <text>"; the slave stays usable.
  * Every function takes and releases the GIL itself.

@@ -99,3 +99,58 @@ def test_fluid_computed_outputs_are_the_generic_loops():
         slave.set_real(q, [0.4 + 0.01 * i, 0.02, 0.0])
         assert slave.do_step(0.05 * i, 0.05)
         assert list(slave.get_real(outs)) == generic(slave, outs)
+
+
+@pytest.mark.parametrize("kind", [Body2, Body3])
+def test_value_plans_name_the_attributes(kind: type):
+    slave = started(kind)
+    outs, inputs, params = refs(slave, "q", "qdot", "impulse"), refs(slave, "u", "u_der2"), refs(slave, "k", "m")
+    assert slave.value_plan(outs, False) is None  # before initialisation: read builds the state
+    assert slave.value_plan(params, True) == (("k", "m"), None)
+    names, after = slave.value_plan(inputs, True)
+    assert names == ("u", "u_der2") and after == slave.input_changed  # the input polynomial restarts
+    slave.exit_initialization_mode()
+    assert slave.value_plan(outs, False) == (("position", "velocity", "impulse"), None)
+    assert slave.value_plan(outs, True) is None  # outputs are not set
+    assert slave.value_plan((999,), False) is None and slave.value_plan((999,), True) is None
+
+
+def test_fluid_computed_outputs_have_no_plan():
+    slave = started(Fluid2)
+    slave.exit_initialization_mode()
+    assert slave.value_plan(refs(slave, "u_q", "impulse"), False) is None
+    assert slave.value_plan(refs(slave, "q", "q_der1", "q_der2"), True)[0] == ("q", "q_der1", "q_der2")
+
+
+def test_the_binary_drops_its_plans_when_the_state_changes(open_fmu):
+    # Through the binary (native/python_slave.c): q read by its plan after initialisation; a
+    # state saved before initialisation restored: q must be read as before initialisation again
+    # (the initial state of the parameters), not from the stepped attribute.
+    from fmus.build import FmuName
+
+    fmu = open_fmu(FmuName.MASS_SPRING_DAMPER)
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    fmu.set("q0", 0.25)
+    early = fmu.slave.getFMUstate()
+    assert fmu.get("q") == 0.25
+    fmu.slave.exitInitializationMode()
+    fmu.set("u", 2.0)
+    for i in range(3):
+        fmu.do_step(0.1 * i, 0.1)
+    stepped = fmu.get("q")
+    assert stepped != 0.25 and fmu.get("q") == stepped
+    fmu.slave.setFMUstate(early)
+    assert fmu.get("q") == 0.25
+    fmu.slave.exitInitializationMode()
+    fmu.do_step(0.0, 0.1)
+    fmu.slave.freeFMUstate(early)
+    assert fmu.get("q") != 0.25
+    fmu.slave.reset()  # a fresh slave object: plans of the old one must not be used
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    fmu.slave.exitInitializationMode()
+    assert fmu.get("q") == 0.5  # the default q0
+    fmu.set("u", 1.0)
+    fmu.do_step(0.0, 0.1)
+    assert fmu.get("q") != 0.5

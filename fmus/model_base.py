@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 from functools import partial
-from operator import attrgetter
 from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
@@ -224,7 +223,7 @@ class Model:
         """The values of the Real variables ``vrs`` (convertible to float), the same values as the
         library's generic loop, which answers before initialisation ends (``read`` then builds
         the state) and for a reference that is not a scalar Real (its error). Scalar Reals are
-        read straight from their getters, attributes by one ``operator.attrgetter``."""
+        read straight from their getters (the binary reads attributes itself: ``value_plan``)."""
         if type(vrs) is not tuple:
             vrs = tuple(vrs)
         reader = self.real_readers.get(vrs, _UNKNOWN)
@@ -235,15 +234,10 @@ class Model:
         return reader(self)
 
     def _real_reader(self, vrs: tuple[int, ...]) -> Callable[[Any], Sequence[Any]] | None:
-        getters = [self.real_getters.get(vr) for vr in vrs]
-        if not vrs or any(get is None for get in getters):
-            reader = None
-        elif all(vr in self.real_attributes for vr in vrs):
-            get = attrgetter(*(self.real_attributes[vr] for vr in vrs))
-            reader = get if len(vrs) > 1 else lambda model: (get(model),)
-        else:
-            found = tuple(getters)
-            reader = lambda model: [get() for get in found]  # noqa: E731
+        getters = tuple(self.real_getters.get(vr) for vr in vrs)
+        reader = None
+        if vrs and all(get is not None for get in getters):
+            reader = lambda model: [get() for get in getters]  # noqa: E731
         if len(self.real_readers) > 256:
             self.real_readers.clear()
         self.real_readers[vrs] = reader

@@ -22,7 +22,8 @@ method names and signatures (``setup_experiment``, ``enter_initialization_mode``
 the other getters and setters, ``_get_fmu_state``, ``_set_fmu_state``, ``_fmu_state_to_bytes``,
 ``_fmu_state_from_bytes``) plus ``get_output_derivatives(vrs, orders) -> list[float]`` (one
 value per (vr, order) pair; raises for a pair not offered), called by
-fmi2GetRealOutputDerivatives. A Python exception leaving any method is an fmi2Error with
+fmi2GetRealOutputDerivatives, and ``value_plan(vrs, write)`` (``model_base.Model``: the
+attributes the binary reads and sets itself for fmi2GetReal / fmi2SetReal). A Python exception leaving any method is an fmi2Error with
 "<instance>: <ExceptionType>: <text>" logged; the instance stays usable.
 
 Inside an FMU this module travels as ``<fmu module>_support.slave_base``.

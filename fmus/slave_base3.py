@@ -28,7 +28,9 @@ The contract with the project's FMI 3.0 binary (native/fmi3), the same as python
 - ours: ``enter_configuration_mode()`` and ``exit_configuration_mode()`` (from
   fmi3EnterConfigurationMode / fmi3ExitConfigurationMode; exit checks the structural
   parameters and re-sizes the arrays to them), ``get_output_derivatives(vrs, orders) ->
-  list[float]`` (one value per (vr, order) pair; raises for a pair not offered);
+  list[float]`` (one value per (vr, order) pair; raises for a pair not offered),
+  ``value_plan(vrs, write)`` (``model_base.Model``: the attributes the binary reads and sets
+  itself for scalar fmi3GetFloat64 / fmi3SetFloat64);
 - a Python exception leaving any method => fmi3Error with "<instance>: <ExceptionType>: <text>"
   logged; the instance stays usable.
 

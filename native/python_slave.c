@@ -643,14 +643,25 @@ static int write_by_plan(PythonSlave *slave, const Plan *plan, const double *val
     return failed ? -1 : 0;
 }
 
+/* Read the Float64 values of vr into `into`, or write them from `from` (the other NULL), by their
+ * plan if they have one: 1 with the result in *outcome, else 0 (the getter or setter answers).
+ * Called with the GIL held. */
+static int by_plan(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, size_t n_values,
+                   double *into, const double *from, SlaveResult *outcome) {
+    const Plan *plan = type == VALUE_FLOAT64 && n_values == n_vr ? plan_of(slave, vr, n_vr, from != NULL) : NULL;
+    if (!plan) return 0;
+    int failed = from ? write_by_plan(slave, plan, from) : read_by_plan(slave, plan, into);
+    *outcome = failed ? fail(slave, from ? slave->set_float_name : slave->get_float_name) : SLAVE_OK;
+    if (!failed) drain_log(slave);
+    return 1;
+}
+
 SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, void *values,
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    const Plan *plan = type == VALUE_FLOAT64 && n_values == n_vr ? plan_of(slave, vr, n_vr, 0) : NULL;
-    if (plan) {
-        SlaveResult outcome = read_by_plan(slave, plan, values) == 0 ? SLAVE_OK : fail(slave, slave->get_float_name);
-        if (outcome == SLAVE_OK) drain_log(slave);
+    SlaveResult outcome;
+    if (by_plan(slave, type, vr, n_vr, n_values, values, NULL, &outcome)) {
         py->PyGILState_Release(gil);
         return outcome;
     }
@@ -658,8 +669,8 @@ SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr
     const char *name;
     PyObject *method = accessor(slave, "get_", type, slave->get_float, slave->get_float_name, buffer, sizeof buffer,
                                 &name);
-    SlaveResult outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
-                                     type == VALUE_STRING ? &slave->strings : NULL);
+    outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
+                         type == VALUE_STRING ? &slave->strings : NULL);
     release(py, &method);
     py->PyGILState_Release(gil);
     return outcome;
@@ -669,10 +680,8 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    const Plan *plan = type == VALUE_FLOAT64 && n_values == n_vr ? plan_of(slave, vr, n_vr, 1) : NULL;
-    if (plan) {
-        SlaveResult outcome = write_by_plan(slave, plan, values) == 0 ? SLAVE_OK : fail(slave, slave->set_float_name);
-        if (outcome == SLAVE_OK) drain_log(slave);
+    SlaveResult outcome;
+    if (by_plan(slave, type, vr, n_vr, n_values, NULL, values, &outcome)) {
         py->PyGILState_Release(gil);
         return outcome;
     }
@@ -690,7 +699,7 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
     release(py, &method);
     release(py, &vrs);
     release(py, &list);
-    SlaveResult outcome = finish(slave, result, name);
+    outcome = finish(slave, result, name);
     py->PyGILState_Release(gil);
     return outcome;
 }

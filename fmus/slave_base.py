@@ -22,7 +22,8 @@ method names and signatures (``setup_experiment``, ``enter_initialization_mode``
 the other getters and setters, ``_get_fmu_state``, ``_set_fmu_state``, ``_fmu_state_to_bytes``,
 ``_fmu_state_from_bytes``) plus ``get_output_derivatives(vrs, orders) -> list[float]`` (one
 value per (vr, order) pair; raises for a pair not offered), called by
-fmi2GetRealOutputDerivatives. A Python exception leaving any method is an fmi2Error with
+fmi2GetRealOutputDerivatives, and ``value_plan(vrs, write)`` (``model_base.Model``: the
+attributes the binary reads and sets itself for fmi2GetReal / fmi2SetReal). A Python exception leaving any method is an fmi2Error with
 "<instance>: <ExceptionType>: <text>" logged; the instance stays usable.
 
 Inside an FMU this module travels as ``<fmu module>_support.slave_base``.
@@ -37,7 +38,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer, Real
 
-from .model_base import EXPERIMENT, UNITS, Causality, Severity, Variable
+from .model_base import EXPERIMENT, UNITS, Causality, Model, Severity, Variable
 
 
 class ProjectSlave(Fmi2Slave):
@@ -70,16 +71,12 @@ class ProjectSlave(Fmi2Slave):
         self.register_variable(fmi)
         self.remember_real(fmi.value_reference, variable, fmi.getter, fmi.setter)
 
-    def get_real(self, vrs: list[int]) -> list[float]:
-        """pythonfmu's get_real without its per-variable type checks once initialised (the
-        model's ``read_reals``)."""
-        values = self.read_reals(vrs)
-        return super().get_real(vrs) if values is None else values
-
-    def set_real(self, vrs: list[int], values: list[float]) -> None:
-        """pythonfmu's set_real without its per-variable type checks (``write_reals``)."""
-        if not self.write_reals(vrs, values):
-            super().set_real(vrs, values)
+    # get_real and set_real: the model's lean value path, pythonfmu's own loops behind it
+    # (``Model.get_reals``: the values come as a sequence of numbers, which the binary converts)
+    get_real = Model.get_reals
+    set_real = Model.set_reals
+    generic_get_reals = Fmi2Slave.get_real
+    generic_set_reals = Fmi2Slave.set_real
 
     def report(self, severity: Severity, message: str) -> None:
         self.log(message, Fmi2Status(int(severity)))

@@ -5,6 +5,19 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* How the Float64 values of one value-reference array are read or written, learnt from the
+ * slave's optional value_plan(vrs, write) (see python_slave.h): the attributes that hold them
+ * and, for a write, what to call after; without attributes, the getter or setter answers. */
+typedef struct {
+    unsigned int *vr; /* a copy of the array; NULL: the slot is free */
+    size_t n;
+    int write;
+    PyObject *names; /* a tuple of n attribute names, or NULL: call the getter / setter */
+    PyObject *after; /* called once after a write, or NULL */
+} Plan;
+
+#define PLAN_SLOTS 8 /* per instance: a host reads and writes a few fixed arrays each step */
+
 struct PythonSlave {
     const PythonApi *py;
     FmiVersion version;
@@ -17,7 +30,11 @@ struct PythonSlave {
     PyObject *instance;
     PyObject *log_queue;        /* the slave's list of pending LogMsg objects */
     PyObject *get_float, *set_float, *do_step; /* bound methods of the hot path, looked up once */
+    char get_float_name[32], set_float_name[32]; /* their names (for messages) */
     PyObject *true_value, *false_value; /* Python's True and False: do_step's plain results */
+    PyObject *value_plan;       /* the slave's value_plan method, or NULL if it has none */
+    Plan plans[PLAN_SLOTS];
+    size_t next_plan;           /* the slot a new plan replaces */
     PyObject *strings;          /* the last get_string result (keeps its UTF-8 buffers alive) */
     PyObject *serialized;       /* the last serialised state */
 };
@@ -135,13 +152,14 @@ static int accessor_name(const PythonSlave *slave, const char *prefix, ValueType
     return 0;
 }
 
-static PyObject *vr_list(const PythonApi *py, const unsigned int *vr, size_t n) {
-    PyObject *list = py->PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; list && i < n; i++) {
+/* The value references as a tuple of ints (hashable: the slave keys its lean paths by it). */
+static PyObject *vr_tuple(const PythonApi *py, const unsigned int *vr, size_t n) {
+    PyObject *tuple = py->PyTuple_New((Py_ssize_t)n);
+    for (size_t i = 0; tuple && i < n; i++) {
         PyObject *item = py->PyLong_FromUnsignedLong(vr[i]);
-        if (!item || py->PyList_SetItem(list, (Py_ssize_t)i, item) != 0) release(py, &list);
+        if (!item || py->PyTuple_SetItem(tuple, (Py_ssize_t)i, item) != 0) release(py, &tuple);
     }
-    return list;
+    return tuple;
 }
 
 /* Create the slave object and look up what every call needs; 0, or -1 with an exception set. */
@@ -168,19 +186,35 @@ static int instantiate(PythonSlave *slave) {
     PyObject *queue_getter = py->PyObject_GetAttrString(slave->instance, "_get_log_queue");
     slave->log_queue = queue_getter ? py->PyObject_CallFunctionObjArgs(queue_getter, NULL) : NULL;
     release(py, &queue_getter);
-    char get_name[32], set_name[32];
-    accessor_name(slave, "get_", VALUE_FLOAT64, get_name, sizeof get_name);
-    accessor_name(slave, "set_", VALUE_FLOAT64, set_name, sizeof set_name);
-    slave->get_float = py->PyObject_GetAttrString(slave->instance, get_name);
-    slave->set_float = py->PyObject_GetAttrString(slave->instance, set_name);
+    accessor_name(slave, "get_", VALUE_FLOAT64, slave->get_float_name, sizeof slave->get_float_name);
+    accessor_name(slave, "set_", VALUE_FLOAT64, slave->set_float_name, sizeof slave->set_float_name);
+    slave->get_float = py->PyObject_GetAttrString(slave->instance, slave->get_float_name);
+    slave->set_float = py->PyObject_GetAttrString(slave->instance, slave->set_float_name);
     slave->do_step = py->PyObject_GetAttrString(slave->instance, "do_step");
+    slave->value_plan = py->PyObject_GetAttrString(slave->instance, "value_plan");
+    if (!slave->value_plan) py->PyErr_Clear(); /* optional: the getters and setters answer */
     slave->true_value = py->PyBool_FromLong(1);
     slave->false_value = py->PyBool_FromLong(0);
     return slave->log_queue && slave->get_float && slave->set_float && slave->do_step ? 0 : -1;
 }
 
+/* Drop every plan (called with the GIL held): before any call that may change what a plan
+ * assumes (see python_slave.h), and with the slave object. */
+static void forget_plans(PythonSlave *slave) {
+    for (size_t i = 0; i < PLAN_SLOTS; i++) {
+        Plan *plan = &slave->plans[i];
+        free(plan->vr);
+        plan->vr = NULL;
+        release(slave->py, &plan->names);
+        release(slave->py, &plan->after);
+    }
+    slave->next_plan = 0;
+}
+
 static void release_instance(PythonSlave *slave) {
     const PythonApi *py = slave->py;
+    forget_plans(slave);
+    release(py, &slave->value_plan);
     release(py, &slave->get_float);
     release(py, &slave->set_float);
     release(py, &slave->do_step);
@@ -287,6 +321,7 @@ SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_sto
                                    int has_tolerance, double tolerance) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     PyObject *method = py->PyObject_GetAttrString(slave->instance, "setup_experiment");
     PyObject *start_value = py->PyFloat_FromDouble(start);
     PyObject *result = NULL;
@@ -310,6 +345,7 @@ SlaveResult slave_setup_experiment(PythonSlave *slave, double start, int has_sto
 SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     SlaveResult outcome = finish(slave, call_method(slave, method_name, NULL), method_name);
     py->PyGILState_Release(gil);
     return outcome;
@@ -318,6 +354,7 @@ SlaveResult slave_call(PythonSlave *slave, const char *method_name) {
 SlaveResult slave_call_if_defined(PythonSlave *slave, const char *method_name) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     PyObject *method = py->PyObject_GetAttrString(slave->instance, method_name);
     if (!method) py->PyErr_Clear(); /* no such method: nothing to do */
     PyObject *result = method ? py->PyObject_CallFunctionObjArgs(method, NULL) : NULL;
@@ -474,30 +511,36 @@ static const make_fn makers[VALUE_TYPE_COUNT] = {from_double, from_int32, from_i
                                                  from_int_bool, from_bool, from_text};
 
 /* The getter (prefix "get_") or setter ("set_") of `type`, a new reference: `float_method` for
- * VALUE_FLOAT64 (looked up once), else looked up now; NULL with a Python error set, or without
- * one if the FMI version has no such type. Its name, or why there is none, in `name`. */
-static PyObject *accessor(PythonSlave *slave, const char *prefix, ValueType type, PyObject *float_method, char *name,
-                          size_t size) {
-    if (accessor_name(slave, prefix, type, name, size) != 0) {
-        snprintf(name, size, "no %svalue of this type", prefix);
+ * VALUE_FLOAT64 (looked up once, its name `float_name`), else looked up now by its name, written
+ * to `buffer`; NULL with a Python error set, or without one if the FMI version has no such type.
+ * *name: the method's name, or why there is none. */
+static PyObject *accessor(PythonSlave *slave, const char *prefix, ValueType type, PyObject *float_method,
+                          const char *float_name, char *buffer, size_t size, const char **name) {
+    if (type == VALUE_FLOAT64) { /* the hot path: no lookup, no formatting */
+        *name = float_name;
+        slave->py->Py_IncRef(float_method);
+        return float_method;
+    }
+    *name = buffer;
+    if (accessor_name(slave, prefix, type, buffer, size) != 0) {
+        snprintf(buffer, size, "no %svalue of this type", prefix);
         return NULL;
     }
-    if (type != VALUE_FLOAT64) return slave->py->PyObject_GetAttrString(slave->instance, name);
-    slave->py->Py_IncRef(float_method);
-    return float_method;
+    return slave->py->PyObject_GetAttrString(slave->instance, buffer);
 }
 
-/* Call method(vrs[, extra]) and convert the n_values items of the returned list into values.
- * With `keep`, the list is kept there (its items own what the values point to). */
+/* Call method(vrs[, extra]) and convert the n_values items of the returned list (or other
+ * sequence: the lean paths return tuples) into values. With `keep`, the result is kept there
+ * (its items own what the values point to). */
 static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *name, const unsigned int *vr,
                               size_t n_vr, PyObject *extra, convert_fn convert, void *values, size_t n_values,
                               PyObject **keep) {
     const PythonApi *py = slave->py;
-    PyObject *vrs = vr_list(py, vr, n_vr);
+    PyObject *vrs = vr_tuple(py, vr, n_vr);
     PyObject *result = method && vrs ? py->PyObject_CallFunctionObjArgs(method, vrs, extra, NULL) : NULL;
     release(py, &vrs);
     if (!result) return fail(slave, name);
-    Py_ssize_t count = py->PyList_Size(result);
+    Py_ssize_t count = py->PySequence_Size(result);
     char what[256] = "";
     if (count < 0) {
         py->PyErr_Clear();
@@ -507,10 +550,12 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *
                  "(nValues)", name, count, n_vr, n_values);
     }
     for (size_t i = 0; !*what && i < n_values; i++) {
-        if (convert(py, py->PyList_GetItem(result, (Py_ssize_t)i), i, values) != 0) {
+        PyObject *item = py->PySequence_GetItem(result, (Py_ssize_t)i); /* held by the list or tuple too */
+        if (!item || convert(py, item, i, values) != 0) {
             snprintf(what, sizeof what, "%s returned a value (number %zu) of the wrong type or out of range",
                      name, i + 1);
         }
+        release(py, &item);
     }
     if (*what) {
         release(py, &result);
@@ -526,14 +571,106 @@ static SlaveResult get_values(PythonSlave *slave, PyObject *method, const char *
     return SLAVE_OK;
 }
 
+/* The plan of reading (write 0) or writing the Float64 values of vr[0..n), learnt now if
+ * needed; NULL if these are to go through the getter or setter (no value_plan, it returned
+ * None or no tuple (names, after) of n names, or no memory). Called with the GIL held. */
+static const Plan *plan_of(PythonSlave *slave, const unsigned int *vr, size_t n, int write) {
+    const PythonApi *py = slave->py;
+    if (!slave->value_plan) return NULL;
+    for (size_t i = 0; i < PLAN_SLOTS; i++) {
+        const Plan *plan = &slave->plans[i];
+        if (plan->vr && plan->write == write && plan->n == n && memcmp(plan->vr, vr, n * sizeof *vr) == 0) {
+            return plan->names ? plan : NULL;
+        }
+    }
+    Plan *plan = &slave->plans[slave->next_plan];
+    slave->next_plan = (slave->next_plan + 1) % PLAN_SLOTS;
+    free(plan->vr);
+    release(py, &plan->names);
+    release(py, &plan->after);
+    plan->vr = malloc(n * sizeof *vr);
+    if (!plan->vr) return NULL;
+    memcpy(plan->vr, vr, n * sizeof *vr);
+    plan->n = n;
+    plan->write = write;
+    PyObject *vrs = vr_tuple(py, vr, n);
+    PyObject *flag = write ? slave->true_value : slave->false_value;
+    PyObject *answer = vrs ? py->PyObject_CallFunctionObjArgs(slave->value_plan, vrs, flag, NULL) : NULL;
+    release(py, &vrs);
+    PyObject *names = answer && answer != py->None && py->PyTuple_Size(answer) == 2 ? py->PyTuple_GetItem(answer, 0)
+                                                                                   : NULL;
+    PyObject *after = names ? py->PyTuple_GetItem(answer, 1) : NULL;
+    if (names && after && py->PyTuple_Size(names) == (Py_ssize_t)n) {
+        py->Py_IncRef(names);
+        plan->names = names;
+        if (after != py->None) {
+            py->Py_IncRef(after);
+            plan->after = after;
+        }
+    }
+    if (py->PyErr_Occurred()) py->PyErr_Clear(); /* no usable plan: the getter or setter answers (and errs) */
+    release(py, &answer);
+    return plan->names ? plan : NULL;
+}
+
+/* Read the attributes of `plan` into values (doubles): 0, or -1 with a Python error set. */
+static int read_by_plan(PythonSlave *slave, const Plan *plan, double *values) {
+    const PythonApi *py = slave->py;
+    for (size_t i = 0; i < plan->n; i++) {
+        PyObject *value = py->PyObject_GetAttr(slave->instance, py->PyTuple_GetItem(plan->names, (Py_ssize_t)i));
+        int failed = !value || to_double(py, value, i, values) != 0;
+        release(py, &value);
+        if (failed) return -1;
+    }
+    return 0;
+}
+
+/* Set the attributes of `plan` to values (doubles), then call its `after`: 0, or -1 with a Python
+ * error set. */
+static int write_by_plan(PythonSlave *slave, const Plan *plan, const double *values) {
+    const PythonApi *py = slave->py;
+    for (size_t i = 0; i < plan->n; i++) {
+        PyObject *value = py->PyFloat_FromDouble(values[i]);
+        int failed = !value || py->PyObject_SetAttr(slave->instance, py->PyTuple_GetItem(plan->names, (Py_ssize_t)i),
+                                                    value) != 0;
+        release(py, &value);
+        if (failed) return -1;
+    }
+    if (!plan->after) return 0;
+    PyObject *result = py->PyObject_CallFunctionObjArgs(plan->after, NULL);
+    int failed = !result;
+    release(py, &result);
+    return failed ? -1 : 0;
+}
+
+/* Read the Float64 values of vr into `into`, or write them from `from` (the other NULL), by their
+ * plan if they have one: 1 with the result in *outcome, else 0 (the getter or setter answers).
+ * Called with the GIL held. */
+static int by_plan(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, size_t n_values,
+                   double *into, const double *from, SlaveResult *outcome) {
+    const Plan *plan = type == VALUE_FLOAT64 && n_values == n_vr ? plan_of(slave, vr, n_vr, from != NULL) : NULL;
+    if (!plan) return 0;
+    int failed = from ? write_by_plan(slave, plan, from) : read_by_plan(slave, plan, into);
+    *outcome = failed ? fail(slave, from ? slave->set_float_name : slave->get_float_name) : SLAVE_OK;
+    if (!failed) drain_log(slave);
+    return 1;
+}
+
 SlaveResult slave_get(PythonSlave *slave, ValueType type, const unsigned int *vr, size_t n_vr, void *values,
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    char name[32];
-    PyObject *method = accessor(slave, "get_", type, slave->get_float, name, sizeof name);
-    SlaveResult outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
-                                     type == VALUE_STRING ? &slave->strings : NULL);
+    SlaveResult outcome;
+    if (by_plan(slave, type, vr, n_vr, n_values, values, NULL, &outcome)) {
+        py->PyGILState_Release(gil);
+        return outcome;
+    }
+    char buffer[32];
+    const char *name;
+    PyObject *method = accessor(slave, "get_", type, slave->get_float, slave->get_float_name, buffer, sizeof buffer,
+                                &name);
+    outcome = get_values(slave, method, name, vr, n_vr, NULL, converters[type], values, n_values,
+                         type == VALUE_STRING ? &slave->strings : NULL);
     release(py, &method);
     py->PyGILState_Release(gil);
     return outcome;
@@ -543,9 +680,16 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
                       size_t n_values) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
-    char name[32];
-    PyObject *method = accessor(slave, "set_", type, slave->set_float, name, sizeof name);
-    PyObject *vrs = vr_list(py, vr, n_vr);
+    SlaveResult outcome;
+    if (by_plan(slave, type, vr, n_vr, n_values, NULL, values, &outcome)) {
+        py->PyGILState_Release(gil);
+        return outcome;
+    }
+    char buffer[32];
+    const char *name;
+    PyObject *method = accessor(slave, "set_", type, slave->set_float, slave->set_float_name, buffer, sizeof buffer,
+                                &name);
+    PyObject *vrs = vr_tuple(py, vr, n_vr);
     PyObject *list = py->PyList_New((Py_ssize_t)n_values);
     for (size_t i = 0; list && i < n_values; i++) {
         PyObject *item = makers[type](py, i, values);
@@ -555,7 +699,7 @@ SlaveResult slave_set(PythonSlave *slave, ValueType type, const unsigned int *vr
     release(py, &method);
     release(py, &vrs);
     release(py, &list);
-    SlaveResult outcome = finish(slave, result, name);
+    outcome = finish(slave, result, name);
     py->PyGILState_Release(gil);
     return outcome;
 }
@@ -591,6 +735,7 @@ SlaveResult slave_get_state(PythonSlave *slave, void **state) {
 SlaveResult slave_set_state(PythonSlave *slave, void *state) {
     const PythonApi *py = slave->py;
     PyGILState_STATE gil = py->PyGILState_Ensure();
+    forget_plans(slave);
     SlaveResult outcome = finish(slave, call_method(slave, "_set_fmu_state", (PyObject *)state),
                                  "_set_fmu_state failed");
     py->PyGILState_Release(gil);

@@ -296,12 +296,17 @@ def test_our_fmus_give_the_body_s_derivatives_in_both_editions(fmu_dir, edition)
 def test_the_body_s_derivatives_leave_a_one_way_field_alone(fmu_dir):
     # With Jacobi the fluid's state does not depend on q (one-way coupling) and u_q is read at the
     # exchange's q: body.q's Taylor polynomial moves only the fluid's own account of the momentum
-    # (fluid.impulse, along its input path q), never body.q, to the last bit.
+    # (fluid.impulse, along its input path q), never body.q beyond rounding: the body's inputs
+    # u, u_der1, u_der2 are the same polynomial of u_q's history in both modes, computed along
+    # with different derivative rows for q, which can move them by an ulp (measured: body.q
+    # within 1.1e-16, one ulp of 0.5). Bound: 8 ulps of |q| <= 1; the impulse moves by 1.7e-4 (> 1e-6).
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     runs = {d: simulate(system, MasterOptions(step=0.1, extrapolation=2, derivatives=d), stop=5.0).recorder
             for d in (HISTORY, AUTO)}
-    assert np.array_equal(runs[HISTORY].column("body.q"), runs[AUTO].column("body.q"))
-    assert not np.array_equal(runs[HISTORY].column("fluid.impulse"), runs[AUTO].column("fluid.impulse"))
+    q_moved = np.abs(runs[HISTORY].column("body.q") - runs[AUTO].column("body.q")).max()
+    impulse_moved = np.abs(runs[HISTORY].column("fluid.impulse") - runs[AUTO].column("fluid.impulse")).max()
+    assert q_moved <= 8 * np.finfo(float).eps
+    assert impulse_moved > 1e-6
 
 
 def test_gauss_seidel_reads_the_field_at_a_better_predicted_q(fmu_dir):

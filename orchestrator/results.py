@@ -15,6 +15,7 @@ import numpy as np
 
 from .errors import ConfigurationError
 from .master.components import Slave
+from .master.execution import stack_rows
 from .master.variable_types import REAL, REAL_CSV, Family, ValueType
 from .systems.system import System
 from .studies.styles import COSIMULATION, COSIMULATION_MARKERS, FIELD_UNIT, MONOLITHIC, Style, series_colour
@@ -222,7 +223,7 @@ class FieldRecorder:
         self._grids: dict[str, np.ndarray] = {}
         self._columns: dict[str, list[int]] = {}
         self._times: list[float] = []
-        self._rows: list[np.ndarray] = []
+        self._rows: list[Sequence[Any]] = []
 
     def initialized(self, slaves: Sequence[Slave]) -> None:
         """Read each component's grid (its variables have their final shapes by now)."""
@@ -237,13 +238,13 @@ class FieldRecorder:
             self._columns[c] = [index[f"{c}.{FIELD_OUTPUT}[{k + 1}]"] for k in range(self._grids[c].size)]
         self._times, self._rows = [], []
 
-    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+    def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self._times.append(t)
-        self._rows.append(np.asarray(outputs))
+        self._rows.append(outputs)
 
     def records(self) -> list[FieldRecord]:
         """One FieldRecord per component, in the order given."""
-        values = np.vstack(self._rows)
+        values = stack_rows(self._rows, 0)
         times = np.array(self._times)
         return [FieldRecord(c, self._grids[c], times, np.asarray(values[:, self._columns[c]], dtype=float))
                 for c in self.components]

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -92,6 +92,7 @@ class Coupling:
         #: the signals' output derivatives read at each communication point (``--derivatives``)
         self.derivatives = OutputDerivatives(interface, interface.signals, derivatives, extrapolation)
         self.all_links = interface.link_groups()
+        self._signal_columns: list[int] = interface.signal_columns.tolist()
         self._do_steps = [s.do_step for s in interface.slaves]
         self.stats = StepStats()
         #: the fixed macro step, if there is one (set by the execution)
@@ -111,10 +112,11 @@ class Coupling:
                 taylor = np.where(mask[None, :], other.taylor(), taylor)
         self.interface.set_inputs(average, groups, taylor)
 
-    def record(self, t: float, outputs: np.ndarray) -> None:
-        """Remember the signal values of the outputs exchanged at communication point t (and
-        read the signals' output derivatives there, if they are used)."""
-        self.predictor.push(t, outputs[self.interface.signal_columns], self.derivatives.read())
+    def record(self, t: float, outputs: Sequence[Any]) -> None:
+        """Remember the signal values of the outputs exchanged at communication point t (an
+        array or ``Exchange.values``' list; and read the signals' output derivatives there, if
+        they are used)."""
+        self.predictor.push(t, [outputs[k] for k in self._signal_columns], self.derivatives.read())
 
     def signal_values(self, outputs: np.ndarray) -> np.ndarray:
         """The signals' values among the outputs of an exchange, as floats."""
@@ -165,6 +167,11 @@ class MacroStep:
         """Step and exchange at t1; return the outputs there."""
         self.advance(t0, t1)
         return self.c.exchange.run()
+
+    def step_values(self, t0: float, t1: float) -> list[Any]:
+        """As ``step``, the outputs as read (``Exchange.values``: a list, no array built)."""
+        self.advance(t0, t1)
+        return self.c.exchange.values()
 
 
 class Jacobi(MacroStep):

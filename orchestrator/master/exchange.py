@@ -475,20 +475,26 @@ class Exchange:
                 self._actions += [g.set for g in [*stage.writes, *stage.held]]
         if mode is ExchangeMode.NAIVE:
             self._actions += [g.set for g in [*interface.link_groups(by_column=True), *interface.held]]
-        #: all outputs Real: a plain float array (numpy picks float64 from the floats read)
-        self._all_real = all(o.type.family is Family.REAL for o in interface.outputs)
+        #: all outputs Real: ``values`` gives plain floats (and numpy picks float64 from them)
+        self.all_real = all(o.type.family is Family.REAL for o in interface.outputs)
         self._dtype = object if interface.objects else float
 
-    def run(self) -> np.ndarray:
-        """Transfer values now; return every output's value (columns of ``interface.outputs``;
-        an object array if some are not floats exactly, ``Interface.objects``).
+    def values(self) -> list[Any]:
+        """Transfer values now; return every output's value as read (a new list, by column of
+        ``interface.outputs``).
 
         Afterwards each connected input holds factor * source + offset of the values read.
         """
         values: list[Any] = [math.nan] * len(self.interface.outputs)
         for action in self._actions:
             action(values)
-        return np.array(values) if self._all_real else np.array(values, dtype=self._dtype)
+        return values
+
+    def run(self) -> np.ndarray:
+        """``values`` as an array (an object array if some are not floats exactly,
+        ``Interface.objects``)."""
+        values = self.values()
+        return np.array(values) if self.all_real else np.array(values, dtype=self._dtype)
 
 
 def _storing(read: Callable[[], list[Any]], columns: list[int]) -> Callable[[list[Any]], None]:

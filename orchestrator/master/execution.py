@@ -12,7 +12,7 @@ import functools
 import math
 import time
 from dataclasses import dataclass
-from typing import Iterator, Protocol, Sequence
+from typing import Any, Callable, Iterator, Protocol, Sequence
 
 import numpy as np
 
@@ -123,8 +123,16 @@ class Observer(Protocol):
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         """Called once before the first point (``n_points`` None: not known, adaptive step)."""
 
-    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
-        """Outputs (in ``columns`` order) at communication point ``index``, time t."""
+    def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
+        """Outputs (in ``columns`` order) at communication point ``index``, time t: a new
+        sequence each time, which the observer may keep but must not change (a list of floats
+        where every output is Real and the step is not iterated, else an array whose dtype is
+        ``Interface.objects``' choice; ``stack_rows`` makes a table of them)."""
+
+
+def stack_rows(rows: Sequence[Sequence[Any]], width: int) -> np.ndarray:
+    """The outputs an observer kept (``Observer.observe``) as one array, a row per point."""
+    return np.array(rows) if rows else np.zeros((0, width))
 
 
 class Recorder:
@@ -133,33 +141,31 @@ class Recorder:
     def __init__(self) -> None:
         self.columns: list[str] = []
         self._times: list[float] = []
-        self._rows: list[np.ndarray] = []
-        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
+        self._rows: list[Sequence[Any]] = []
+        self._arrays: tuple[int, np.ndarray, np.ndarray] | None = None  #: (points, times, values)
 
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         self.columns = list(columns)
         self._times, self._rows, self._arrays = [], [], None
 
-    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+    def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self._times.append(t)
-        self._rows.append(np.asarray(outputs))
-        self._arrays = None
+        self._rows.append(outputs)
 
-    def _as_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._arrays is None:
-            values = np.vstack(self._rows) if self._rows else np.zeros((0, len(self.columns)))
-            self._arrays = (np.array(self._times), values)
+    def _as_arrays(self) -> tuple[int, np.ndarray, np.ndarray]:
+        if self._arrays is None or self._arrays[0] != len(self._rows):
+            self._arrays = (len(self._rows), np.array(self._times), stack_rows(self._rows, len(self.columns)))
         return self._arrays
 
     @property
     def times(self) -> np.ndarray:
         """Time of each communication point, s."""
-        return self._as_arrays()[0]
+        return self._as_arrays()[1]
 
     @property
     def values(self) -> np.ndarray:
         """One row per communication point, one column per output."""
-        return self._as_arrays()[1]
+        return self._as_arrays()[2]
 
     def column(self, name: str) -> np.ndarray:
         """The recorded values of one output ``component.variable``."""
@@ -221,7 +227,11 @@ class Execution:
         outputs = self._initial_exchange()
         self._observe(observers, 0, times[0], outputs)
         iteration = self.options.iteration
-        step = self.macro_step.step if iteration is None else functools.partial(iterate_step, self.macro_step, iteration)
+        if iteration is not None:
+            step: Callable[[float, float], Sequence[Any]] = functools.partial(iterate_step, self.macro_step,
+                                                                              iteration)
+        else:  # the observers take the floats as read where they are all floats: no array per step
+            step = self.macro_step.step_values if self.exchange.all_real else self.macro_step.step
         # the loop's hot path: the history is recorded only if something extrapolates from it
         record = self.coupling.record if iteration is not None or self.macro_step.uses_history else None
         observing = [o.observe for o in observers]
@@ -313,7 +323,7 @@ class Execution:
                     break
         return outputs
 
-    def _observe(self, observers: Sequence[Observer], index: int, t: float, outputs: np.ndarray) -> None:
+    def _observe(self, observers: Sequence[Observer], index: int, t: float, outputs: Sequence[Any]) -> None:
         self.coupling.record(t, outputs)
         for o in observers:
             o.observe(index, t, outputs)

@@ -19,10 +19,7 @@ import signal
 import threading
 from pathlib import Path
 from types import CodeType, FrameType
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence, TypeVar
-
-if TYPE_CHECKING:
-    import numpy as np
+from typing import Any, Callable, Iterator, Sequence, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -101,7 +98,7 @@ class Clock:
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         pass
 
-    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+    def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self.t = t
 
     def where(self) -> str:

@@ -21,7 +21,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -98,7 +98,7 @@ class StepClock:
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         self.stamps = []
 
-    def observe(self, index: int, t: float, outputs: np.ndarray) -> None:
+    def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self.stamps.append(self.clock())
 
     def warm_seconds(self) -> float:

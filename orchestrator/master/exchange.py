@@ -478,6 +478,7 @@ class Exchange:
         #: all outputs Real: ``values`` gives plain floats (and numpy picks float64 from them)
         self.all_real = all(o.type.family is Family.REAL for o in interface.outputs)
         self._dtype = object if interface.objects else float
+        self._width = len(interface.outputs)
 
     def values(self) -> list[Any]:
         """Transfer values now; return every output's value as read (a new list, by column of
@@ -485,7 +486,7 @@ class Exchange:
 
         Afterwards each connected input holds factor * source + offset of the values read.
         """
-        values: list[Any] = [math.nan] * len(self.interface.outputs)
+        values: list[Any] = [math.nan] * self._width
         for action in self._actions:
             action(values)
         return values

@@ -211,6 +211,29 @@ def test_iteration_with_one_pass_equals_the_plain_step_bit_for_bit():
     assert np.array_equal(plain.values, once.values)
 
 
+def test_observers_get_the_floats_as_read_and_the_recorder_stacks_them_as_they_come():
+    # all outputs Real, no iteration: each point after the start is the exchange's own list
+    seen = []
+
+    class Keep:
+        def start(self, columns, n_points):
+            pass
+
+        def observe(self, index, t, outputs):
+            seen.append(outputs)
+
+    rec = Recorder()
+    execution = Execution([mocks.plant(), mocks.source()], mocks.plant_source_connections(), MasterOptions(step=0.1))
+    for s in execution.interface.slaves:
+        s.initialize(0.0, 1.0, {})
+    execution.run(fixed_step_times(0.0, 1.0, 0.1), [rec, Keep()], 0.1)
+    assert all(type(row) is list and all(type(v) is float for v in row) for row in seen[1:])
+    assert np.array_equal(rec.values, np.array([list(row) for row in seen]))
+    assert rec.values.dtype == np.float64 and rec.values.shape == (11, len(rec.columns))
+    rec.observe(11, 1.1, seen[-1])  # a point added after the values were read shows in them
+    assert rec.values.shape[0] == 12 and rec.times[-1] == 1.1
+
+
 # --- execution: time ---------------------------------------------------------------------
 def test_every_communication_point_is_recorded_at_start_plus_i_h():
     start, H = 0.1, 0.1

@@ -125,9 +125,10 @@ class Observer(Protocol):
 
     def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         """Outputs (in ``columns`` order) at communication point ``index``, time t: a new
-        sequence each time, which the observer may keep but must not change (a list of floats
-        where every output is Real and the step is not iterated, else an array whose dtype is
-        ``Interface.objects``' choice; ``stack_rows`` makes a table of them)."""
+        sequence each time, which the observer may keep but must not change. After a fixed,
+        not iterated step where every output is Real it is the list of floats the exchange
+        read (no array built per step); otherwise, and at the start, an array (of objects if
+        ``Interface.objects``). ``stack_rows`` makes one table of the kept points."""
 
 
 def stack_rows(rows: Sequence[Sequence[Any]], width: int) -> np.ndarray:

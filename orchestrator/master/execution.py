@@ -125,10 +125,10 @@ class Observer(Protocol):
 
     def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         """Outputs (in ``columns`` order) at communication point ``index``, time t: a new
-        sequence each time, which the observer may keep but must not change. After a fixed,
-        not iterated step where every output is Real it is the list of floats the exchange
-        read (no array built per step); otherwise, and at the start, an array (of objects if
-        ``Interface.objects``). ``stack_rows`` makes one table of the kept points."""
+        sequence each time, which the observer may keep but must not change. After a macro
+        step of ``Execution.run`` (not iterated) where every output is Real it is the list of
+        floats the exchange read (no array built per step); otherwise, and at the start, an
+        array (of objects if ``Interface.objects``). ``stack_rows`` makes one table of them."""
 
 
 def stack_rows(rows: Sequence[Sequence[Any]], width: int) -> np.ndarray:

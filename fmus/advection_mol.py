@@ -84,6 +84,7 @@ class AdvectionMOLModel(Model):
                                                 U0=self.U0)
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
+        self.stepper = self.scheme_impl if self.two_way_impl is None else self.two_way_impl
         self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_node_values``
         self.position_read = (None, None, 0.0)      # (q, params, x) of the last ``_position``
 
@@ -137,11 +138,12 @@ class AdvectionMOLModel(Model):
         return interpolation(nodes, self.params.dx, x)
 
     def step(self, t: float, H: float) -> None:
-        advection.clamp_position(self.q, self.params.L, self.params.outside)
-        require_finite("q_der1", self.q_der1)
-        require_finite("q_der2", self.q_der2)
-        stepper = self.scheme_impl if self.two_way_impl is None else self.two_way_impl
-        self.field, integral = stepper.propagate_path(self.field, t, H, self.q, self.q_der1, self.q_der2)
+        q, q_der1, q_der2 = self.q, self.q_der1, self.q_der2
+        advection.clamp_position(q, self.params.L, self.params.outside)   # ModelError for a q refused
+        if q_der1 != 0.0 or q_der2 != 0.0:   # both 0.0 (held): finite
+            require_finite("q_der1", q_der1)
+            require_finite("q_der2", q_der2)
+        self.field, integral = self.stepper.propagate_path(self.field, t, H, q, q_der1, q_der2)
         self.impulse += self.params.h * integral
 
     def derivative_orders(self) -> dict[str, int]:

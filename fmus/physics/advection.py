@@ -259,9 +259,11 @@ class StepOperator:
     """What ``Upwind1``'s steps of one size H use, computed once per H (z the particular
     solution's phasors, I_E = int_0^H exp(M s) ds, lower-triangular Toeplitz as E is):
 
-    - ``exponential``: E = exp(M H) (``Exponential``);
-    - ``integrated_reversed``: I_E's diagonals P(k + 1, c H) / c, k = 0..n-2 (``poisson_tail``),
-      last first (a contiguous dot product per node);
+    - ``exponential``: E = exp(M H) (``Exponential``), ``apply_exponential`` x -> E x (its dense
+      matrix's product where it has one: no call between);
+    - ``node_weights``: per grid node j = 0..n-1 the row j of I_E (its states 1..j - 1 part; none
+      for node 0), I_E's diagonals P(k + 1, c H) / c (``poisson_tail``), k = j - 1 first: the
+      contiguous dot product of node j's integral with states[:j];
     - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
       e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
     - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
@@ -272,7 +274,8 @@ class StepOperator:
     """
 
     exponential: Exponential
-    integrated_reversed: np.ndarray
+    apply_exponential: Callable[[np.ndarray], np.ndarray]
+    node_weights: tuple[np.ndarray, ...]
     forcing_constant: np.ndarray
     forcing_phasor: np.ndarray
     integral_constant: list[float]
@@ -306,6 +309,7 @@ class Upwind1:
         self._z_nodes = np.append(1j * params.A, self._z)   # z_0 = i A: the inflow U(t) = U0 + Re(i A e^{i omega t})
         self._operators: dict[float, StepOperator] = {}
         self._particular_cache: dict[float, np.ndarray] = {}
+        self._held: tuple[float | None, tuple[int, float, float]] = (None, (0, 1.0, 0.0))  # ``held_cell``'s q, cell
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
@@ -376,8 +380,9 @@ class Upwind1:
         integral_phasor[1:] -= lower_toeplitz(0, integrated, self._z)
         integral_constant = np.full(p.n, p.U0 * H)
         integral_constant[1:] = p.U0 * (H - np.cumsum(integrated))   # I_E 1: partial sums of the diagonals
+        reversed_weights = np.ascontiguousarray(integrated[::-1])
         return StepOperator(
-            E, np.ascontiguousarray(integrated[::-1]),
+            E, E.dense.dot if E.dense is not None else E.apply, tuple(reversed_weights[reversed_weights.size - j:] for j in range(p.n)),
             forcing_constant=p.U0 * (1.0 - E.apply(np.ones(p.n - 1))),
             forcing_phasor=self._z * step_phase - E.apply(self._z),
             integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist())
@@ -390,15 +395,33 @@ class Upwind1:
     def _advance(states: np.ndarray, operator: StepOperator, phase: complex) -> np.ndarray:
         """exp(M H) u(t) + the step's forcing (``StepOperator``; phase = e^{i omega t})."""
         forcing = (operator.forcing_phasor * phase).real + operator.forcing_constant
-        return operator.exponential.apply(states) + forcing
+        return operator.apply_exponential(states) + forcing
 
     @staticmethod
-    def node_integral(states: np.ndarray, j: int, operator: StepOperator, phase: complex) -> float:
-        """int_0^H u_j(t + s) ds for grid node j (0 = the inflow), exact: (I_E u(t))_j (none for
-        node 0) + the forcing's integral (``StepOperator``; phase = e^{i omega t})."""
-        reversed_weights = operator.integrated_reversed
-        return (float(reversed_weights[reversed_weights.size - j:].dot(states[:j]))
-                + operator.integral_constant[j] + (operator.integral_phasor[j] * phase).real)
+    def cell_integral(states: np.ndarray, cell: tuple[int, float, float], operator: StepOperator,
+                      phase: complex) -> float:
+        """int_0^H u(x, t + s) ds at a held x in cell (i, 1 - theta, theta) (``interpolation_weights``),
+        exact: (1 - theta) J_i + theta J_(i+1) with the node integrals (node 0: the inflow)
+
+            J_j = int_0^H u_j(t + s) ds = (I_E u(t))_j + the forcing's integral
+                = node_weights[j] . states[:j] + integral_constant[j] + Re(integral_phasor[j] e^{i omega t})
+
+        (``StepOperator``; phase = e^{i omega t}), the two nodes' terms written out (one call)."""
+        i, w_lo, w_hi = cell
+        weights, constant, phasor = operator.node_weights, operator.integral_constant, operator.integral_phasor
+        j = i + 1
+        return (w_lo * (float(weights[i].dot(states[:i])) + constant[i] + (phasor[i] * phase).real)
+                + w_hi * (float(weights[j].dot(states[:j])) + constant[j] + (phasor[j] * phase).real))
+
+    def held_cell(self, q: float) -> tuple[int, float, float]:
+        """The cell (i, 1 - theta, theta) the field is read in at a held q (clamped into [0, L]
+        by ``params.outside``), kept while q stays."""
+        held, cell = self._held
+        if q != held:   # a NaN q differs from itself: refused anew
+            p = self.params
+            cell = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
+            self._held = (q, cell)
+        return cell
 
     def node_values(self, deviation: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
         """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
@@ -434,9 +457,7 @@ class Upwind1:
                   operator: StepOperator, phase: complex) -> float:
         p = self.params
         if q_der1 == 0.0 and q_der2 == 0.0:
-            i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
-            return (w_lo * self.node_integral(states, i, operator, phase)
-                    + w_hi * self.node_integral(states, i + 1, operator, phase))
+            return self.cell_integral(states, self.held_cell(q), operator, phase)
         deviation = states - self.particular(t)
         total = 0.0
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
@@ -454,7 +475,10 @@ class Upwind1:
         """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
         with one ``StepOperator`` and phase (the one-way fluid's step does not depend on q; the
         integral does)."""
-        operator, phase = self.operator(H), self.phase(t)
+        operator = self._operators.get(H)
+        if operator is None:
+            operator = self.operator(H)
+        phase = self.phase(t)
         return (self._advance(states, operator, phase),
                 self._integral(states, t, H, q, q_der1, q_der2, operator, phase))
 

@@ -45,12 +45,12 @@ class AdvectionMOLModel(Model):
         self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (used with two_way = 1 "
                    "only: otherwise the fluid's state does not depend on q)", "m/s")
         self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)", "m/s2")
-        self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q", "1")
-        self.output("u_q_smooth", self._u_q_smooth,
+        self.output("u_q", "field_at_q", "Field value at q (linear interpolation), direct feedthrough from q", "1")
+        self.output("u_q_smooth", "field_at_q_smooth",
                     "Field value at q by cubic interpolation (four nodes): u_q without the grid's kinks, "
                     "for the master's coupling-error estimate; direct feedthrough from q", "1")
-        self.output("u_in", self._u_in, "Inflow boundary value U(t) = U0 + A sin(-omega t)", "1")
-        self.output("impulse", lambda: self.impulse,
+        self.output("u_in", "inflow_now", "Inflow boundary value U(t) = U0 + A sin(-omega t)", "1")
+        self.output("impulse", "impulse",
                     "Momentum handed to the body since the start by the fluid's account, int h u(q) dt "
                     "along the input q, N s (with two_way = 1: taken out of the fluid)", "N.s")
         self.parameter("equation", int(defaults.equation),
@@ -106,13 +106,21 @@ class AdvectionMOLModel(Model):
         """The n nodes now as an array (the output ``u``, the output derivatives)."""
         return np.array(self._node_values())
 
-    def _u_in(self) -> float:
-        return self._node_values()[0]  # inflow(time)
+    # The outputs u_in, u_q, u_q_smooth are these properties (declared by name: the binary reads
+    # them by attribute access, with no get_reals call between).
+    @property
+    def inflow_now(self) -> float:
+        """The output ``u_in``: U(t) now."""
+        return self._node_values()[0]
 
-    def _u_q(self) -> float:
+    @property
+    def field_at_q(self) -> float:
+        """The output ``u_q``: the field at q by linear interpolation."""
         return advection.interpolate(self._node_values(), self.params.dx, self._position())
 
-    def _u_q_smooth(self) -> float:
+    @property
+    def field_at_q_smooth(self) -> float:
+        """The output ``u_q_smooth``: the field at q by cubic interpolation."""
         return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position())
 
     def _position(self) -> float:

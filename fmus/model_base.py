@@ -168,7 +168,8 @@ class Model:
     def output(self, name: str, compute: Callable[[], float] | str, description: str, unit: str) -> None:
         """A continuous output computed by ``compute`` whenever it is read (it depends on
         parameters, inputs or state). A ModelError from ``compute`` makes the read fail. A str
-        names the attribute holding the value (a state): read without a Python call."""
+        names the attribute holding the value (a state, or a property computing it): the binary
+        reads it by attribute access (``value_plan``), with no ``get_reals`` call."""
         if isinstance(compute, str):
             self.register(Variable(name, Causality.OUTPUT, description, unit, compute=partial(getattr, self, compute),
                                    attribute=compute))

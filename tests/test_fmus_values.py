@@ -115,11 +115,20 @@ def test_value_plans_name_the_attributes(kind: type):
     assert slave.value_plan((999,), False) is None and slave.value_plan((999,), True) is None
 
 
-def test_fluid_computed_outputs_have_no_plan():
+def test_fluid_outputs_plan_reads_what_the_generic_loop_reads():
+    # The fluid's outputs are attributes or properties computing them: the binary's plan reads
+    # each by attribute access; after steps with q moving, what it reads is exactly what
+    # pythonfmu's generic loop (the getters) reads.
     slave = started(Fluid2)
     slave.exit_initialization_mode()
-    assert slave.value_plan(refs(slave, "u_q", "impulse"), False) is None
+    outputs = refs(slave, "u_q", "u_q_smooth", "u_in", "impulse")
+    names = slave.value_plan(outputs, False)[0]
+    assert names == ("field_at_q", "field_at_q_smooth", "inflow_now", "impulse")
     assert slave.value_plan(refs(slave, "q", "q_der1", "q_der2"), True)[0] == ("q", "q_der1", "q_der2")
+    for i in range(5):
+        slave.q = 0.3 + 0.07 * i
+        assert slave.do_step(0.1 * i, 0.1)
+        assert [getattr(slave, name) for name in names] == slave.generic_get_reals(list(outputs))
 
 
 def test_the_binary_drops_its_plans_when_the_state_changes(open_fmu):

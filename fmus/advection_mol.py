@@ -86,7 +86,7 @@ class AdvectionMOLModel(Model):
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
         self.stepper = self.scheme_impl if self.two_way_impl is None else self.two_way_impl
         self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_node_values``
-        self.position_read = (None, None, 0.0)      # (q, params, x) of the last ``_position``
+        self.position_read = (None, None, (0.0, (0, 1.0, 0.0)))  # (q, params, (x, cell)) of the last ``_position``
 
     def initial_state(self) -> None:
         self.field = self.params.initial_states()
@@ -116,29 +116,31 @@ class AdvectionMOLModel(Model):
     @property
     def field_at_q(self) -> float:
         """The output ``u_q``: the field at q by linear interpolation."""
-        return advection.interpolate(self._node_values(), self.params.dx, self._position())
+        return advection.interpolate_in_cell(self._node_values(), self._position()[1])
 
     @property
     def field_at_q_smooth(self) -> float:
         """The output ``u_q_smooth``: the field at q by cubic interpolation."""
-        return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position())
+        return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position()[0])
 
-    def _position(self) -> float:
-        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1);
-        kept while q and the parameters stay (u_q and u_q_smooth share it)."""
-        q, params, x = self.position_read
+    def _position(self) -> tuple[float, tuple[int, float, float]]:
+        """(x, cell): where the field is read, q clamped into [0, L] (logged once) or refused
+        (outside = 1), and its cell (i, 1 - theta, theta) (``advection.interpolation_weights``);
+        kept while q and the parameters stay (u_q and u_q_smooth share them)."""
+        q, params, reading = self.position_read
         if q != self.q or params is not self.params:   # a NaN q differs from itself: refused anew
             x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
             if outside and not self.warned_outside:
                 self.warned_outside = True
                 self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
                           f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
-            self.position_read = (self.q, self.params, x)
-        return x
+            reading = (x, advection.interpolation_weights(self.params.n, self.params.dx, x))
+            self.position_read = (self.q, self.params, reading)
+        return reading
 
     def _read_at_q(self, interpolation, order: int = 0) -> float:
         """The field (order 0) or its order-th time derivative at q (q held) by ``interpolation``."""
-        x = self._position()
+        x = self._position()[0]
         nodes = self._nodes()
         if order:
             nodes = fluid.field_derivative(self.scheme_impl, nodes, self.time, x if self.params.two_way else None,

@@ -517,10 +517,14 @@ def clamp_position(q: float, L: float, rule: Outside) -> tuple[float, bool]:
 
 def interpolate(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:
     """Field value at x in [0, L] by linear interpolation between the two nodes around it."""
-    s = x / dx
-    i = min(int(s), len(nodes) - 2)
-    theta = s - i
-    return float((1.0 - theta) * nodes[i] + theta * nodes[i + 1])
+    return interpolate_in_cell(nodes, interpolation_weights(len(nodes), dx, x))
+
+
+def interpolate_in_cell(nodes: Sequence[float] | np.ndarray, cell: tuple[int, float, float]) -> float:
+    """(1 - theta) nodes[i] + theta nodes[i + 1] in the cell (i, 1 - theta, theta) of a position
+    (``interpolation_weights``): ``interpolate`` with the cell known."""
+    i, w_lo, w_hi = cell
+    return float(w_lo * nodes[i] + w_hi * nodes[i + 1])
 
 
 def interpolate_cubic(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar, Sequence
 
@@ -183,7 +183,14 @@ def poisson_weights(a: float | np.ndarray, k: np.ndarray) -> np.ndarray:
     return np.exp(k * np.log(a) - a - log_factorials(int(k[-1]) + 1 if k.size else 0)[k])
 
 
-def poisson_tail(a: float, k_max: int) -> np.ndarray:
+def poisson_support(a: float, k_max: int) -> np.ndarray:
+    """The Poisson(a) weights w_j (``poisson_weights``) for j = 0..max(k_max, a) + 40 sqrt(a) +
+    40: all that ``poisson_tail`` and ``Upwind1.poisson_band`` of k_max read (one computation
+    for both)."""
+    return poisson_weights(a, np.arange(int(max(k_max, a) + 40.0 * math.sqrt(a) + 40.0) + 1))
+
+
+def poisson_tail(a: float, k_max: int, support: np.ndarray | None = None) -> np.ndarray:
     """P(k, a) for k = 1..k_max: the regularised lower incomplete gamma function of an integer
     k, the probability that a Poisson(a) count is at least k (a > 0):
 
@@ -192,12 +199,12 @@ def poisson_tail(a: float, k_max: int) -> np.ndarray:
     summed the stable way from the weights w_j (``poisson_weights``): as 1 - sum_{j<k} w_j for
     k <= a (there P >= ~1/2), as the tail sum_{j>=k} w_j, smallest first, for k > a (there P
     can be tiny). The tail is cut at j = max(k_max, a) + 40 sqrt(a) + 40, beyond which the
-    weights fall below 1e-20 of the tail they would add to (ratio w_{j+1} / w_j = a / (j + 1))."""
-    top = int(max(k_max, a) + 40.0 * math.sqrt(a) + 40.0)
-    w = poisson_weights(a, np.arange(top + 1))
+    weights fall below 1e-20 of the tail they would add to (ratio w_{j+1} / w_j = a / (j + 1)).
+    ``support``: ``poisson_support(a, k_max)`` if computed already."""
+    w = poisson_support(a, k_max) if support is None else support
     k = np.arange(1, k_max + 1)
-    below = np.cumsum(w[:k_max])            # sum_{j<k} w_j for k = 1..k_max
-    tail = np.cumsum(w[::-1])[::-1][1 : k_max + 1]
+    below = w[:k_max].cumsum()            # sum_{j<k} w_j for k = 1..k_max
+    tail = w[::-1].cumsum()[::-1][1 : k_max + 1]
     return np.where(k <= a, 1.0 - below, tail)
 
 
@@ -247,7 +254,7 @@ class Exponential:
         column = np.zeros(2 * self.size - 1)   # size - 1 zeros, then E's first column
         reach = self.weights[: max(self.size - self.first, 0)]
         column[self.size - 1 + self.first : self.size - 1 + self.first + reach.size] = reach
-        return replace(self, dense=column[_toeplitz_index(self.size)])
+        return Exponential(self.size, self.first, self.weights, column[_toeplitz_index(self.size)])
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """E x (x real or complex)."""
@@ -261,9 +268,9 @@ class StepOperator:
 
     - ``exponential``: E = exp(M H) (``Exponential``), ``apply_exponential`` x -> E x (its dense
       matrix's product where it has one: no call between);
-    - ``node_weights``: per grid node j = 0..n-1 the row j of I_E (its states 1..j - 1 part; none
-      for node 0), I_E's diagonals P(k + 1, c H) / c (``poisson_tail``), k = j - 1 first: the
-      contiguous dot product of node j's integral with states[:j];
+    - ``integrated_reversed``: I_E's diagonals P(k + 1, c H) / c, k = 0..n-2 (``poisson_tail``),
+      last first: node j's row of I_E is its last j entries (a contiguous dot product with
+      states[:j]);
     - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
       e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
     - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
@@ -275,7 +282,7 @@ class StepOperator:
 
     exponential: Exponential
     apply_exponential: Callable[[np.ndarray], np.ndarray]
-    node_weights: tuple[np.ndarray, ...]
+    integrated_reversed: np.ndarray
     forcing_constant: np.ndarray
     forcing_phasor: np.ndarray
     integral_constant: list[float]
@@ -339,16 +346,19 @@ class Upwind1:
         return value
 
     @staticmethod
-    def poisson_band(a: float, k_max: int) -> tuple[int, np.ndarray]:
-        """Significant Poisson(a) weights a^k e^-a / k! for k in [0, k_max]: (first k, weights)."""
+    def poisson_band(a: float, k_max: int, support: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """Significant Poisson(a) weights a^k e^-a / k! for k in [0, k_max]: (first k, weights);
+        ``support``: ``poisson_support(a, k_max)`` or beyond (a > 0) if computed already."""
         # Poisson(a) mass lies within a +- 40 sqrt(a) + 40 to far below WEIGHT_CUTOFF.
         spread = 40.0 * math.sqrt(a) + 40.0
         lo = max(0, int(a - spread))
         hi = min(k_max, int(a + spread) + 1)
         if lo > k_max:
             return 0, np.zeros(0)
-        k = np.arange(lo, hi + 1)
-        w = poisson_weights(a, k) if a > 0 else (k == 0).astype(float)
+        if not a > 0:
+            w = (np.arange(lo, hi + 1) == 0).astype(float)
+        else:
+            w = poisson_weights(a, np.arange(lo, hi + 1)) if support is None else support[lo : hi + 1]
         keep = np.nonzero(w > Upwind1.WEIGHT_CUTOFF)[0]
         return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
 
@@ -369,8 +379,9 @@ class Upwind1:
 
     def _operator(self, H: float) -> StepOperator:
         p = self.params
-        first, weights = self.poisson_band(self.c * H, p.n - 2)
-        integrated = poisson_tail(self.c * H, p.n - 1) / self.c
+        support = poisson_support(self.c * H, p.n - 1)
+        first, weights = self.poisson_band(self.c * H, p.n - 2, support)
+        integrated = poisson_tail(self.c * H, p.n - 1, support) / self.c
         E = Exponential(p.n - 1, first, weights)
         if E.size <= Exponential.DENSE_LIMIT:   # the same E every time: a step's result never depends on the cache
             E = E.densified()
@@ -379,10 +390,9 @@ class Upwind1:
         integral_phasor = self._z_nodes * growth          # node 0 (the inflow) has no state part
         integral_phasor[1:] -= lower_toeplitz(0, integrated, self._z)
         integral_constant = np.full(p.n, p.U0 * H)
-        integral_constant[1:] = p.U0 * (H - np.cumsum(integrated))   # I_E 1: partial sums of the diagonals
-        reversed_weights = np.ascontiguousarray(integrated[::-1])
+        integral_constant[1:] = p.U0 * (H - integrated.cumsum())   # I_E 1: partial sums of the diagonals
         return StepOperator(
-            E, E.dense.dot if E.dense is not None else E.apply, tuple(reversed_weights[reversed_weights.size - j:] for j in range(p.n)),
+            E, E.dense.dot if E.dense is not None else E.apply, np.ascontiguousarray(integrated[::-1]),
             forcing_constant=p.U0 * (1.0 - E.apply(np.ones(p.n - 1))),
             forcing_phasor=self._z * step_phase - E.apply(self._z),
             integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist())
@@ -404,14 +414,14 @@ class Upwind1:
         exact: (1 - theta) J_i + theta J_(i+1) with the node integrals (node 0: the inflow)
 
             J_j = int_0^H u_j(t + s) ds = (I_E u(t))_j + the forcing's integral
-                = node_weights[j] . states[:j] + integral_constant[j] + Re(integral_phasor[j] e^{i omega t})
+                = (I_E row j) . states[:j] + integral_constant[j] + Re(integral_phasor[j] e^{i omega t})
 
         (``StepOperator``; phase = e^{i omega t}), the two nodes' terms written out (one call)."""
         i, w_lo, w_hi = cell
-        weights, constant, phasor = operator.node_weights, operator.integral_constant, operator.integral_phasor
-        j = i + 1
-        return (w_lo * (float(weights[i].dot(states[:i])) + constant[i] + (phasor[i] * phase).real)
-                + w_hi * (float(weights[j].dot(states[:j])) + constant[j] + (phasor[j] * phase).real))
+        weights, constant, phasor = operator.integrated_reversed, operator.integral_constant, operator.integral_phasor
+        j, n = i + 1, weights.size   # I_E row j: the last j reversed diagonals
+        return (w_lo * (float(weights[n - i:].dot(states[:i])) + constant[i] + (phasor[i] * phase).real)
+                + w_hi * (float(weights[n - j:].dot(states[:j])) + constant[j] + (phasor[j] * phase).real))
 
     def held_cell(self, q: float) -> tuple[int, float, float]:
         """The cell (i, 1 - theta, theta) the field is read in at a held q (clamped into [0, L]

@@ -277,7 +277,12 @@ class StepOperator:
       Re(``integral_phasor`` e^{i omega t}) per grid node j = 0..n-1, with integral_constant =
       U0 (H - I_E 1), integral_phasor = z (e^{i omega H} - 1) / (i omega) - I_E z (z H at
       omega = 0), as Python numbers (two nodes are read per step). Node 0, the inflow U(t) =
-      U0 + Re(i A e^{i omega t}), is the node with z_0 = i A and no state part.
+      U0 + Re(i A e^{i omega t}), is the node with z_0 = i A and no state part;
+    - ``held`` (with E's dense matrix only): all of one step as one matrix on v = (u(t), cos
+      omega t, sin omega t, 1), Re(X e^{i omega t}) = Re X cos omega t - Im X sin omega t:
+      rows 0..n-2 give u(t + H) = [E, Re forcing_phasor, -Im forcing_phasor, forcing_constant] v,
+      rows n - 1 + j the node integrals J_j = [I_E row j, Re integral_phasor_j,
+      -Im integral_phasor_j, integral_constant_j] v (``Upwind1.cell_integral``'s J_j), j = 0..n-1.
     """
 
     exponential: Exponential
@@ -287,6 +292,7 @@ class StepOperator:
     forcing_phasor: np.ndarray
     integral_constant: list[float]
     integral_phasor: list[complex]
+    held: np.ndarray | None = None
 
 
 class Upwind1:
@@ -316,6 +322,7 @@ class Upwind1:
         self._z_nodes = np.append(1j * params.A, self._z)   # z_0 = i A: the inflow U(t) = U0 + Re(i A e^{i omega t})
         self._operators: dict[float, StepOperator] = {}
         self._particular_cache: dict[float, np.ndarray] = {}
+        self._step_vector = np.ones(params.n + 2)   # ``propagate_path``'s v = (states, cos, sin, 1)
         self._held: tuple[float | None, tuple[int, float, float]] = (None, (0, 1.0, 0.0))  # ``held_cell``'s q, cell
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
@@ -391,11 +398,23 @@ class Upwind1:
         integral_phasor[1:] -= lower_toeplitz(0, integrated, self._z)
         integral_constant = np.full(p.n, p.U0 * H)
         integral_constant[1:] = p.U0 * (H - integrated.cumsum())   # I_E 1: partial sums of the diagonals
+        forcing_constant = p.U0 * (1.0 - E.apply(np.ones(p.n - 1)))
+        forcing_phasor = self._z * step_phase - E.apply(self._z)
+        held = None
+        if E.dense is not None:   # I_E's rows j - 1 are node j's: its first column (zeros above) by one index
+            N = p.n - 1
+            held = np.zeros((N + p.n, N + 3))
+            held[:N, :N] = E.dense
+            held[N + 1:, :N] = np.concatenate([np.zeros(N - 1), integrated])[_toeplitz_index(N)]
+            for rows, phasor, constant in ((slice(0, N), forcing_phasor, forcing_constant),
+                                           (slice(N, None), integral_phasor, integral_constant)):
+                held[rows, N] = phasor.real
+                held[rows, N + 1] = -phasor.imag
+                held[rows, N + 2] = constant
         return StepOperator(
             E, E.dense.dot if E.dense is not None else E.apply, np.ascontiguousarray(integrated[::-1]),
-            forcing_constant=p.U0 * (1.0 - E.apply(np.ones(p.n - 1))),
-            forcing_phasor=self._z * step_phase - E.apply(self._z),
-            integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist())
+            forcing_constant=forcing_constant, forcing_phasor=forcing_phasor,
+            integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist(), held=held)
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""
@@ -484,10 +503,23 @@ class Upwind1:
                        q_der2: float) -> tuple[np.ndarray, float]:
         """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
         with one ``StepOperator`` and phase (the one-way fluid's step does not depend on q; the
-        integral does)."""
+        integral does). Where the operator has ``held`` (E dense), one product of it gives the
+        states at t + H and, for a held q, the two node integrals (``StepOperator``)."""
         operator = self._operators.get(H)
         if operator is None:
             operator = self.operator(H)
+        if operator.held is not None:   # one product: u(t + H) and the node integrals
+            N = self.params.n - 1
+            v = self._step_vector
+            angle = self.params.omega * t
+            v[:N] = states
+            v[N] = math.cos(angle)
+            v[N + 1] = math.sin(angle)
+            y = operator.held.dot(v)
+            if q_der1 == 0.0 and q_der2 == 0.0:
+                i, w_lo, w_hi = self.held_cell(q)
+                return y[:N], w_lo * float(y[N + i]) + w_hi * float(y[N + i + 1])
+            return y[:N], self._integral(states, t, H, q, q_der1, q_der2, operator, self.phase(t))
         phase = self.phase(t)
         return (self._advance(states, operator, phase),
                 self._integral(states, t, H, q, q_der1, q_der2, operator, phase))

@@ -418,7 +418,21 @@ class Upwind1:
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""
-        return self._advance(states, self.operator(H), self.phase(t))
+        operator = self.operator(H)
+        if operator.held is not None:
+            return self._held_product(states, t, operator)[: self.params.n - 1]
+        return self._advance(states, operator, self.phase(t))
+
+    def _held_product(self, states: np.ndarray, t: float, operator: StepOperator) -> np.ndarray:
+        """``operator.held`` v, v = (states, cos omega t, sin omega t, 1): the states at t + H,
+        then the n node integrals (``StepOperator``)."""
+        N = self.params.n - 1
+        v = self._step_vector
+        angle = self.params.omega * t
+        v[:N] = states
+        v[N] = math.cos(angle)
+        v[N + 1] = math.sin(angle)
+        return operator.held.dot(v)
 
     @staticmethod
     def _advance(states: np.ndarray, operator: StepOperator, phase: complex) -> np.ndarray:
@@ -510,12 +524,7 @@ class Upwind1:
             operator = self.operator(H)
         if operator.held is not None:   # one product: u(t + H) and the node integrals
             N = self.params.n - 1
-            v = self._step_vector
-            angle = self.params.omega * t
-            v[:N] = states
-            v[N] = math.cos(angle)
-            v[N + 1] = math.sin(angle)
-            y = operator.held.dot(v)
+            y = self._held_product(states, t, operator)
             if q_der1 == 0.0 and q_der2 == 0.0:
                 i, w_lo, w_hi = self.held_cell(q)
                 return y[:N], w_lo * float(y[N + i]) + w_hi * float(y[N + i + 1])

@@ -45,12 +45,12 @@ class AdvectionMOLModel(Model):
         self.input("q_der1", 0.0, "First derivative of q inside the step, m/s (used with two_way = 1 "
                    "only: otherwise the fluid's state does not depend on q)", "m/s")
         self.input("q_der2", 0.0, "Second derivative of q inside the step, m/s^2 (as q_der1)", "m/s2")
-        self.output("u_q", self._u_q, "Field value at q (linear interpolation), direct feedthrough from q", "1")
-        self.output("u_q_smooth", self._u_q_smooth,
+        self.output("u_q", "field_at_q", "Field value at q (linear interpolation), direct feedthrough from q", "1")
+        self.output("u_q_smooth", "field_at_q_smooth",
                     "Field value at q by cubic interpolation (four nodes): u_q without the grid's kinks, "
                     "for the master's coupling-error estimate; direct feedthrough from q", "1")
-        self.output("u_in", self._u_in, "Inflow boundary value U(t) = U0 + A sin(-omega t)", "1")
-        self.output("impulse", lambda: self.impulse,
+        self.output("u_in", "inflow_now", "Inflow boundary value U(t) = U0 + A sin(-omega t)", "1")
+        self.output("impulse", "impulse",
                     "Momentum handed to the body since the start by the fluid's account, int h u(q) dt "
                     "along the input q, N s (with two_way = 1: taken out of the fluid)", "N.s")
         self.parameter("equation", int(defaults.equation),
@@ -84,8 +84,9 @@ class AdvectionMOLModel(Model):
                                                 U0=self.U0)
         self.scheme_impl = fluid.mol(self.params)
         self.two_way_impl = fluid.two_way(self.params) if self.params.two_way else None
+        self.stepper = self.scheme_impl if self.two_way_impl is None else self.two_way_impl
         self.nodes_read = (None, None, None, None)  # (time, field, params, nodes) of the last ``_node_values``
-        self.position_read = (None, None, 0.0)      # (q, params, x) of the last ``_position``
+        self.position_read = (None, None, (0.0, (0, 1.0, 0.0)))  # (q, params, (x, cell)) of the last ``_position``
 
     def initial_state(self) -> None:
         self.field = self.params.initial_states()
@@ -105,31 +106,41 @@ class AdvectionMOLModel(Model):
         """The n nodes now as an array (the output ``u``, the output derivatives)."""
         return np.array(self._node_values())
 
-    def _u_in(self) -> float:
-        return self._node_values()[0]  # inflow(time)
+    # The outputs u_in, u_q, u_q_smooth are these properties (declared by name: the binary reads
+    # them by attribute access, with no get_reals call between).
+    @property
+    def inflow_now(self) -> float:
+        """The output ``u_in``: U(t) now."""
+        return self._node_values()[0]
 
-    def _u_q(self) -> float:
-        return advection.interpolate(self._node_values(), self.params.dx, self._position())
+    @property
+    def field_at_q(self) -> float:
+        """The output ``u_q``: the field at q by linear interpolation."""
+        return advection.interpolate_in_cell(self._node_values(), self._position()[1])
 
-    def _u_q_smooth(self) -> float:
-        return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position())
+    @property
+    def field_at_q_smooth(self) -> float:
+        """The output ``u_q_smooth``: the field at q by cubic interpolation."""
+        return advection.interpolate_cubic(self._node_values(), self.params.dx, self._position()[0])
 
-    def _position(self) -> float:
-        """Where the field is read: q, clamped into [0, L] (logged once) or refused (outside = 1);
-        kept while q and the parameters stay (u_q and u_q_smooth share it)."""
-        q, params, x = self.position_read
+    def _position(self) -> tuple[float, tuple[int, float, float]]:
+        """(x, cell): where the field is read, q clamped into [0, L] (logged once) or refused
+        (outside = 1), and its cell (i, 1 - theta, theta) (``advection.interpolation_weights``);
+        kept while q and the parameters stay (u_q and u_q_smooth share them)."""
+        q, params, reading = self.position_read
         if q != self.q or params is not self.params:   # a NaN q differs from itself: refused anew
             x, outside = advection.clamp_position(self.q, self.params.L, self.params.outside)
             if outside and not self.warned_outside:
                 self.warned_outside = True
                 self.warn(f"q = {self.q:.6g} at t = {self.time:.6g} is outside [0, {self.params.L!r}]: "
                           f"the field is read at x = {x!r} (outside = 0: clamp; logged once)")
-            self.position_read = (self.q, self.params, x)
-        return x
+            reading = (x, advection.interpolation_weights(self.params.n, self.params.dx, x))
+            self.position_read = (self.q, self.params, reading)
+        return reading
 
     def _read_at_q(self, interpolation, order: int = 0) -> float:
         """The field (order 0) or its order-th time derivative at q (q held) by ``interpolation``."""
-        x = self._position()
+        x = self._position()[0]
         nodes = self._nodes()
         if order:
             nodes = fluid.field_derivative(self.scheme_impl, nodes, self.time, x if self.params.two_way else None,
@@ -137,11 +148,12 @@ class AdvectionMOLModel(Model):
         return interpolation(nodes, self.params.dx, x)
 
     def step(self, t: float, H: float) -> None:
-        advection.clamp_position(self.q, self.params.L, self.params.outside)
-        require_finite("q_der1", self.q_der1)
-        require_finite("q_der2", self.q_der2)
-        stepper = self.scheme_impl if self.two_way_impl is None else self.two_way_impl
-        self.field, integral = stepper.propagate_path(self.field, t, H, self.q, self.q_der1, self.q_der2)
+        q, q_der1, q_der2 = self.q, self.q_der1, self.q_der2
+        advection.clamp_position(q, self.params.L, self.params.outside)   # ModelError for a q refused
+        if q_der1 != 0.0 or q_der2 != 0.0:   # both 0.0 (held): finite
+            require_finite("q_der1", q_der1)
+            require_finite("q_der2", q_der2)
+        self.field, integral = self.stepper.propagate_path(self.field, t, H, q, q_der1, q_der2)
         self.impulse += self.params.h * integral
 
     def derivative_orders(self) -> dict[str, int]:

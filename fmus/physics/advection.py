@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar, Sequence
 
@@ -183,7 +183,14 @@ def poisson_weights(a: float | np.ndarray, k: np.ndarray) -> np.ndarray:
     return np.exp(k * np.log(a) - a - log_factorials(int(k[-1]) + 1 if k.size else 0)[k])
 
 
-def poisson_tail(a: float, k_max: int) -> np.ndarray:
+def poisson_support(a: float, k_max: int) -> np.ndarray:
+    """The Poisson(a) weights w_j (``poisson_weights``) for j = 0..max(k_max, a) + 40 sqrt(a) +
+    40: all that ``poisson_tail`` and ``Upwind1.poisson_band`` of k_max read (one computation
+    for both)."""
+    return poisson_weights(a, np.arange(int(max(k_max, a) + 40.0 * math.sqrt(a) + 40.0) + 1))
+
+
+def poisson_tail(a: float, k_max: int, support: np.ndarray | None = None) -> np.ndarray:
     """P(k, a) for k = 1..k_max: the regularised lower incomplete gamma function of an integer
     k, the probability that a Poisson(a) count is at least k (a > 0):
 
@@ -192,12 +199,12 @@ def poisson_tail(a: float, k_max: int) -> np.ndarray:
     summed the stable way from the weights w_j (``poisson_weights``): as 1 - sum_{j<k} w_j for
     k <= a (there P >= ~1/2), as the tail sum_{j>=k} w_j, smallest first, for k > a (there P
     can be tiny). The tail is cut at j = max(k_max, a) + 40 sqrt(a) + 40, beyond which the
-    weights fall below 1e-20 of the tail they would add to (ratio w_{j+1} / w_j = a / (j + 1))."""
-    top = int(max(k_max, a) + 40.0 * math.sqrt(a) + 40.0)
-    w = poisson_weights(a, np.arange(top + 1))
+    weights fall below 1e-20 of the tail they would add to (ratio w_{j+1} / w_j = a / (j + 1)).
+    ``support``: ``poisson_support(a, k_max)`` if computed already."""
+    w = poisson_support(a, k_max) if support is None else support
     k = np.arange(1, k_max + 1)
-    below = np.cumsum(w[:k_max])            # sum_{j<k} w_j for k = 1..k_max
-    tail = np.cumsum(w[::-1])[::-1][1 : k_max + 1]
+    below = w[:k_max].cumsum()            # sum_{j<k} w_j for k = 1..k_max
+    tail = w[::-1].cumsum()[::-1][1 : k_max + 1]
     return np.where(k <= a, 1.0 - below, tail)
 
 
@@ -247,7 +254,7 @@ class Exponential:
         column = np.zeros(2 * self.size - 1)   # size - 1 zeros, then E's first column
         reach = self.weights[: max(self.size - self.first, 0)]
         column[self.size - 1 + self.first : self.size - 1 + self.first + reach.size] = reach
-        return replace(self, dense=column[_toeplitz_index(self.size)])
+        return Exponential(self.size, self.first, self.weights, column[_toeplitz_index(self.size)])
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """E x (x real or complex)."""
@@ -259,24 +266,33 @@ class StepOperator:
     """What ``Upwind1``'s steps of one size H use, computed once per H (z the particular
     solution's phasors, I_E = int_0^H exp(M s) ds, lower-triangular Toeplitz as E is):
 
-    - ``exponential``: E = exp(M H) (``Exponential``);
+    - ``exponential``: E = exp(M H) (``Exponential``), ``apply_exponential`` x -> E x (its dense
+      matrix's product where it has one: no call between);
     - ``integrated_reversed``: I_E's diagonals P(k + 1, c H) / c, k = 0..n-2 (``poisson_tail``),
-      last first (a contiguous dot product per node);
+      last first: node j's row of I_E is its last j entries (a contiguous dot product with
+      states[:j]);
     - the step's forcing u_p(t + H) - E u_p(t) = ``forcing_constant`` + Re(``forcing_phasor``
       e^{i omega t}), with forcing_constant = U0 (1 - E 1), forcing_phasor = e^{i omega H} z - E z;
     - the forcing's integral int_0^H u_p(t + s) ds - I_E u_p(t) = ``integral_constant`` +
       Re(``integral_phasor`` e^{i omega t}) per grid node j = 0..n-1, with integral_constant =
       U0 (H - I_E 1), integral_phasor = z (e^{i omega H} - 1) / (i omega) - I_E z (z H at
       omega = 0), as Python numbers (two nodes are read per step). Node 0, the inflow U(t) =
-      U0 + Re(i A e^{i omega t}), is the node with z_0 = i A and no state part.
+      U0 + Re(i A e^{i omega t}), is the node with z_0 = i A and no state part;
+    - ``held`` (with E's dense matrix only): all of one step as one matrix on v = (u(t), cos
+      omega t, sin omega t, 1), Re(X e^{i omega t}) = Re X cos omega t - Im X sin omega t:
+      rows 0..n-2 give u(t + H) = [E, Re forcing_phasor, -Im forcing_phasor, forcing_constant] v,
+      rows n - 1 + j the node integrals J_j = [I_E row j, Re integral_phasor_j,
+      -Im integral_phasor_j, integral_constant_j] v (``Upwind1.cell_integral``'s J_j), j = 0..n-1.
     """
 
     exponential: Exponential
+    apply_exponential: Callable[[np.ndarray], np.ndarray]
     integrated_reversed: np.ndarray
     forcing_constant: np.ndarray
     forcing_phasor: np.ndarray
     integral_constant: list[float]
     integral_phasor: list[complex]
+    held: np.ndarray | None = None
 
 
 class Upwind1:
@@ -306,6 +322,8 @@ class Upwind1:
         self._z_nodes = np.append(1j * params.A, self._z)   # z_0 = i A: the inflow U(t) = U0 + Re(i A e^{i omega t})
         self._operators: dict[float, StepOperator] = {}
         self._particular_cache: dict[float, np.ndarray] = {}
+        self._step_vector = np.ones(params.n + 2)   # ``propagate_path``'s v = (states, cos, sin, 1)
+        self._held: tuple[float | None, tuple[int, float, float]] = (None, (0, 1.0, 0.0))  # ``held_cell``'s q, cell
 
     def rates(self, nodes: np.ndarray) -> np.ndarray:
         """du/dt of the states (nodes[1:]) given all n nodes (nodes[0] = U(t))."""
@@ -335,16 +353,19 @@ class Upwind1:
         return value
 
     @staticmethod
-    def poisson_band(a: float, k_max: int) -> tuple[int, np.ndarray]:
-        """Significant Poisson(a) weights a^k e^-a / k! for k in [0, k_max]: (first k, weights)."""
+    def poisson_band(a: float, k_max: int, support: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """Significant Poisson(a) weights a^k e^-a / k! for k in [0, k_max]: (first k, weights);
+        ``support``: ``poisson_support(a, k_max)`` or beyond (a > 0) if computed already."""
         # Poisson(a) mass lies within a +- 40 sqrt(a) + 40 to far below WEIGHT_CUTOFF.
         spread = 40.0 * math.sqrt(a) + 40.0
         lo = max(0, int(a - spread))
         hi = min(k_max, int(a + spread) + 1)
         if lo > k_max:
             return 0, np.zeros(0)
-        k = np.arange(lo, hi + 1)
-        w = poisson_weights(a, k) if a > 0 else (k == 0).astype(float)
+        if not a > 0:
+            w = (np.arange(lo, hi + 1) == 0).astype(float)
+        else:
+            w = poisson_weights(a, np.arange(lo, hi + 1)) if support is None else support[lo : hi + 1]
         keep = np.nonzero(w > Upwind1.WEIGHT_CUTOFF)[0]
         return (lo + keep[0], w[keep[0] : keep[-1] + 1]) if keep.size else (0, np.zeros(0))
 
@@ -365,8 +386,9 @@ class Upwind1:
 
     def _operator(self, H: float) -> StepOperator:
         p = self.params
-        first, weights = self.poisson_band(self.c * H, p.n - 2)
-        integrated = poisson_tail(self.c * H, p.n - 1) / self.c
+        support = poisson_support(self.c * H, p.n - 1)
+        first, weights = self.poisson_band(self.c * H, p.n - 2, support)
+        integrated = poisson_tail(self.c * H, p.n - 1, support) / self.c
         E = Exponential(p.n - 1, first, weights)
         if E.size <= Exponential.DENSE_LIMIT:   # the same E every time: a step's result never depends on the cache
             E = E.densified()
@@ -375,30 +397,74 @@ class Upwind1:
         integral_phasor = self._z_nodes * growth          # node 0 (the inflow) has no state part
         integral_phasor[1:] -= lower_toeplitz(0, integrated, self._z)
         integral_constant = np.full(p.n, p.U0 * H)
-        integral_constant[1:] = p.U0 * (H - np.cumsum(integrated))   # I_E 1: partial sums of the diagonals
+        integral_constant[1:] = p.U0 * (H - integrated.cumsum())   # I_E 1: partial sums of the diagonals
+        forcing_constant = p.U0 * (1.0 - E.apply(np.ones(p.n - 1)))
+        forcing_phasor = self._z * step_phase - E.apply(self._z)
+        held = None
+        if E.dense is not None:   # I_E's rows j - 1 are node j's: its first column (zeros above) by one index
+            N = p.n - 1
+            held = np.zeros((N + p.n, N + 3))
+            held[:N, :N] = E.dense
+            held[N + 1:, :N] = np.concatenate([np.zeros(N - 1), integrated])[_toeplitz_index(N)]
+            for rows, phasor, constant in ((slice(0, N), forcing_phasor, forcing_constant),
+                                           (slice(N, None), integral_phasor, integral_constant)):
+                held[rows, N] = phasor.real
+                held[rows, N + 1] = -phasor.imag
+                held[rows, N + 2] = constant
         return StepOperator(
-            E, np.ascontiguousarray(integrated[::-1]),
-            forcing_constant=p.U0 * (1.0 - E.apply(np.ones(p.n - 1))),
-            forcing_phasor=self._z * step_phase - E.apply(self._z),
-            integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist())
+            E, E.dense.dot if E.dense is not None else E.apply, np.ascontiguousarray(integrated[::-1]),
+            forcing_constant=forcing_constant, forcing_phasor=forcing_phasor,
+            integral_constant=integral_constant.tolist(), integral_phasor=integral_phasor.tolist(), held=held)
 
     def propagate(self, states: np.ndarray, t: float, H: float) -> np.ndarray:
         """Exact states at t + H from states at t: exp(M H) u(t) + u_p(t + H) - exp(M H) u_p(t)."""
-        return self._advance(states, self.operator(H), self.phase(t))
+        operator = self.operator(H)
+        if operator.held is not None:
+            return self._held_product(states, t, operator)[: self.params.n - 1]
+        return self._advance(states, operator, self.phase(t))
+
+    def _held_product(self, states: np.ndarray, t: float, operator: StepOperator) -> np.ndarray:
+        """``operator.held`` v, v = (states, cos omega t, sin omega t, 1): the states at t + H,
+        then the n node integrals (``StepOperator``)."""
+        N = self.params.n - 1
+        v = self._step_vector
+        angle = self.params.omega * t
+        v[:N] = states
+        v[N] = math.cos(angle)
+        v[N + 1] = math.sin(angle)
+        return operator.held.dot(v)
 
     @staticmethod
     def _advance(states: np.ndarray, operator: StepOperator, phase: complex) -> np.ndarray:
         """exp(M H) u(t) + the step's forcing (``StepOperator``; phase = e^{i omega t})."""
         forcing = (operator.forcing_phasor * phase).real + operator.forcing_constant
-        return operator.exponential.apply(states) + forcing
+        return operator.apply_exponential(states) + forcing
 
     @staticmethod
-    def node_integral(states: np.ndarray, j: int, operator: StepOperator, phase: complex) -> float:
-        """int_0^H u_j(t + s) ds for grid node j (0 = the inflow), exact: (I_E u(t))_j (none for
-        node 0) + the forcing's integral (``StepOperator``; phase = e^{i omega t})."""
-        reversed_weights = operator.integrated_reversed
-        return (float(reversed_weights[reversed_weights.size - j:].dot(states[:j]))
-                + operator.integral_constant[j] + (operator.integral_phasor[j] * phase).real)
+    def cell_integral(states: np.ndarray, cell: tuple[int, float, float], operator: StepOperator,
+                      phase: complex) -> float:
+        """int_0^H u(x, t + s) ds at a held x in cell (i, 1 - theta, theta) (``interpolation_weights``),
+        exact: (1 - theta) J_i + theta J_(i+1) with the node integrals (node 0: the inflow)
+
+            J_j = int_0^H u_j(t + s) ds = (I_E u(t))_j + the forcing's integral
+                = (I_E row j) . states[:j] + integral_constant[j] + Re(integral_phasor[j] e^{i omega t})
+
+        (``StepOperator``; phase = e^{i omega t}), the two nodes' terms written out (one call)."""
+        i, w_lo, w_hi = cell
+        weights, constant, phasor = operator.integrated_reversed, operator.integral_constant, operator.integral_phasor
+        j, n = i + 1, weights.size   # I_E row j: the last j reversed diagonals
+        return (w_lo * (float(weights[n - i:].dot(states[:i])) + constant[i] + (phasor[i] * phase).real)
+                + w_hi * (float(weights[n - j:].dot(states[:j])) + constant[j] + (phasor[j] * phase).real))
+
+    def held_cell(self, q: float) -> tuple[int, float, float]:
+        """The cell (i, 1 - theta, theta) the field is read in at a held q (clamped into [0, L]
+        by ``params.outside``), kept while q stays."""
+        held, cell = self._held
+        if q != held:   # a NaN q differs from itself: refused anew
+            p = self.params
+            cell = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
+            self._held = (q, cell)
+        return cell
 
     def node_values(self, deviation: np.ndarray, t: float, s: np.ndarray, nodes: tuple[int, int]) -> np.ndarray:
         """u_j(t + s) for the two grid nodes j in ``nodes`` (0 = the inflow) at each s > 0,
@@ -434,9 +500,7 @@ class Upwind1:
                   operator: StepOperator, phase: complex) -> float:
         p = self.params
         if q_der1 == 0.0 and q_der2 == 0.0:
-            i, w_lo, w_hi = interpolation_weights(p.n, p.dx, clamp_position(q, p.L, p.outside)[0])
-            return (w_lo * self.node_integral(states, i, operator, phase)
-                    + w_hi * self.node_integral(states, i + 1, operator, phase))
+            return self.cell_integral(states, self.held_cell(q), operator, phase)
         deviation = states - self.particular(t)
         total = 0.0
         for piece in path_pieces(q, q_der1, q_der2, t, H, p):
@@ -453,8 +517,19 @@ class Upwind1:
                        q_der2: float) -> tuple[np.ndarray, float]:
         """(states at t + H, int_0^H u(q(s), t + s) ds): ``propagate`` and ``field_integral``
         with one ``StepOperator`` and phase (the one-way fluid's step does not depend on q; the
-        integral does)."""
-        operator, phase = self.operator(H), self.phase(t)
+        integral does). Where the operator has ``held`` (E dense), one product of it gives the
+        states at t + H and, for a held q, the two node integrals (``StepOperator``)."""
+        operator = self._operators.get(H)
+        if operator is None:
+            operator = self.operator(H)
+        if operator.held is not None:   # one product: u(t + H) and the node integrals
+            N = self.params.n - 1
+            y = self._held_product(states, t, operator)
+            if q_der1 == 0.0 and q_der2 == 0.0:
+                i, w_lo, w_hi = self.held_cell(q)
+                return y[:N], w_lo * float(y[N + i]) + w_hi * float(y[N + i + 1])
+            return y[:N], self._integral(states, t, H, q, q_der1, q_der2, operator, self.phase(t))
+        phase = self.phase(t)
         return (self._advance(states, operator, phase),
                 self._integral(states, t, H, q, q_der1, q_der2, operator, phase))
 
@@ -493,10 +568,14 @@ def clamp_position(q: float, L: float, rule: Outside) -> tuple[float, bool]:
 
 def interpolate(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:
     """Field value at x in [0, L] by linear interpolation between the two nodes around it."""
-    s = x / dx
-    i = min(int(s), len(nodes) - 2)
-    theta = s - i
-    return float((1.0 - theta) * nodes[i] + theta * nodes[i + 1])
+    return interpolate_in_cell(nodes, interpolation_weights(len(nodes), dx, x))
+
+
+def interpolate_in_cell(nodes: Sequence[float] | np.ndarray, cell: tuple[int, float, float]) -> float:
+    """(1 - theta) nodes[i] + theta nodes[i + 1] in the cell (i, 1 - theta, theta) of a position
+    (``interpolation_weights``): ``interpolate`` with the cell known."""
+    i, w_lo, w_hi = cell
+    return float(w_lo * nodes[i] + w_hi * nodes[i + 1])
 
 
 def interpolate_cubic(nodes: Sequence[float] | np.ndarray, dx: float, x: float) -> float:

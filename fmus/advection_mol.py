@@ -104,7 +104,7 @@ class AdvectionMOLModel(Model):
 
     def _nodes(self) -> np.ndarray:
         """The n nodes now as an array (the output ``u``, the output derivatives)."""
-        return np.array(self._node_values())
+        return advection.nodes_with_inflow(self.field, self.time, self.params)
 
     # The outputs u_in, u_q, u_q_smooth are these properties (declared by name: the binary reads
     # them by attribute access, with no get_reals call between).

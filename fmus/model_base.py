@@ -63,6 +63,17 @@ UNITS: dict[str, dict[str, int]] = {
 #: ``Model.real_readers`` / ``real_writers``: value references not seen yet.
 _UNKNOWN = object()
 
+
+def _planned(cache: dict, vrs: tuple[int, ...], plan: Callable[[tuple[int, ...]], Any]) -> Any:
+    """``plan(vrs)``, kept in ``cache`` for the next calls with the same references (None, "no
+    lean path", is kept too); the cache is emptied when it holds more than 256 of them."""
+    found = cache.get(vrs, _UNKNOWN)
+    if found is _UNKNOWN:
+        if len(cache) > 256:
+            cache.clear()
+        found = cache[vrs] = plan(vrs)
+    return found
+
 #: The DefaultExperiment of every FMU (both editions).
 EXPERIMENT = {"start_time": 0.0, "stop_time": 50.0, "step_size": 0.1}
 
@@ -227,22 +238,16 @@ class Model:
         read straight from their getters (the binary reads attributes itself: ``value_plan``)."""
         if type(vrs) is not tuple:
             vrs = tuple(vrs)
-        reader = self.real_readers.get(vrs, _UNKNOWN)
-        if reader is _UNKNOWN:
-            reader = self._real_reader(vrs)
+        reader = _planned(self.real_readers, vrs, self._real_reader)
         if reader is None or not self.initialised:
             return self.generic_get_reals(list(vrs))
         return reader(self)
 
     def _real_reader(self, vrs: tuple[int, ...]) -> Callable[[Any], Sequence[Any]] | None:
         getters = tuple(self.real_getters.get(vr) for vr in vrs)
-        reader = None
         if vrs and all(get is not None for get in getters):
-            reader = lambda model: [get() for get in getters]  # noqa: E731
-        if len(self.real_readers) > 256:
-            self.real_readers.clear()
-        self.real_readers[vrs] = reader
-        return reader
+            return lambda model: [get() for get in getters]
+        return None
 
     def set_reals(self, vrs: Sequence[int], values: Sequence[Any]) -> None:
         """Set the Real variables ``vrs``: parameters and inputs as their setters do (the
@@ -251,9 +256,7 @@ class Model:
         as references not given: its error)."""
         if type(vrs) is not tuple:
             vrs = tuple(vrs)
-        writer = self.real_writers.get(vrs, _UNKNOWN)
-        if writer is _UNKNOWN:
-            writer = self._real_writer(vrs)
+        writer = _planned(self.real_writers, vrs, self._real_writer)
         if writer is None or len(values) != len(vrs):
             self.generic_set_reals(list(vrs), list(values))
             return
@@ -266,13 +269,9 @@ class Model:
     def _real_writer(self, vrs: tuple[int, ...]) -> tuple[tuple[str, ...], bool] | None:
         """The attributes of ``vrs`` if all are settable parameters or inputs, and whether an
         input is among them; None otherwise."""
-        writer = None
         if vrs and all(vr in self.real_settable for vr in vrs):
-            writer = tuple(self.real_attributes[vr] for vr in vrs), any(vr in self.real_inputs for vr in vrs)
-        if len(self.real_writers) > 256:
-            self.real_writers.clear()
-        self.real_writers[vrs] = writer
-        return writer
+            return tuple(self.real_attributes[vr] for vr in vrs), any(vr in self.real_inputs for vr in vrs)
+        return None
 
     def value_plan(self, vrs: tuple[int, ...], write: bool) -> tuple[tuple[str, ...], Callable[[], None] | None] | None:
         """For the project's binary (native/python_slave.c): the attributes holding the Real
@@ -282,9 +281,7 @@ class Model:
         Python call, and drops the plan at any call but a get, a set, a step or the output
         derivatives (those change neither the variables nor ``initialised``)."""
         if write:
-            writer = self.real_writers.get(vrs, _UNKNOWN)
-            if writer is _UNKNOWN:
-                writer = self._real_writer(vrs)
+            writer = _planned(self.real_writers, vrs, self._real_writer)
             return None if writer is None else (writer[0], self.input_changed if writer[1] else None)
         if not (self.initialised and vrs and all(vr in self.real_attributes and vr in self.real_getters for vr in vrs)):
             return None

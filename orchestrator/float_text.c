@@ -15,11 +15,14 @@
  * else truncated (the true mantissa is then in (c, c + 1)). The 192-bit product m * c, shifted
  * by -(e + f) bits, gives the integer part of |x| * 10^p and its fraction; where c is
  * truncated the true product lies in (m * c, m * c + m), and the digit is rounded only when
- * that whole interval rounds the same way. Otherwise (about 2^-70 of the values), and for
- * zeros, infinities and NaNs, the value is formatted by CPython's own
- * PyOS_double_to_string(x, 'g', 17, 0, NULL), which is what "%.17g" % x calls. The digits are
- * laid out as %g does: exponent form if k < -4 or k >= 17 (the exponent signed, at least two
- * digits), trailing zeros and a bare decimal point removed.
+ * that whole interval rounds the same way. An integer x >= 10^17 whose |x| * 10^p is itself an
+ * integer (x divisible by 5^-p) is divided exactly instead, since the truncated product would
+ * fall just short of it. Zeros are "0" and "-0". The values left undecided (the interval
+ * straddles a half or an integer: about 2^-70 of them, none among 10^7 random bit patterns),
+ * infinities and NaNs are formatted by CPython's own PyOS_double_to_string(x, 'g', 17, 0,
+ * NULL), which is what "%.17g" % x calls. The digits are laid out as %g does: exponent form
+ * if k < -4 or k >= 17 (the exponent signed, at least two digits), trailing zeros and a bare
+ * decimal point removed.
  *
  * The mantissas of 10^p are computed once per p, on first use, exactly with Python integers
  * (a cache of constants; the GIL is held throughout). Plain C99: 64 x 64 -> 128-bit products
@@ -152,33 +155,64 @@ done:
 /* What the fast path found: the digits, or that CPython must decide (or an error). */
 enum { DIGITS_OK = 0, DIGITS_UNDECIDED = 1, DIGITS_ERROR = -1 };
 
-/* The 17 significant digits of m * 2^e (2^63 <= m < 2^64) as the integer D, 10^16 <= D < 10^17,
+/* |x| * 10^-q exactly, if it is an integer below 2^64: x = m * 2^e, 1 <= m < 2^53, 1 <= q.
+ * (The truncated mantissa of 10^-q puts such a product just below the integer.) */
+static int
+exact_quotient(uint64_t m, int e, int q, uint64_t *quotient)
+{
+    uint64_t five = 1;
+    int i, shift = e - q; /* |x| * 10^-q = (m / 5^q) * 2^(e - q) */
+    if (q > 22) /* 5^23 > 2^53 > m */
+        return 0;
+    for (i = 0; i < q; i++)
+        five *= 5;
+    if (m % five != 0)
+        return 0;
+    m /= five;
+    if (shift >= 0) {
+        if (shift >= 64 || m > (UINT64_MAX >> shift))
+            return 0;
+        *quotient = m << shift;
+        return 1;
+    }
+    if (-shift >= 64 || (m & ((1ULL << -shift) - 1)) != 0)
+        return 0;
+    *quotient = m >> -shift;
+    return 1;
+}
+
+/* The 17 significant digits of m * 2^e (1 <= m < 2^53) as the integer D, 10^16 <= D < 10^17,
  * and the decimal exponent *k of the leading digit. */
 static int
 seventeen_digits(uint64_t m, int e, uint64_t *digits, int *k)
 {
-    int binary = e + 63; /* 2^binary <= x < 2^(binary + 1) */
+    int zeros = m >> 52 ? 11 : leading_zeros_64(m);
+    uint64_t n = m << zeros; /* 2^63 <= n < 2^64, x = n * 2^(e - zeros) */
+    int binary = e - zeros + 63; /* 2^binary <= x < 2^(binary + 1) */
     int attempt, decimal = (int)floor(binary * 0.30102999566398120);
     for (attempt = 0; attempt < 3; attempt++) {
-        int p = 16 - decimal, shift, t;
+        int p = 16 - decimal, shift, t = 1, exact;
         Pow10 *c;
-        uint64_t lo_hi, lo_lo, hi_hi, hi_lo, w0, w1, w2, integer, fraction, half, up;
+        uint64_t lo_hi, lo_lo, hi_hi, hi_lo, w0 = 0, w1 = 0, w2 = 0, integer = 0, fraction, half, up;
         if (p < POW10_MIN || p > POW10_MAX)
             return DIGITS_UNDECIDED;
         c = &pow10_cache[p - POW10_MIN];
         if (!c->ready && compute_pow10(p, c) < 0)
             return DIGITS_ERROR;
-        /* m * c = w2 * 2^128 + w1 * 2^64 + w0 */
-        multiply_64(m, c->lo, &lo_hi, &lo_lo);
-        multiply_64(m, c->hi, &hi_hi, &hi_lo);
-        w0 = lo_lo;
-        w1 = lo_hi + hi_lo;
-        w2 = hi_hi + (w1 < lo_hi);
-        shift = -(e + c->exponent); /* x * 10^p = m * c / 2^shift */
-        t = shift - 128;
-        if (t < 1 || t > 63)
-            return DIGITS_UNDECIDED;
-        integer = w2 >> t;
+        exact = p < 0 && exact_quotient(m, e, -p, &integer);
+        if (!exact) {
+            /* n * c = w2 * 2^128 + w1 * 2^64 + w0 */
+            multiply_64(n, c->lo, &lo_hi, &lo_lo);
+            multiply_64(n, c->hi, &hi_hi, &hi_lo);
+            w0 = lo_lo;
+            w1 = lo_hi + hi_lo;
+            w2 = hi_hi + (w1 < lo_hi);
+            shift = -(e - zeros + c->exponent); /* x * 10^p = n * c / 2^shift */
+            t = shift - 128;
+            if (t < 1 || t > 63)
+                return DIGITS_UNDECIDED;
+            integer = w2 >> t;
+        }
         if (integer >= TEN17) {
             decimal++;
             continue;
@@ -186,6 +220,11 @@ seventeen_digits(uint64_t m, int e, uint64_t *digits, int *k)
         if (integer < TEN16) {
             decimal--;
             continue;
+        }
+        if (exact) {
+            *digits = integer;
+            *k = decimal;
+            return DIGITS_OK;
         }
         /* The fraction's top word (t bits), then w1, w0; half is 2^(t-1) in that word. */
         fraction = w2 & ((1ULL << t) - 1);
@@ -199,8 +238,8 @@ seventeen_digits(uint64_t m, int e, uint64_t *digits, int *k)
                 up = integer & 1; /* an exact tie: to even */
         }
         else {
-            /* The true product is in (m * c, m * c + m): add m to see where its end lies. */
-            uint64_t e0 = w0 + m, e1 = w1 + (e0 < w0), e2 = fraction + (e1 < w1);
+            /* The true product is in (n * c, n * c + n): add n to see where its end lies. */
+            uint64_t e0 = w0 + n, e1 = w1 + (e0 < w0), e2 = fraction + (e1 < w1);
             if (e2 >> t) /* the end reaches the next integer */
                 return DIGITS_UNDECIDED;
             if (fraction >= half)
@@ -240,14 +279,13 @@ format_double(double x, char *out)
     }
     status = DIGITS_UNDECIDED;
     if (biased != 0x7ff) {
-        int zeros = biased == 0 ? leading_zeros_64(m) : 11; /* a normal's m has bit 52 set */
         if (biased == 0)
             e = -1074;
         else {
             m |= 1ULL << 52;
             e = biased - 1075;
         }
-        status = seventeen_digits(m << zeros, e - zeros, &digits, &k);
+        status = seventeen_digits(m, e, &digits, &k);
     }
     if (status == DIGITS_ERROR)
         return -1;

@@ -13,6 +13,7 @@ from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ._float_text import csv_rows
 from .errors import ConfigurationError
 from .master.components import Slave
 from .master.execution import stack_rows
@@ -158,16 +159,23 @@ def write_csv(path: Path, header: Sequence[str], columns: Sequence[np.ndarray],
     name with a comma, quote or line break is quoted too. Lines end in LF.
     Writes ``path`` directly: wrap in ``atomic_paths`` for an all-or-nothing result.
     """
-    if types is None:
-        data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
-        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=REAL_CSV)
-        return
-    # One printf format per row formats the Real fields; the others are CSV text already.
-    row = ",".join(REAL_CSV if t.family is Family.REAL else "%s" for t in types) + "\n"
-    cells = [_cells(t, c) for t, c in zip(types, columns)]
     with open(path, "w", newline="", encoding="utf-8") as f:
         f.write(",".join(_header_field(h) for h in header) + "\n")
+        if types is None or all(t.family is Family.REAL for t in types):
+            f.write(_real_rows(columns))
+            return
+        # One printf format per row formats the Real fields; the others are CSV text already.
+        row = ",".join(REAL_CSV if t.family is Family.REAL else "%s" for t in types) + "\n"
+        cells = [_cells(t, c) for t, c in zip(types, columns)]
         f.writelines(row % values for values in zip(*cells))
+
+
+def _real_rows(columns: Sequence[Sequence[float]]) -> str:
+    """Real columns as CSV rows, by the C formatter ``csv_rows``: every value exactly as
+    ``REAL_CSV % value`` gives it, about 10 times faster (docs/benchmarks.md)."""
+    if not len(columns):
+        return ""
+    return csv_rows(np.column_stack([np.asarray(c, dtype=np.float64) for c in columns]))
 
 
 def _cells(vtype: ValueType, column: Sequence[Any]) -> list[Any]:

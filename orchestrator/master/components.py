@@ -18,7 +18,7 @@ import os
 import shutil
 import threading
 from abc import ABC, abstractmethod
-from ctypes import byref, c_bool, c_double, c_int32
+from ctypes import byref, c_bool, c_double, c_int32, c_size_t, c_void_p
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -364,13 +364,17 @@ class FmuSlave(Slave):
             raise
         self._open = True
         self._component = self._fmu.component  #: the instance handle every FMI call takes
-        # The per-step calls go straight to the binary's ctypes functions (argument types set
-        # by FMPy) with value-reference and value buffers made once per set of variables:
-        # FMPy's wrappers rebuild both and re-check the status on every call.
+        # The per-step calls go straight to the binary's ctypes functions with value-reference
+        # and value buffers made once per set of variables: FMPy's wrappers rebuild both and
+        # re-check the status on every call.
         self._dll = self._fmu.dll
-        if self.FAST_REAL:  # the all-Real path of ``reader`` and ``writer``
-            self._get_real, self._set_real = self._function("Get", REAL), self._function("Set", REAL)
         self._do_step = getattr(self._dll, f"{self.PREFIX}DoStep")
+        if self.FAST_REAL:  # the all-Real path of ``reader`` and ``writer``, and doStep
+            self._get_real, self._set_real = self._function("Get", REAL), self._function("Set", REAL)
+            self._raw_get_real, self._raw_set_real = (_unconverted(self._dll, f"fmi2{d}Real") for d in ("Get", "Set"))
+            self._raw_do_step = _unconverted(self._dll, "fmi2DoStep")
+            self._handle = c_void_p(self._component)
+            self._step_start, self._step_size = c_double(), c_double()
         self._plans: dict[tuple[int, ...], list[_TypedCall]] = {}
         self._plans_by_id: dict[int, tuple[Sequence[int], list[_TypedCall]]] = {}
         #: False promises the FMU no state before the current point will be restored
@@ -517,10 +521,10 @@ class FmuSlave(Slave):
 
     def _real_reader(self, vrs: Any, values: Any) -> Callable[[], list[float]]:
         """fmi2GetReal of ``vrs`` into the buffer ``values``, as a function returning the values."""
-        get_real, component, n, fail = self._get_real, self._component, len(vrs), self._raise
+        get_real, handle, n, fail = self._raw_get_real, self._handle, c_size_t(len(vrs)), self._raise
 
         def read() -> list[float]:
-            status = get_real(component, vrs, n, values)
+            status = get_real(handle, vrs, n, values)
             if status > 1:
                 fail(status, f"get{REAL.function}")
             return values[:]
@@ -555,11 +559,11 @@ class FmuSlave(Slave):
 
     def _real_writer(self, vrs: Any, buffer: Any) -> Callable[[Sequence[float]], None]:
         """fmi2SetReal of ``vrs`` through the buffer ``buffer``, as a function of the values."""
-        set_real, component, n, fail = self._set_real, self._component, len(vrs), self._raise
+        set_real, handle, n, fail = self._raw_set_real, self._handle, c_size_t(len(vrs)), self._raise
 
         def write(values: Sequence[float]) -> None:
             buffer[:] = values
-            status = set_real(component, vrs, n, buffer)
+            status = set_real(handle, vrs, n, buffer)
             if status > 1:
                 fail(status, f"set{REAL.function}")
         return write
@@ -591,7 +595,8 @@ class FmuSlave(Slave):
         raise SlaveError(self._failure(f"{what.split(' ')[0]} returned {label}", what))
 
     def do_step(self, t: float, H: float) -> None:
-        status = self._do_step(self._component, t, H, 0 if self.may_roll_back else 1)
+        self._step_start.value, self._step_size.value = t, H
+        status = self._raw_do_step(self._handle, self._step_start, self._step_size, 0 if self.may_roll_back else 1)
         if status > 1:
             self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
 
@@ -699,6 +704,16 @@ class Fmu3Slave(FmuSlave):
 #: FMU file (path, modification time) -> its extracted folder, kept for the process's life so
 #: that every instance of one FMU shares one loaded binary (never unloaded; see close()).
 _EXTRACTED: dict[tuple[str, float], str] = {}
+
+
+def _unconverted(dll: Any, name: str) -> Any:
+    """The binary's function ``name`` as a ctypes function without FMPy's argument types: it
+    returns the C int (the fmi2Status) and converts nothing, so every argument must be a ctypes
+    object of the C parameter's type (``c_void_p`` for the instance, ``c_size_t`` for a count,
+    ``c_double``, arrays for pointers; a Python int only for a C int). Converting the four
+    arguments of fmi2GetReal through argument types costs more than the call itself
+    (about 8,000 instructions against 3,100 for an empty C function, callgrind)."""
+    return dll[name]  # CDLL.__getitem__: a new function object each time, not FMPy's cached one
 
 
 def _extracted(fmu: Path) -> str:

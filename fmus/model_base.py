@@ -276,13 +276,18 @@ class Model:
     def value_plan(self, vrs: tuple[int, ...], write: bool) -> tuple[tuple[str, ...], Callable[[], None] | None] | None:
         """For the project's binary (native/python_slave.c): the attributes holding the Real
         variables ``vrs`` if reading (``write`` False: once initialised) or writing them is plain
-        attribute access, and what to call once after a write; None where ``get_reals`` /
+        attribute access, and what to call once after a write (``input_changed`` if an input is
+        among them and the model has its own); None where ``get_reals`` /
         ``set_reals`` must answer. The binary then reads or sets the attributes itself, with no
         Python call, and drops the plan at any call but a get, a set, a step or the output
         derivatives (those change neither the variables nor ``initialised``)."""
         if write:
             writer = _planned(self.real_writers, vrs, self._real_writer)
-            return None if writer is None else (writer[0], self.input_changed if writer[1] else None)
+            if writer is None:
+                return None
+            names, inputs = writer
+            hooked = inputs and type(self).input_changed is not Model.input_changed  # the base's hook does nothing
+            return names, self.input_changed if hooked else None
         if not (self.initialised and vrs and all(vr in self.real_attributes and vr in self.real_getters for vr in vrs)):
             return None
         return tuple(self.real_attributes[vr] for vr in vrs), None

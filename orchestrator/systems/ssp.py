@@ -24,7 +24,6 @@ value). docs/master-support.md has the table.
 from __future__ import annotations
 
 import atexit
-import hashlib
 import logging
 import math
 import os
@@ -865,25 +864,24 @@ def _check_loops(report: _Report, doc: SsdDocument, variables: dict[str, dict[st
             return
 
 
-#: FMU bytes (sha256) -> the file extracted from an .ssp; one per process and content, so that
-#: reading the same .ssp again reuses the FMU (and the binary the master has loaded from it).
-_FMU_CACHE: dict[str, Path] = {}
+#: FMU bytes -> the file extracted from an .ssp; one per process and content, so that reading
+#: the same .ssp again reuses the FMU (and the binary the master has loaded from it). Keyed by
+#: the bytes themselves: exact, and no digest library to load (hashlib loads OpenSSL).
+_FMU_CACHE: dict[bytes, Path] = {}
 _CACHE_ROOT: list[Path] = []
 
 
 def _cached_fmu(archive: SspArchive, member: str) -> Path:
     data = archive.read(member)
-    digest = hashlib.sha256(data).hexdigest()
-    path = _FMU_CACHE.get(digest)
+    path = _FMU_CACHE.get(data)
     if path is None or not path.is_file():
         if not _CACHE_ROOT:
             _CACHE_ROOT.append(Path(tempfile.mkdtemp(prefix="orchestrator-ssp-")))
             atexit.register(shutil.rmtree, _CACHE_ROOT[0], ignore_errors=True)
-        folder = _CACHE_ROOT[0] / digest[:20]
-        folder.mkdir(exist_ok=True)
+        folder = Path(tempfile.mkdtemp(dir=_CACHE_ROOT[0]))
         path = folder / (Path(member).name or "component.fmu")
         path.write_bytes(data)
-        _FMU_CACHE[digest] = path
+        _FMU_CACHE[data] = path
     return path
 
 

@@ -58,9 +58,12 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for kind in ("master", "minimal"):
-            counts = {stop: callgrind([sys.executable, "benchmarks/worker.py",
-                                       json.dumps({"kind": kind, "ssp": ssp, "step": 0.01, "stop": stop})],
-                                      work / f"{kind}.{stop}") for stop in steps}
+            worker = [sys.executable, "benchmarks/worker.py"]
+            spec = {"kind": kind, "ssp": ssp, "step": 0.01}
+            subprocess.run([*worker, json.dumps({**spec, "stop": 0.1})], cwd=REPO, env=environment(),
+                           capture_output=True)  # the bytecode cache: no compiling inside the counted runs
+            counts = {stop: callgrind([*worker, json.dumps({**spec, "stop": stop})], work / f"{kind}.{stop}")
+                      for stop in steps}
             per = [(counts[LONG][j] - counts[SHORT][j]) / (steps[LONG] - steps[SHORT]) for j in (0, 1)]
             rows.append(f"| {kind} (worker.py), per macro step | {per[0]:,.0f} | {per[1]:,.0f} | {per[0] - per[1]:,.0f} |")
         run = [sys.executable, "-m", "orchestrator", "--build-dir", str(args.build_dir), "run", "advection-msd",

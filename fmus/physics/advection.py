@@ -473,7 +473,8 @@ class Upwind1:
         s = np.asarray(s, dtype=float)
         out = np.empty((s.size, 2))
         a = self.c * s
-        top = min(max(nodes) - 1, int(a.max() + 40.0 * math.sqrt(a.max()) + 40.0))  # beyond: < 1e-20
+        a_max = float(a.max())
+        top = min(max(nodes) - 1, int(a_max + 40.0 * math.sqrt(a_max) + 40.0))  # beyond: < 1e-20
         poisson = poisson_weights(a, np.arange(top + 1))
         phase = np.exp(1j * p.omega * (t + s))
         for m, j in enumerate(nodes):
@@ -507,10 +508,9 @@ class Upwind1:
             points, weights = _gauss_legendre(12 + 2 * math.ceil(self.c * (piece.end - piece.start)))
             half = 0.5 * (piece.end - piece.start)
             s = piece.start + half * (points + 1.0)
-            cells = [piece.weights_at(x) for x in s]   # one cell per piece: the same i throughout
-            i = cells[0][0]
+            i, w_lo, w_hi = piece.weights_at(s)   # one cell per piece: the same i throughout
             values = self.node_values(deviation, t, s, (i, i + 1))
-            total += half * float(weights @ (values[:, 0] * [c[1] for c in cells] + values[:, 1] * [c[2] for c in cells]))
+            total += half * float(weights @ (values[:, 0] * w_lo + values[:, 1] * w_hi))
         return total
 
     def propagate_path(self, states: np.ndarray, t: float, H: float, q: float, q_der1: float,
@@ -613,30 +613,54 @@ def position_path(q: float, q_der1: float, q_der2: float) -> Callable[[float], f
 
 
 def _crossings(q: float, q_der1: float, q_der2: float, H: float, nodes: np.ndarray) -> list[float]:
-    """The s in (0, H) where q + q_der1 s + q_der2 s^2/2 equals one of the ``nodes``."""
-    gap = q - nodes   # roots of q_der2/2 s^2 + q_der1 s + gap = 0, for every node at once
-    if q_der2 == 0.0:
-        roots = -gap / q_der1 if q_der1 != 0.0 else np.zeros(0)
-    else:
+    """The s in (0, H) where q + q_der1 s + q_der2 s^2/2 equals one of the ``nodes`` (increasing).
+
+    Only the nodes within the path's range over [0, H] (its ends and, if it turns inside the
+    step, its vertex), widened by a relative 1e-9 for rounding, can be crossed: the roots of
+    q_der2/2 s^2 + q_der1 s + (q - node) = 0 are computed for those alone, in floats."""
+    if q_der1 == 0.0 and q_der2 == 0.0:   # held: crosses nothing
+        return []
+    ends = [q, q + q_der1 * H + 0.5 * q_der2 * H * H]
+    if q_der2 != 0.0 and 0.0 < -q_der1 / q_der2 < H:
+        ends.append(q - 0.5 * q_der1 * q_der1 / q_der2)
+    low, high = min(ends), max(ends)
+    margin = 1e-9 * (high - low + abs(low) + abs(high))
+    first, last = np.searchsorted(nodes, (low - margin, high + margin))
+    roots = []
+    for node in nodes[first:last].tolist():
+        gap = q - node
+        if q_der2 == 0.0:
+            roots.append(-gap / q_der1)
+            continue
         disc = q_der1 * q_der1 - 2.0 * q_der2 * gap
-        real = disc >= 0.0
-        root = np.sqrt(disc[real])
-        half = -0.5 * (q_der1 + math.copysign(1.0, q_der1) * root)   # the stable pair of formulas
-        with np.errstate(divide="ignore", invalid="ignore"):
-            roots = np.concatenate([half / (0.5 * q_der2), gap[real] / half])
-    roots = roots[np.isfinite(roots)]
-    return roots[(roots > 0.0) & (roots < H)].tolist()
+        if disc >= 0.0:
+            half = -0.5 * (q_der1 + math.copysign(1.0, q_der1) * math.sqrt(disc))   # the stable pair of formulas
+            roots.append(half / (0.5 * q_der2))
+            if half != 0.0:
+                roots.append(gap / half)
+    return [r for r in roots if 0.0 < r < H]
 
 
 @dataclass(frozen=True)
 class PathPiece:
-    """A part [start, end] of a step (s from the step's start) on which the body stays in one
-    grid cell, or clamped at an end of [0, L]: ``weights_at(s)`` gives the interpolation
-    (cell i, 1 - theta, theta) at s, a straight line in q(s) on the piece."""
+    """A part [start, end] of a step (s from the step's start) on which the body stays in grid
+    cell ``cell``, or is clamped at an end of [0, L] (``path`` None: the weights ``clamped``)."""
 
     start: float
     end: float
-    weights_at: Callable[[float], tuple[int, float, float]]
+    cell: int
+    dx: float
+    path: tuple[float, float, float] | None  #: (q, q_der1, q_der2) of q(s) = q + q_der1 s + q_der2 s^2/2
+    clamped: tuple[float, float] = (1.0, 0.0)  #: (1 - theta, theta) at the end, if clamped
+
+    def weights_at(self, s: float | np.ndarray) -> tuple[int, Any, Any]:
+        """(cell, 1 - theta, theta) at s (a float, or an array of them: arrays of weights), the
+        interpolation at q(s): a straight line in q(s) on the piece, also just beyond it."""
+        if self.path is None:
+            return self.cell, *self.clamped
+        q, q_der1, q_der2 = self.path
+        theta = (q + q_der1 * s + 0.5 * q_der2 * s * s) / self.dx - self.cell
+        return self.cell, 1.0 - theta, theta
 
 
 def path_pieces(q: float, q_der1: float, q_der2: float, t: float, H: float,
@@ -661,13 +685,9 @@ def path_pieces(q: float, q_der1: float, q_der2: float, t: float, H: float,
                              f"{q_der1!r}, q_der2 = {q_der2!r})") from None
         i, w_lo, w_hi = interpolation_weights(p.n, p.dx, x_mid)
         if outside:   # the clamped end: the weights do not move
-            def weights_at(s: float, fixed: tuple[int, float, float] = (i, w_lo, w_hi)) -> tuple[int, float, float]:
-                return fixed
+            pieces.append(PathPiece(a, b, i, p.dx, None, (w_lo, w_hi)))
         else:
-            def weights_at(s: float, i: int = i) -> tuple[int, float, float]:
-                theta = path(s) / p.dx - i   # the cell's straight line, also just beyond it
-                return i, 1.0 - theta, theta
-        pieces.append(PathPiece(a, b, weights_at))
+            pieces.append(PathPiece(a, b, i, p.dx, (q, q_der1, q_der2)))
     return pieces
 
 

@@ -518,3 +518,33 @@ def test_cubic_interpolation_converges_at_order_4_and_has_no_grid_kinks() -> Non
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all((orders > 3.7) & (orders < 4.5)), orders
     assert all(j < lj / 30 for j, lj in zip(jumps, linear_jumps)), (jumps, linear_jumps)
+
+
+def test_a_moving_q_crosses_the_nodes_numpy_roots_find_on_its_path():
+    """``path_pieces`` cuts a step where q(s) = q + q1 s + q2 s^2/2 meets a grid node; its
+    crossings come from the nodes within the path's range only. Reference: numpy.roots of the
+    quadratic for every node of the grid, the real roots in (0, H). Paths with a root within
+    1e-9 H of 0 or H, or a double root (tangent to a node), are left out: there the rounding of
+    either side decides. Tolerance 1e-12 s: both solve the same quadratic in doubles (H <= 1)."""
+    rng = np.random.default_rng(11)
+    p = AdvectionParams()
+    checked = 0
+    for _ in range(600):
+        q, q1, q2 = rng.uniform(0.0, 1.0), rng.uniform(-3.0, 3.0), rng.choice([0.0, rng.uniform(-40.0, 40.0)])
+        H = float(rng.choice([0.01, 0.1, 0.5, 1.0]))
+        expected, degenerate = [], False
+        for node in p.grid:
+            coefficients = [0.5 * q2, q1, q - node] if q2 else [q1, q - node]
+            for root in np.roots(coefficients):
+                if abs(root.imag) > 1e-12 * max(1.0, abs(root.real)):
+                    continue
+                s = root.real
+                degenerate = degenerate or min(abs(s), abs(s - H)) < 1e-9 * H or (q2 != 0.0 and abs(q1 * q1 - 2 * q2 * (q - node)) < 1e-9)
+                if 0.0 < s < H:
+                    expected.append(s)
+        if degenerate:
+            continue
+        found = sorted(piece.start for piece in advection.path_pieces(q, q1, q2, 0.0, H, p))[1:]
+        assert found == pytest.approx(sorted(expected), abs=1e-12), (q, q1, q2, H)
+        checked += 1
+    assert checked > 500

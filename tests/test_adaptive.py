@@ -37,6 +37,7 @@ def adaptive_mock(tolerance: float, stop: float = 10.0, **control) -> tuple[Reco
     # (measured 4.62..4.67). The bands allow for the controller's variation.
     (ErrorPer.STEP, 4.64 / 1.25, 4.64 * 1.25),
 ])
+@pytest.mark.slow
 def test_error_falls_with_the_tolerance_as_theory_says(error_per, low, high):
     errors = []
     for tol in (1e-3, 1e-4, 1e-5):
@@ -176,6 +177,7 @@ def test_a_rejected_trial_leaves_the_memory_as_it_was():
     assert f.error(0.25, 0.1, np.array([0.0])) < 1.0
 
 
+@pytest.mark.slow
 def test_smooth_companions_are_found_and_used_from_k_2_on(fmu_dir):
     system = BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
     from orchestrator.master.execution import opened
@@ -267,6 +269,7 @@ def test_the_ripple_filter_brings_k2_to_the_fixed_steps_error_on_advection_msd(f
 
 
 @pytest.mark.parametrize("ripple", [[], ["--ripple-time", "0.1"], ["--smooth-estimate", "off"]])
+@pytest.mark.slow
 def test_cli_adaptive_run_writes_the_step_column(fmu_dir, tmp_path, capsys, ripple):
     out = tmp_path / "a.csv"
     assert main(["--build-dir", str(fmu_dir.parent), "run", "wave-msd", "--adaptive", "--tolerance", "1e-3",

@@ -146,6 +146,7 @@ def advection_msd(fmu_dir: Path):
 
 
 @pytest.mark.parametrize("extrapolation, expected", [(0, 2.0), (1, 3.0)])
+@pytest.mark.slow
 def test_momentum_residual_per_step_falls_at_order_k_plus_2(advection_msd, extrapolation, expected) -> None:
     """Per step the two sides' inputs differ by O(H^(k+1)), integrated over H: O(H^(k+2))."""
     medians = []
@@ -175,6 +176,7 @@ def test_two_way_cosimulation_residual_vanishes_with_the_step(advection_msd) -> 
 
 
 @pytest.mark.parametrize("error_per", list(ErrorPer))
+@pytest.mark.slow
 def test_adaptive_balance_estimator_bounds_the_residual(advection_msd, error_per) -> None:
     residuals_max, do_steps = [], []
     for tol in (1e-3, 1e-4):

@@ -179,6 +179,7 @@ def test_rates_add_up_to_the_boundary_fluxes(equation: int, nu: float) -> None:
         assert abs(lhs - rhs) <= 1e-13 * max(1.0, *map(abs, terms.values()))
 
 
+@pytest.mark.slow
 def test_a_run_conserves_momentum_up_to_the_boundary_fluxes() -> None:
     # The FMU's integrator over 12 macro steps of 0.5 s on the shocked viscous case (its first
     # shock forms at t = 2.68 s); the time
@@ -210,6 +211,7 @@ def test_a_run_conserves_momentum_up_to_the_boundary_fluxes() -> None:
 
 @pytest.mark.parametrize("case", [SMOOTH, SHOCKED, {**SHOCKED, "equation": 2, "nu": 0.01}],
                          ids=["smooth", "shocked", "viscous"])
+@pytest.mark.slow
 def test_propagate_matches_radau_on_the_independent_equations(case: dict[str, float]) -> None:
     # 12 steps of 0.5 s (through the first shock of the shocked case, t_s = 2.68 s). Radau at
     # rtol 1e-12 is accurate to ~1e-11 here; the DOP853 of the FMU at rtol 1e-10 to ~1e-11
@@ -269,6 +271,7 @@ def test_fluid_fmu_runs_the_physics_core(open_fmu: OpenFmu, params: dict[str, fl
     assert fmu.messages(ERROR) == [] and fmu.messages(WARNING) == []
 
 
+@pytest.mark.slow
 def test_fluid_fmu_step_matches_an_independent_solve(open_fmu: OpenFmu) -> None:
     params = {**SHOCKED, "n": 20}
     fmu = open_fmu(FLUID)
@@ -297,6 +300,7 @@ def test_fluid_fmu_state_round_trip_replays_bit_for_bit(open_fmu: OpenFmu) -> No
 
 @pytest.mark.parametrize("q, q_der1, q_der2", [(0.37, 0.0, 0.0), (-0.2, 0.0, 0.0), (0.2, 0.9, -1.1)],
                          ids=["held", "clamped", "moving"])
+@pytest.mark.slow
 def test_field_integral_along_the_path_matches_an_independent_solve(q: float, q_der1: float,
                                                                     q_der2: float) -> None:
     # The impulse over h: J = int u(q(s), t + s) ds, here through node crossings of the moving

@@ -631,6 +631,7 @@ def test_subprocess_fmu_fails_mid_run(build_dir, tmp_path):
 
 # --- build and study --------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_build_writes_the_three_fmus_in_both_editions_and_the_ssp_files(capsys, tmp_path):
     outcome = cli(capsys, tmp_path, "build")
     assert outcome.status == 0, outcome
@@ -645,6 +646,7 @@ def test_build_writes_the_three_fmus_in_both_editions_and_the_ssp_files(capsys, 
         assert path.stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_study_writes_its_files(capsys, build_dir, tmp_path):
     out_dir = tmp_path / "study"
     outcome = cli(capsys, build_dir, "study", "wave-msd", "--steps", "0.2,0.1", "--algorithms", "jacobi",

@@ -69,6 +69,7 @@ def test_naive_exchange_loses_the_second_order(advection_msd, pde_ode, linear_er
     assert naive[1] >= 5 * linear_errors[1]  # 5-10x at H = 0.1 (design.md section 2)
 
 
+@pytest.mark.slow
 def test_iteration_converges_and_is_no_worse_than_the_hold(advection_msd, pde_ode, hold_errors):
     H = 0.1
     result = simulate(advection_msd, MasterOptions(step=H, iteration=Iteration(1e-10)), stop=STOP)

@@ -50,6 +50,7 @@ def with_neighbours(values: np.ndarray) -> np.ndarray:
     return np.concatenate([near, -near])
 
 
+@pytest.mark.slow
 def test_random_bit_patterns_format_as_python_does() -> None:
     """10^6 doubles from uniform 64-bit patterns: every exponent equally likely, 1 in 2048 a
     NaN or infinity, 1 in 2048 subnormal; in 2-D rows of 8 as write_csv passes them."""

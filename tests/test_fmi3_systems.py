@@ -305,6 +305,7 @@ def check_editions_agree(editions: Path, name: str, scheme: tuple[str, str, int,
 
 
 @pytest.mark.parametrize("scheme", scheme_grid(), ids=lambda s: "-".join(map(str, s)))
+@pytest.mark.slow
 def test_fmi3_advection_msd_gives_the_fmi2_numbers(editions, scheme):
     """The whole grid on advection-msd, 1 s (20 steps of 0.05 s, or the adaptive step)."""
     check_editions_agree(editions, "advection-msd", scheme, stop=1.0)
@@ -380,6 +381,7 @@ def test_fmi_with_a_contradicting_builtin_file(editions, tmp_path):
 STUDY_NUMBERS = ("error_max", "error_rms", "do_steps", "balance_residual_max", "balance_residual_sum")
 
 
+@pytest.mark.slow
 def test_study_reproduces_the_fmi2_errors(editions, tmp_path):
     tables = {}
     for fmi in ("2", "3"):

@@ -479,6 +479,7 @@ print(sorted(name for name in sys.modules if name == "scipy" or name.startswith(
 
 
 @pytest.mark.parametrize("n", [20, 2000])
+@pytest.mark.slow
 def test_one_way_linear_fluid_imports_no_scipy(fmu_paths: dict[FmuName, Path], n: int) -> None:
     # scipy costs ~0.2 s to import; the one-way linear fluid (held or moving q, its Poisson
     # weights) needs none of it, up to the FFT convolution at large n (scipy.signal, imported
@@ -521,6 +522,7 @@ print("survived")
 
 
 @pytest.mark.parametrize("kind", ["init", "read"])
+@pytest.mark.slow
 def test_host_survives_many_failures_and_frees(fmu_paths: dict[FmuName, Path], kind: str) -> None:
     # In a child process because a heap corruption is a crash (SIGSEGV in the GC or an abort),
     # not an exception: pythonfmu's own binary released the slave's objects twice on such

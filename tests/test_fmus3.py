@@ -118,6 +118,7 @@ EDITION_PARAMS = {FLUID: {"v": 0.7, "A": 0.4, "two_way": 1, "mu": 2.0}, BODY: {"
 
 
 @pytest.mark.parametrize("name", list(FmuName))
+@pytest.mark.slow
 def test_fmi3_edition_gives_the_fmi2_editions_numbers(open_fmu: Callable[..., Fmu], open_fmu3: OpenFmu3,
                                                      name: FmuName) -> None:
     # The same model, physics and inputs: bit-identical outputs, step by step (the fluid with

@@ -139,6 +139,7 @@ def test_replayed_step_changes_keep_the_taylor_order():
 # 2.01..2.02 (k = 1) and 2.88..2.97 (k = 2) over H = 0.1 .. 0.025; bands +-0.15 around theory.
 @pytest.mark.parametrize("algorithm", list(Algorithm))
 @pytest.mark.parametrize("k", [1, 2])
+@pytest.mark.slow
 def test_taylor_keeps_order_k_plus_1_and_lowers_the_error(algorithm, k):
     taylor = [oscillator_error(H, extrapolation=k, derivatives=AUTO, algorithm=algorithm) for H in STEPS]
     history = [oscillator_error(H, extrapolation=k, algorithm=algorithm) for H in STEPS]
@@ -200,6 +201,7 @@ SCHEMES = [dict(), dict(algorithm=Algorithm.GAUSS_SEIDEL), dict(exchange=Exchang
 
 @pytest.mark.parametrize("scheme", SCHEMES, ids=["jacobi", "gauss-seidel", "naive", "iterate", "averages", "adaptive"])
 @pytest.mark.parametrize("k", [0, 1, 2])
+@pytest.mark.slow
 def test_history_is_the_run_without_derivatives_bit_for_bit(scheme, k):
     # ``history`` never reads a derivative; ``auto`` and ``outputs`` on components without any
     # fall back to it: all three give the run of components that offer none, to the last bit.
@@ -309,6 +311,7 @@ def test_the_body_s_derivatives_leave_a_one_way_field_alone(fmu_dir):
     assert impulse_moved > 1e-6
 
 
+@pytest.mark.slow
 def test_gauss_seidel_reads_the_field_at_a_better_predicted_q(fmu_dir):
     # Gauss-Seidel steps the field first and reads its u_q(t1) at the q predicted for t1: the
     # Taylor prediction of q lowers the error of wave-msd at k = 1 by 30 % (measured 1.77e-4

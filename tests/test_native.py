@@ -186,6 +186,7 @@ def check(done: subprocess.CompletedProcess[str], scenario: str, case: HostCase)
 
 
 @pytest.mark.parametrize("key", list(CASES), ids=case_id)
+@pytest.mark.slow
 def test_c_host_runs_each_scenario(c_host: Path, unpacked: Unpackeds,
                                    key: tuple[Edition, FmuName, str]) -> None:
     check(run_host(host_command(c_host, unpacked, key)), key[2], CASES[key])

@@ -84,6 +84,7 @@ def types3_fmu(binaries, tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ---- the build --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_both_editions_compile_without_a_warning(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(native, "CFLAGS", (*native.CFLAGS, "-Werror"))
     for version in native.FmiVersion:
@@ -95,6 +96,7 @@ def exported(binary: Path) -> set[str]:
     return {line.split()[-1] for line in done.stdout.splitlines()}
 
 
+@pytest.mark.slow
 def test_the_fmi3_binary_exports_every_function_of_the_header_and_nothing_else(binaries) -> None:
     declared = set(re.findall(r"FMI3_Export\s+fmi3\w+TYPE\s+(fmi3\w+);", HEADER.read_text()))
     assert len(declared) == 75  # FMI 3.0's fmi3Functions.h, as FMPy ships it
@@ -393,6 +395,7 @@ def unpacked3(native3_fmu: Path, native2_fmu: Path, tmp_path_factory: pytest.Tem
 
 
 @pytest.mark.parametrize("scenario", list(CASES))
+@pytest.mark.slow
 def test_c_host_runs_each_scenario_on_the_fmi3_binary(c_host: Path, unpacked3: dict[str, Unpacked],
                                                       scenario: str) -> None:
     case = CASES[scenario]

@@ -104,6 +104,7 @@ def test_builtin_systems_are_recognised_by_what_they_are(build_dir, tmp_path):
     assert builtin_reference(burgers) is ReferenceModel.PDE_ODE
 
 
+@pytest.mark.slow
 def test_a_model_on_another_system_is_refused_unless_forced(build_dir, tmp_path, capsys):
     args = ["--build-dir", str(build_dir), "study", "advection-msd", "--reference", "travelling-wave",
             "--steps", "0.2,0.1", "--algorithms", "jacobi", "--extrapolation", "0", "--exchange", "ordered",
@@ -237,6 +238,7 @@ QUICK = ["--steps", "0.2,0.1", "--algorithms", "jacobi", "--extrapolation", "0",
          "--stop", "5", "--jobs", "1"]  # in this process: no pool to start for a few short runs
 
 
+@pytest.mark.slow
 def test_cli_study_of_a_transformed_copy_uses_self(build_dir, tmp_path, capsys):
     ssp = transformed_wave_msd(tmp_path, build_dir)
     out = tmp_path / "study"
@@ -255,6 +257,7 @@ def test_cli_study_of_a_transformed_copy_uses_self(build_dir, tmp_path, capsys):
     assert "1 of 1 fitted orders agree" in report
 
 
+@pytest.mark.slow
 def test_cli_study_against_a_table(build_dir, tmp_path, capsys):
     base = ["--build-dir", str(build_dir)]
     fine = tmp_path / "fine.csv"

@@ -84,6 +84,7 @@ def test_one_long_step_equals_many_short_steps() -> None:
 
 @pytest.mark.parametrize("n", [2, 20, 2000])
 @pytest.mark.parametrize("H", [0.001, 0.1, 5.0])
+@pytest.mark.slow
 def test_exact_propagator_matches_dop853_on_the_semi_discrete_odes(n: int, H: float) -> None:
     # Independent solve of the same ODEs du/dt = rates(nodes_with_inflow(u, t)) from a
     # non-trivial state (smooth + random, so every Poisson diagonal of exp(M H) matters) at
@@ -304,6 +305,7 @@ def test_drag_body_matches_radau(H: float, q0: float, v0: float, u: float) -> No
 
 @pytest.mark.parametrize("params", [BodyParams(), BodyParams(m_a=1.0, gamma=0.2)], ids=["linear", "drag"])
 @pytest.mark.parametrize("H", [0.01, 1.0, 5.0])
+@pytest.mark.slow
 def test_body_with_an_in_step_polynomial_matches_radau(params: BodyParams, H: float) -> None:
     # u(s) = u + u1 s + u2 s^2 / 2 inside the step: the exact propagator (linear, Van Loan's
     # block exponential) or DOP853 (drag) against Radau at rtol 1e-12 on the same equation;

@@ -114,6 +114,7 @@ def test_the_legend_is_outside_every_axes(tmp_path):
         assert ax.get_legend() is None and not box.overlaps(ax.get_window_extent())
 
 
+@pytest.mark.slow
 def test_error_plots_take_the_measure_to_show(fmu_dir, tmp_path):
     """A plot of another error (e.g. of another output) is a call with another measure."""
     result = demo_result(fmu_dir)

@@ -84,6 +84,7 @@ def plain_pde_ode(times: np.ndarray, n: int = 20, q0: float = 0.5, qdot0: float 
     return plain.y
 
 
+@pytest.mark.slow
 def test_pde_ode_matches_plain_solve_ivp_with_another_method(paper_pde_ode: ReferenceSolution) -> None:
     """Measured: 8e-12 in q and qdot, 5e-10 in the fluid nodes (LSODA's). Asserted 1e-8."""
     plain = plain_pde_ode(TIMES)
@@ -145,6 +146,7 @@ def test_pde_ode_large_n_close_to_characteristics(paper_characteristics: Referen
     assert 1.2e-3 < error < 1.7e-3
 
 
+@pytest.mark.slow
 def test_pde_ode_with_radau_agrees() -> None:
     """The reference's own loop driven by Radau (implicit, order 5, sparse Jacobian) instead of
     DOP853 (explicit, order 8), on a shorter span to stay fast. Measured 3e-12 in q, 1.2e-10 in
@@ -246,6 +248,7 @@ def test_underwater_without_drag_is_the_oscillator_with_added_mass() -> None:
     assert np.max(np.abs(a["q"] - b["q"])) < 1e-12
 
 
+@pytest.mark.slow
 def test_underwater_with_drag_agrees_with_radau() -> None:
     """gamma = 0.2 (default): DOP853 at rtol 1e-10 against Radau at rtol 1e-11 (scipy's Radau
     costs ~0.4 ms a step, hence the shorter span). Measured 1.4e-10, the same at Radau rtol 1e-12:

@@ -217,6 +217,7 @@ def test_fmpy_reads_and_validates(ssps, name):
 
 
 @pytest.mark.parametrize("name", sorted(PAPER))
+@pytest.mark.slow
 def test_pyssp_standard_validates(ssps, name):
     from pyssp_standard.ssp import SSP
     from pyssp_standard.ssv import SSV

@@ -39,6 +39,7 @@ def study(fmu_dir):
     return run_study(config(fmu_dir), LocalRunner(jobs=2))
 
 
+@pytest.mark.slow
 def test_fitted_orders_are_one_and_two(study):
     order = {o.scheme.extrapolation: o.order for o in study.orders}
     # theory: hold 1, step-averaged linear 2; measured 0.99 and 2.00 on [0, 20] (bands +-0.15)
@@ -59,6 +60,7 @@ def test_error_budget_discretisation_falls_with_n(study):
             assert by_n[(80, k, h)] == pytest.approx(by_n[(20, k, h)], rel=0.2)
 
 
+@pytest.mark.slow
 def test_files_of_a_study(study, tmp_path):
     paths = write_study(study, tmp_path)
     names = {p.name for p in paths}
@@ -112,6 +114,7 @@ class FailingOne(LocalRunner):
         return super().map(broken, label)
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_reported_and_the_others_finish(fmu_dir, tmp_path):
     cfg = config(fmu_dir, budget_ns=())
     victim = (cfg.schemes[1], 0.1)
@@ -171,6 +174,7 @@ def test_dask_cluster_gives_the_same_table(fmu_dir):
     assert "SAME" in done.stdout.splitlines(), done.stdout + done.stderr
 
 
+@pytest.mark.slow
 def test_adaptive_series_beside_the_fixed_steps(fmu_dir, tmp_path):
     cfg = replace(config(fmu_dir, budget_ns=(), stop=10.0), adaptive_tolerances=(1e-2, 1e-3),
                   schemes=schemes([Algorithm.JACOBI], [1], [ExchangeMode.ORDERED]),
@@ -192,6 +196,7 @@ def test_adaptive_series_beside_the_fixed_steps(fmu_dir, tmp_path):
     assert "## Adaptive macro step" in (tmp_path / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_adaptive_series_per_ripple_time(fmu_dir, tmp_path):
     cfg = replace(config(fmu_dir, budget_ns=(), stop=10.0), adaptive_tolerances=(1e-3,),
                   schemes=schemes([Algorithm.JACOBI], [2], [ExchangeMode.ORDERED]), adaptive_ripple_times=(0.0, 0.1))

@@ -83,6 +83,7 @@ def test_sink_rates_add_up_to_the_momentum_balance() -> None:
     {"mu": 0.7, "h": 2.0, "q0": 0.05},  # starts in the first cell: part of the sink on node 0
     {"mu": 0.4, "q0": 1.3},             # starts outside: the force acts at the clamped x = L
 ], ids=["paper", "first-cell", "outside"])
+@pytest.mark.slow
 def test_monolithic_exchange_conserves_momentum(overrides: dict[str, float]) -> None:
     T = 50.0
     sol = references.solve("pde-ode", stop=T, overrides={"two_way": 1, **overrides})
@@ -120,6 +121,7 @@ def test_monolithic_exchange_conserves_momentum(overrides: dict[str, float]) -> 
 PARAMS = {"n": 12, "v": 0.8, "L": 1.3, "A": 0.4, "omega": 2.0, "mu": 0.6, "h": 1.7, "two_way": 1}
 
 
+@pytest.mark.slow
 def test_fmu_two_way_steps_match_an_independent_solve(open_fmu: OpenFmu) -> None:
     fluid = open_fmu(FLUID)
     fluid.initialise(PARAMS)

@@ -210,6 +210,7 @@ def balance_over_run(sol: references.ReferenceSolution) -> tuple[float, dict[str
     {"equation": 1, "U0": 1.0, "q_rest": -0.5},                        # leaves through x = 0
     {"equation": 0, "U0": 0.4, "q_rest": 0.1},                         # linear on a base flow
 ], ids=["inviscid", "viscous-shocked", "first-cell", "linear-U0"])
+@pytest.mark.slow
 def test_monolithic_two_way_burgers_conserves_momentum(overrides: dict[str, float]) -> None:
     sol = references.solve("pde-ode", stop=30.0, overrides={"two_way": 1, **overrides})
     change, total = balance_over_run(sol)
@@ -297,6 +298,7 @@ def test_step_bound_with_the_sink_is_inside_the_stability_region_of_dop853() -> 
         assert np.min(eig.real) < -0.5   # the bound binds: dt is not vacuously small
 
 
+@pytest.mark.slow
 def test_one_long_two_way_step_is_stable_and_matches_many_short_ones(monkeypatch: pytest.MonkeyPatch) -> None:
     # n = 60, mu = 0.05: the sink's rate |h|/(mu dx) = 1180 1/s dominates the convective
     # u/dx ~ 90 1/s. H = 3 s from a rough field; every internal step within its bound.

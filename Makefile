@@ -14,7 +14,7 @@ SSPS := $(SYSTEMS:%=build/ssp/%.ssp) $(SYSTEMS:%=build/ssp/fmi3/%.ssp)
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml setup.py orchestrator/float_text.c
+$(STAMP): pyproject.toml setup.py orchestrator/float_text.c orchestrator/master/step_loop.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'

@@ -59,7 +59,8 @@ class LoopClock:
     """An observer that notes the time of the first and of the last communication point.
 
     ``Observer.start`` is called after the slaves are instantiated and initialised, just
-    before the initial exchange; the last point is observed right after the last macro step.
+    before the initial exchange; the last point is observed right after the last macro step
+    (in the C loop, with its block: one Python call after it).
     """
 
     def __init__(self) -> None:
@@ -72,6 +73,11 @@ class LoopClock:
 
     def observe(self, index: int, t: float, outputs: Any) -> None:
         if index == self.last:
+            self.end = time.perf_counter()
+
+    def observe_block(self, first: int, times: Any, outputs: Any) -> None:
+        """The points in blocks (the master's loop in C, ``native_loop``): the last block ends the loop."""
+        if first + len(times) - 1 == self.last:
             self.end = time.perf_counter()
 
 

@@ -18,7 +18,7 @@ import os
 import shutil
 import threading
 from abc import ABC, abstractmethod
-from ctypes import byref, c_bool, c_double, c_int32, c_size_t, c_void_p
+from ctypes import byref, c_bool, c_double, c_int32, c_size_t, c_void_p, cast
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -450,7 +450,7 @@ class FmuSlave(Slave):
         call.values[0] = var.type.to_c(value)
         status = self._typed_set(call)
         if status > 1:
-            self._raise(status, f"set {var.name}")
+            self.raise_failure(status, f"set {var.name}")
 
     def _enter_initialization(self, start: float, stop: float | None) -> None:
         f = self._fmu
@@ -519,9 +519,31 @@ class FmuSlave(Slave):
         positions = self._positions(refs, plan)
         return lambda: self._read_typed(plan, positions)
 
+    def real_call(self, refs: Sequence[int]) -> Any | None:
+        """The value-reference array of the one fmi2GetReal or fmi2SetReal call whose values are
+        ``refs`` in their order (all Real, whole arrays in order), or None where other calls are
+        needed (other types, parts of arrays, FMI 3.0): for C code calling the binary
+        (``native_loop``, with ``fmi2_functions``)."""
+        if not self.FAST_REAL:
+            return None
+        refs = list(refs)
+        plan = self._plan(refs)
+        if len(plan) != 1 or plan[0].function != (self._get_real, self._set_real) or len(plan[0].values) != len(refs) \
+                or self._positions(refs, plan) != [(0, k) for k in range(len(refs))]:
+            return None
+        return plan[0].vrs
+
+    def fmi2_functions(self) -> tuple[int, int, int, int] | None:
+        """Addresses of the instance and of the binary's fmi2DoStep, fmi2GetReal and fmi2SetReal
+        (None for FMI 3.0), for C code calling them (``native_loop``)."""
+        if not self.FAST_REAL:
+            return None
+        functions = (self._raw_do_step, self._raw_get_real, self._raw_set_real)
+        return (self._component, *(cast(f, c_void_p).value for f in functions))  # type: ignore[return-value]
+
     def _real_reader(self, vrs: Any, values: Any) -> Callable[[], list[float]]:
         """fmi2GetReal of ``vrs`` into the buffer ``values``, as a function returning the values."""
-        get_real, handle, n, fail = self._raw_get_real, self._handle, c_size_t(len(vrs)), self._raise
+        get_real, handle, n, fail = self._raw_get_real, self._handle, c_size_t(len(vrs)), self.raise_failure
 
         def read() -> list[float]:
             status = get_real(handle, vrs, n, values)
@@ -535,7 +557,7 @@ class FmuSlave(Slave):
         for call in plan:
             status = self._typed_get(call)
             if status > 1:
-                self._raise(status, f"get{call.type.function}")
+                self.raise_failure(status, f"get{call.type.function}")
             convert = call.type.from_c
             read.append(call.values[:] if call.type.family in (Family.REAL, Family.INTEGER, Family.ENUMERATION)
                         else [convert(v) for v in call.values])
@@ -559,7 +581,7 @@ class FmuSlave(Slave):
 
     def _real_writer(self, vrs: Any, buffer: Any) -> Callable[[Sequence[float]], None]:
         """fmi2SetReal of ``vrs`` through the buffer ``buffer``, as a function of the values."""
-        set_real, handle, n, fail = self._raw_set_real, self._handle, c_size_t(len(vrs)), self._raise
+        set_real, handle, n, fail = self._raw_set_real, self._handle, c_size_t(len(vrs)), self.raise_failure
 
         def write(values: Sequence[float]) -> None:
             buffer[:] = values
@@ -574,7 +596,7 @@ class FmuSlave(Slave):
         for call in plan:
             status = self._typed_set(call)
             if status > 1:
-                self._raise(status, f"set{call.type.function}")
+                self.raise_failure(status, f"set{call.type.function}")
 
     def output_derivatives(self, refs: Sequence[int], orders: Sequence[int]) -> Callable[[], list[float]]:
         n = len(refs)
@@ -584,11 +606,12 @@ class FmuSlave(Slave):
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
         status = self._dll.fmi2GetRealOutputDerivatives(self._component, vrs, len(vrs), orders, values)
         if status > 1:
-            self._raise(status, "getRealOutputDerivatives")
+            self.raise_failure(status, "getRealOutputDerivatives")
         return values[:]
 
-    def _raise(self, status: int, what: str) -> None:
-        """The SlaveError of a call that returned above warning."""
+    def raise_failure(self, status: int, what: str) -> None:
+        """Raise the SlaveError of a call that returned above warning (``what``: the call, e.g.
+        ``getReal``; the message carries the FMU's last error message)."""
         if status == 4:  # fatal: FMI allows no further call
             self._open = False
         label = ["ok", "warning", "discard", "error", "fatal", "pending"][status] if 0 <= status <= 5 else "?"
@@ -598,7 +621,7 @@ class FmuSlave(Slave):
         self._step_start.value, self._step_size.value = t, H
         status = self._raw_do_step(self._handle, self._step_start, self._step_size, 0 if self.may_roll_back else 1)
         if status > 1:
-            self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
+            self.raise_failure(status, f"doStep at t = {t!r}, H = {H!r}")
 
     def get_state(self) -> Any:
         return self._call(getattr(self._fmu, f"get{self.STATE}"), f"get{self.STATE}")
@@ -685,13 +708,13 @@ class Fmu3Slave(FmuSlave):
     def _read_derivatives(self, vrs: Any, orders: Any, values: Any) -> list[float]:
         status = self._dll.fmi3GetOutputDerivatives(self._component, vrs, len(vrs), orders, values, len(values))
         if status > 1:
-            self._raise(status, "getOutputDerivatives")
+            self.raise_failure(status, "getOutputDerivatives")
         return values[:]
 
     def do_step(self, t: float, H: float) -> None:
         status = self._do_step(self._component, t, H, not self.may_roll_back, *self._step_flags)
         if status > 1:
-            self._raise(status, f"doStep at t = {t!r}, H = {H!r}")
+            self.raise_failure(status, f"doStep at t = {t!r}, H = {H!r}")
         if self._event.value or self._terminate.value or self._early.value:
             what = ("asks for Event Mode (eventHandlingNeeded), which the master does not enter: FMUs that "
                     "need Event Mode are not supported" if self._event.value

@@ -22,7 +22,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -422,6 +422,16 @@ class OutputDerivatives:
         return m
 
 
+class Read(NamedTuple):
+    """Outputs of one slave read with one reader: their references and columns (in the
+    exchange's list of values)."""
+
+    slave: int
+    refs: list[int]
+    columns: list[int]
+    read: Callable[[], list[Any]]
+
+
 @dataclass(frozen=True)
 class Stage:
     """Outputs read together (per slave), then the inputs fed by outputs among them set."""
@@ -466,15 +476,18 @@ class Exchange:
             readers = tuple((interface.slaves[i].reader(refs), cols) for i, refs, cols in reads)
             self.stages.append(Stage(tuple(reads), interface.link_groups(links, by_column=True), readers,
                                      interface.held_groups(read_cols)))
-        #: what ``run`` does, in order, each a function of the list of output values (by
-        #: column): per stage (naive: one stage) read its outputs, then set the inputs they feed
-        self._actions: list[Callable[[list[Any]], None]] = []
+        #: what ``values`` does, in order: per stage (naive: one stage) read its outputs (a
+        #: ``Read`` per slave), then set the inputs they feed (``LinkGroup``, ``HeldGroup``)
+        self.plan: list[Read | LinkGroup | HeldGroup] = []
         for stage in self.stages:
-            self._actions += [_storing(read, cols) for read, cols in stage.readers]
+            self.plan += [Read(i, refs, cols, read) for (i, refs, cols), (read, _) in zip(stage.reads, stage.readers)]
             if mode is ExchangeMode.ORDERED:
-                self._actions += [g.set for g in [*stage.writes, *stage.held]]
+                self.plan += [*stage.writes, *stage.held]
         if mode is ExchangeMode.NAIVE:
-            self._actions += [g.set for g in [*interface.link_groups(by_column=True), *interface.held]]
+            self.plan += [*interface.link_groups(by_column=True), *interface.held]
+        #: the plan as functions of the list of output values (by column)
+        self._actions: list[Callable[[list[Any]], None]] = [
+            _storing(a.read, a.columns) if isinstance(a, Read) else a.set for a in self.plan]
         #: all outputs Real: ``values`` gives plain floats (and numpy picks float64 from them)
         self.all_real = all(o.type.family is Family.REAL for o in interface.outputs)
         self._dtype = object if interface.objects else float

@@ -20,11 +20,12 @@ from .adaptive import (AdaptiveStats, CompanionHistory, Estimator, PIController,
                        StepSizeError, step_error)
 from ..errors import ConfigurationError
 from ..systems.system import Balance, Connection, System
-from .algorithms import Algorithm, Coupling, Iteration, StepStats, iterate_step, make_step
+from .algorithms import Algorithm, Coupling, Iteration, Jacobi, StepStats, iterate_step, make_step
 from .balance import balance_columns, check_shared, residuals
 from .components import Slave, open_fmu, parameter_values
 from .exchange import Exchange, ExchangeMode, InputPolynomial, Interface
 from .extrapolation import Derivatives
+from .native_loop import native_loop
 from .variable_types import ValueType
 
 #: A stop this close to a whole number of steps (relative to the interval) counts as whole.
@@ -131,31 +132,60 @@ class Observer(Protocol):
         array (of objects if ``Interface.objects``). ``stack_rows`` makes one table of them."""
 
 
+class BlockObserver(Observer, Protocol):
+    """An observer that may also take the points in blocks (``observe_block``), after they
+    were reached rather than at each one: the fixed-step loop in C (``native_loop``) runs
+    only when every observer is one, and hands them all its points in one block when it
+    ends (also when a step fails or Ctrl-C stops it)."""
+
+    def observe_block(self, first: int, times: np.ndarray, outputs: np.ndarray) -> None:
+        """Points first, first + 1, ... at ``times`` (s), their outputs one row each (float64)."""
+
+
 def stack_rows(rows: Sequence[Sequence[Any]], width: int) -> np.ndarray:
     """The outputs an observer kept (``Observer.observe``) as one array, a row per point."""
     return np.array(rows) if rows else np.zeros((0, width))
 
 
 class Recorder:
-    """Keeps every communication point in memory (fixed or variable spacing)."""
+    """Keeps every communication point in memory (fixed or variable spacing; a BlockObserver)."""
 
     def __init__(self) -> None:
         self.columns: list[str] = []
         self._times: list[float] = []
         self._rows: list[Sequence[Any]] = []
+        self._blocks: list[tuple[np.ndarray, np.ndarray]] = []  #: (times, values), the points in order
         self._arrays: tuple[int, np.ndarray, np.ndarray] | None = None  #: (points, times, values)
 
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         self.columns = list(columns)
-        self._times, self._rows, self._arrays = [], [], None
+        self._times, self._rows, self._blocks, self._arrays = [], [], [], None
 
     def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self._times.append(t)
         self._rows.append(outputs)
 
+    def observe_block(self, first: int, times: np.ndarray, outputs: np.ndarray) -> None:
+        self._keep_rows()
+        self._blocks.append((times, outputs))
+
+    def _keep_rows(self) -> None:
+        """The points observed one by one so far as a block."""
+        if self._rows:
+            self._blocks.append((np.array(self._times), stack_rows(self._rows, len(self.columns))))
+            self._times, self._rows = [], []
+
     def _as_arrays(self) -> tuple[int, np.ndarray, np.ndarray]:
-        if self._arrays is None or self._arrays[0] != len(self._rows):
-            self._arrays = (len(self._rows), np.array(self._times), stack_rows(self._rows, len(self.columns)))
+        self._keep_rows()
+        points = sum(len(t) for t, _ in self._blocks)
+        if self._arrays is None or self._arrays[0] != points:
+            if len(self._blocks) == 1:
+                times, values = self._blocks[0]
+            else:
+                times = np.concatenate([t for t, _ in self._blocks]) if self._blocks else np.zeros(0)
+                values = (np.concatenate([v for _, v in self._blocks]) if self._blocks
+                          else stack_rows([], len(self.columns)))
+            self._arrays = (points, times, values)
         return self._arrays
 
     @property
@@ -228,6 +258,12 @@ class Execution:
         outputs = self._initial_exchange()
         self._observe(observers, 0, times[0], outputs)
         iteration = self.options.iteration
+        if iteration is None and isinstance(self.macro_step, Jacobi) and not self.macro_step.uses_history:
+            loop = native_loop(self.exchange, observers)  # the hold's loop in C, where it can run it
+            if loop is not None:
+                steps = loop.run(times, self.coupling.step_size, observers)
+                self.coupling.stats.do_steps += steps * len(self.interface.slaves)
+                return self.coupling.stats
         if iteration is not None:
             step: Callable[[float, float], Sequence[Any]] = functools.partial(iterate_step, self.macro_step,
                                                                               iteration)

@@ -90,7 +90,8 @@ def ignore_in_worker() -> None:
 
 
 class Clock:
-    """An observer that keeps the time of the last communication point (for ``Interrupted``)."""
+    """An observer that keeps the time of the last communication point (for ``Interrupted``; a
+    ``BlockObserver``)."""
 
     def __init__(self) -> None:
         self.t: float | None = None
@@ -100,6 +101,9 @@ class Clock:
 
     def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self.t = t
+
+    def observe_block(self, first: int, times: Any, outputs: Any) -> None:
+        self.t = float(times[-1])
 
     def where(self) -> str:
         """``at t = ... s`` (the last point reached), or ``before the first step``."""

@@ -2,8 +2,10 @@
 
 The C loop makes the same FMI calls with the same arguments as ``Execution.run``'s loop in
 Python, so both must give the same numbers to the bit (no tolerance: any difference is a
-different call or different arithmetic). An observer without ``observe_block`` makes a run take
-the Python loop; ``Blocks`` counts how the points arrived, which tells which loop ran.
+different call or different arithmetic): our FMUs in both editions, and ``Field3``
+(``tests/type_fmus/field3.py``), whose binary is pythonfmu3's own. An observer without
+``observe_block`` makes a run take the Python loop; ``Blocks`` counts how the points arrived,
+which tells which loop ran.
 """
 
 from __future__ import annotations
@@ -19,7 +21,11 @@ from orchestrator.errors import SlaveError
 from orchestrator.master.algorithms import Algorithm
 from orchestrator.master.exchange import ExchangeMode
 from orchestrator.master.execution import MasterOptions, RunResult, simulate
+from orchestrator.systems.ssp import read_ssp
 from orchestrator.systems.system import BuiltinSystem, Endpoint, System
+
+from .type_fmus.build import build_field_fmu
+from .type_fmus.ssp import write_system
 
 
 class PointByPoint:
@@ -53,7 +59,8 @@ def advection_msd(fmu_dir: Path) -> System:
     return BuiltinSystem.ADVECTION_MSD.build(fmu_dir)
 
 
-def both_loops(system: System, options: MasterOptions, stop: float) -> tuple[RunResult, Blocks, RunResult, PointByPoint]:
+def both_loops(system: System, options: MasterOptions,
+               stop: float) -> tuple[RunResult, Blocks, RunResult, PointByPoint]:
     blocks, points = Blocks(), PointByPoint()
     in_c = simulate(system, options, stop=stop, observers=[blocks])
     in_python = simulate(system, options, stop=stop, observers=[points])
@@ -101,11 +108,17 @@ def test_schemes_other_than_the_jacobi_hold_take_the_python_loop(advection_msd, 
     assert blocks.blocks == 0 and len(blocks.rows) == 11
 
 
-def test_the_fmi3_edition_takes_the_python_loop(fmu_dir):
-    blocks = Blocks()
-    simulate(BuiltinSystem.ADVECTION_MSD.build(fmu_dir / "fmi3"), MasterOptions(step=0.1), stop=1.0,
-             observers=[blocks])
-    assert blocks.blocks == 0 and len(blocks.rows) == 11
+def test_the_fmi3_edition_takes_the_c_loop_alike(fmu_dir):
+    # fmi3DoStep, fmi3GetFloat64 and fmi3SetFloat64; the fluid's output array u (n = 20 values
+    # for one value reference) is read whole with the scalars in one call.
+    fmi3 = BuiltinSystem.ADVECTION_MSD.build(fmu_dir / "fmi3")
+    in_c, blocks, in_python, _ = both_loops(fmi3, MasterOptions(step=0.01), 10.0)
+    assert blocks.blocks == 1 and "fluid.u[19]" in in_c.recorder.columns
+    assert in_c.recorder.values.tobytes() == in_python.recorder.values.tobytes()
+    strict = fmi3.with_parameters({Endpoint("fluid", "outside"): 1})
+    message, rows = failure(strict, Blocks())
+    assert (message, rows) == failure(strict, PointByPoint())
+    assert "(in getFloat64)" in message and 6.5 < rows[-1][0] < 7.5
 
 
 def failure(system: System, observer: PointByPoint) -> tuple[str, list[list[float]]]:
@@ -133,3 +146,34 @@ def test_a_failing_step_stops_both_loops_alike(advection_msd):
     assert (message, rows) == failure(flooding, PointByPoint())
     assert message == "body: ModelError: u = inf is not a finite number (in doStep at t = 0.0, H = 0.1)"
     assert len(rows) == 1  # only the start
+
+
+@pytest.fixture(scope="module")
+def field_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build_field_fmu(tmp_path_factory.mktemp("field_fmu"))
+
+
+def field_and_body(tmp_path: Path, field_fmu: Path, fmu_dir: Path, parameters: dict | None = None) -> System:
+    """Field3 (pythonfmu3's own binary) feeding our FMI 3.0 body: field.u_q -> body.u, body.q -> field.q."""
+    fmus = {"field": field_fmu, "body": fmu_dir / "fmi3" / "MassSpringDamper.fmu"}
+    path = write_system(tmp_path / "field-body.ssp", fmus, [("field.u_q", "body.u"), ("body.q", "field.q")],
+                        parameters, stop=10.0, step=0.01)
+    return read_ssp(path)
+
+
+def test_the_c_loop_runs_an_fmu_on_pythonfmu3s_own_binary_alike(tmp_path, field_fmu, fmu_dir):
+    # Field3's fmi3DoStep, fmi3GetFloat64 and fmi3SetFloat64 are pythonfmu3 0.3.4's, not ours.
+    system = field_and_body(tmp_path, field_fmu, fmu_dir)
+    in_c, blocks, in_python, points = both_loops(system, MasterOptions(step=0.01), 10.0)
+    assert blocks.blocks == 1 and len(blocks.rows) == 1001
+    assert in_c.recorder.values.tobytes() == in_python.recorder.values.tobytes()
+    assert np.array(blocks.rows).tobytes() == np.array(points.rows).tobytes()
+
+
+def test_a_request_to_terminate_stops_both_loops_alike(tmp_path, field_fmu, fmu_dir):
+    # Field3 asks to terminate (terminateSimulation) in the step that reaches t = 0.5 s (H = 0.1).
+    system = field_and_body(tmp_path, field_fmu, fmu_dir, {"field": {"stop_at": ("Real", "0.5")}})
+    message, rows = failure(system, Blocks())
+    assert (message, rows) == failure(system, PointByPoint())
+    assert message == "field: asks to terminate the simulation (terminateSimulation) (in doStep at t = 0.4, H = 0.1)"
+    assert rows[-1][0] == 0.4  # the points before the step that asked

@@ -339,6 +339,8 @@ class FmuSlave(Slave):
     PREFIX = "fmi2"  #: of the binary's function names
     STATE = "FMUstate"  #: FMPy's spelling in get<STATE>, set<STATE>, free<STATE>
     FAST_REAL = True  #: whether an all-Real read or write takes the fmi2GetReal/SetReal path
+    EDITION = 2  #: the FMI edition (major version)
+    FLOAT64 = value_type("Real")  #: the type of 64-bit floats
 
     def __init__(self, name: str, fmu: Path, md: Any = None,
                  parameters: Mapping[str, ParameterInput] | None = None) -> None:
@@ -519,27 +521,24 @@ class FmuSlave(Slave):
         positions = self._positions(refs, plan)
         return lambda: self._read_typed(plan, positions)
 
-    def real_call(self, refs: Sequence[int]) -> Any | None:
-        """The value-reference array of the one fmi2GetReal or fmi2SetReal call whose values are
-        ``refs`` in their order (all Real, whole arrays in order), or None where other calls are
-        needed (other types, parts of arrays, FMI 3.0): for C code calling the binary
-        (``native_loop``, with ``fmi2_functions``)."""
-        if not self.FAST_REAL:
-            return None
+    def real_call(self, refs: Sequence[int]) -> tuple[Any, str] | None:
+        """(value-reference array, type name) of the one call of 64-bit floats (fmi2GetReal or
+        fmi2SetReal, fmi3GetFloat64 or fmi3SetFloat64) whose values are ``refs`` in their order
+        (whole arrays in order), or None where other calls are needed (other types, parts of
+        arrays): for C code calling the binary (``native_loop``, with ``fmi_functions``)."""
         refs = list(refs)
         plan = self._plan(refs)
-        if len(plan) != 1 or plan[0].function != (self._get_real, self._set_real) or len(plan[0].values) != len(refs) \
+        if len(plan) != 1 or plan[0].type is not self.FLOAT64 or len(plan[0].values) != len(refs) \
                 or self._positions(refs, plan) != [(0, k) for k in range(len(refs))]:
             return None
-        return plan[0].vrs
+        return plan[0].vrs, plan[0].type.function
 
-    def fmi2_functions(self) -> tuple[int, int, int, int] | None:
-        """Addresses of the instance and of the binary's fmi2DoStep, fmi2GetReal and fmi2SetReal
-        (None for FMI 3.0), for C code calling them (``native_loop``)."""
-        if not self.FAST_REAL:
-            return None
-        functions = (self._raw_do_step, self._raw_get_real, self._raw_set_real)
-        return (self._component, *(cast(f, c_void_p).value for f in functions))  # type: ignore[return-value]
+    def fmi_functions(self) -> tuple[int, int, int, int, int]:
+        """(FMI edition, then the addresses of the instance and of the binary's doStep and its get
+        and set of 64-bit floats), for C code calling them (``native_loop``)."""
+        get, set_ = (self._function(direction, self.FLOAT64) for direction in ("Get", "Set"))
+        addresses = [cast(f, c_void_p).value for f in (self._do_step, get, set_)]
+        return (self.EDITION, self._component, *addresses)  # type: ignore[return-value]
 
     def _real_reader(self, vrs: Any, values: Any) -> Callable[[], list[float]]:
         """fmi2GetReal of ``vrs`` into the buffer ``values``, as a function returning the values."""
@@ -656,6 +655,8 @@ class Fmu3Slave(FmuSlave):
     PREFIX = "fmi3"
     STATE = "FMUState"
     FAST_REAL = False
+    EDITION = 3
+    FLOAT64 = value_type("Float64", "3.0")
 
     def _instantiate(self, md: Any) -> Any:
         from fmpy.fmi3 import FMU3Slave
@@ -716,11 +717,16 @@ class Fmu3Slave(FmuSlave):
         if status > 1:
             self.raise_failure(status, f"doStep at t = {t!r}, H = {H!r}")
         if self._event.value or self._terminate.value or self._early.value:
-            what = ("asks for Event Mode (eventHandlingNeeded), which the master does not enter: FMUs that "
-                    "need Event Mode are not supported" if self._event.value
-                    else "asks to terminate the simulation (terminateSimulation)" if self._terminate.value
-                    else f"returned early at t = {self._last_time.value!r} (earlyReturn was not allowed)")
-            raise SlaveError(f"{self.name}: {what} (in doStep at t = {t!r}, H = {H!r})")
+            self.raise_step_flags(self._event.value, self._terminate.value, self._last_time.value, t, H)
+
+    def raise_step_flags(self, event: bool, terminate: bool, last_time: float, t: float, H: float) -> None:
+        """Raise the SlaveError of an fmi3DoStep that set eventHandlingNeeded (``event``),
+        terminateSimulation or else earlyReturn (``last_time``: its lastSuccessfulTime)."""
+        what = ("asks for Event Mode (eventHandlingNeeded), which the master does not enter: FMUs that "
+                "need Event Mode are not supported" if event
+                else "asks to terminate the simulation (terminateSimulation)" if terminate
+                else f"returned early at t = {last_time!r} (earlyReturn was not allowed)")
+        raise SlaveError(f"{self.name}: {what} (in doStep at t = {t!r}, H = {H!r})")
 
 
 

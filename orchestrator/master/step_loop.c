@@ -1,20 +1,27 @@
 /* orchestrator.master._step_loop: the fixed-step loop of orchestrator/master/native_loop.py in C.
  *
- * run(slaves, actions, starts, sizes, out, done) -> None or (kind, index, status)
+ * run(slaves, actions, starts, sizes, out, done) -> None or (kind, index, status, time)
  *
- * slaves:  a sequence of (fmi2DoStep address, fmi2Component address, noSetFMUStatePriorToCurrentPoint)
- * actions: the exchange after each step, in order, each (kind, fmi2Component address, function address,
- *          value references (uint32 buffer), columns (int64 buffer), factors, offsets, last (float64
- *          buffers; None for a read)):
- *          kind 0, read:  fmi2GetReal of the references; value k goes to row[columns[k]];
- *          kind 1, write: fmi2SetReal of factors[k] * row[columns[k]] + offsets[k], unless every value
- *                         equals last[k] (what the master set last; NaN never does), then last = them.
- * starts, sizes: float64, one per step: step i is fmi2DoStep(c, starts[i], sizes[i], ...) of every slave,
- *          then the actions with row = out[i] (out: float64, steps x width, C order; each row starts NaN).
+ * Each FMU is FMI 2.0 or 3.0 (its `edition`, 2 or 3): the calls are fmi2DoStep, fmi2GetReal and
+ * fmi2SetReal, or fmi3DoStep, fmi3GetFloat64 and fmi3SetFloat64.
+ *
+ * slaves:  a sequence of (edition, doStep address, instance address, noSetFMUStatePriorToCurrentPoint)
+ * actions: the exchange after each step, in order, each (kind, edition, instance address, function
+ *          address, value references (uint32 buffer), columns (int64 buffer), factors, offsets, last
+ *          (float64 buffers; None for a read)):
+ *          kind 0, read:  get the references' values; value k goes to row[columns[k]];
+ *          kind 1, write: set factors[k] * row[columns[k]] + offsets[k], unless every value equals
+ *                         last[k] (what the master set last; NaN never does), then last = them.
+ *          One value per column; FMI 3.0 arrays count as their elements (nValues = the columns).
+ * starts, sizes: float64, one per step: step i is doStep(instance, starts[i], sizes[i], ...) of every
+ *          slave, then the actions with row = out[i] (out: float64, steps x width, C order; each row
+ *          starts NaN).
  * done:    int64 buffer of one: the steps completed so far (kept up to date, also when the call raises).
  *
- * Returns None when every step ran, or (kind, index, status) for the first FMI call that returned more
- * than fmi2Warning: kind 0 fmi2DoStep (index: the slave), 1 the read or 2 the write of action index.
+ * Returns None when every step ran, or (kind, index, status, time) for the first call that failed:
+ * kind 0 a doStep that returned more than a warning (index: the slave), 1 the read or 2 the write of
+ * action index that did, 3 an fmi3DoStep that set eventHandlingNeeded (status bit 1),
+ * terminateSimulation (2) or earlyReturn (4), with its lastSuccessfulTime as time (else 0).
  * Between steps it runs Python's signal handlers: Ctrl-C raises there (done tells how far it got).
  * The GIL is released around every FMI call, as ctypes releases it. */
 
@@ -22,32 +29,36 @@
 #include <Python.h>
 
 #include <math.h>
+#include <stdbool.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
 typedef void *Component;
-typedef int (*DoStep)(Component, double, double, int);
-typedef int (*GetReal)(Component, const uint32_t *, size_t, double *);
-typedef int (*SetReal)(Component, const uint32_t *, size_t, const double *);
+typedef int (*DoStep2)(Component, double, double, int);
+typedef int (*GetReal2)(Component, const uint32_t *, size_t, double *);
+typedef int (*SetReal2)(Component, const uint32_t *, size_t, const double *);
+typedef int (*DoStep3)(Component, double, double, bool, bool *, bool *, bool *, double *);
+typedef int (*GetFloat64)(Component, const uint32_t *, size_t, double *, size_t);
+typedef int (*SetFloat64)(Component, const uint32_t *, size_t, const double *, size_t);
 
 enum { READ = 0, WRITE = 1 };
-enum { FAIL_DO_STEP = 0, FAIL_READ = 1, FAIL_WRITE = 2 };
-#define MAX_OK_STATUS 1 /* fmi2OK, fmi2Warning */
+enum { FAIL_DO_STEP = 0, FAIL_READ = 1, FAIL_WRITE = 2, FAIL_STEP_FLAGS = 3 };
+#define MAX_OK_STATUS 1 /* fmi2OK / fmi3OK, fmi2Warning / fmi3Warning */
 
 typedef struct {
-    DoStep do_step;
+    int edition;
+    void *do_step;
     Component component;
     int no_prior;
 } Slave;
 
 typedef struct {
-    int kind;
+    int kind, edition;
     Component component;
-    GetReal get;
-    SetReal set;
+    void *function;
     Py_buffer refs, columns, factors, offsets, last;
-    size_t n;
+    size_t n_refs, n;
     double *values; /* n: what is read, or what is set */
 } Action;
 
@@ -60,6 +71,13 @@ typedef struct {
 
 static void *address(PyObject *number) {
     return PyLong_AsVoidPtr(number);
+}
+
+static int check_edition(int edition) {
+    if (edition == 2 || edition == 3)
+        return 0;
+    PyErr_Format(PyExc_ValueError, "step loop: FMI edition %d is neither 2 nor 3", edition);
+    return -1;
 }
 
 /* A buffer of `count` items of `itemsize` bytes (count < 0: any count), C-contiguous. */
@@ -103,13 +121,15 @@ static int read_slaves(PyObject *sequence, Plan *plan) {
     }
     for (Py_ssize_t s = 0; s < plan->n_slaves; s++) {
         PyObject *do_step, *component;
-        int no_prior;
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(items, s), "OOp;step loop: a slave is (doStep, component, "
-                              "no_prior)", &do_step, &component, &no_prior)) {
+        int edition, no_prior;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(items, s), "iOOp;step loop: a slave is (edition, doStep, "
+                              "instance, no_prior)", &edition, &do_step, &component, &no_prior) ||
+            check_edition(edition) < 0) {
             Py_DECREF(items);
             return -1;
         }
-        plan->slaves[s].do_step = (DoStep)address(do_step);
+        plan->slaves[s].edition = edition;
+        plan->slaves[s].do_step = address(do_step);
         plan->slaves[s].component = address(component);
         plan->slaves[s].no_prior = no_prior;
         if (PyErr_Occurred()) {
@@ -123,28 +143,29 @@ static int read_slaves(PyObject *sequence, Plan *plan) {
 
 static int read_action(PyObject *tuple, Action *action, Py_ssize_t width) {
     PyObject *component, *function, *refs, *columns, *factors, *offsets, *last;
-    if (!PyArg_ParseTuple(tuple, "iOOOOOOO;step loop: an action is (kind, component, function, refs, columns, "
-                          "factors, offsets, last)", &action->kind, &component, &function, &refs, &columns,
-                          &factors, &offsets, &last))
+    if (!PyArg_ParseTuple(tuple, "iiOOOOOOO;step loop: an action is (kind, edition, instance, function, refs, "
+                          "columns, factors, offsets, last)", &action->kind, &action->edition, &component, &function,
+                          &refs, &columns, &factors, &offsets, &last) ||
+        check_edition(action->edition) < 0)
         return -1;
     if (action->kind != READ && action->kind != WRITE) {
         PyErr_Format(PyExc_ValueError, "step loop: action kind %d is neither 0 (read) nor 1 (write)", action->kind);
         return -1;
     }
     action->component = address(component);
-    void *f = address(function);
+    action->function = address(function);
     if (PyErr_Occurred())
         return -1;
-    if (action->kind == READ)
-        action->get = (GetReal)f;
-    else
-        action->set = (SetReal)f;
-    if (get_buffer(refs, &action->refs, sizeof(uint32_t), -1, 0, "refs") < 0)
+    if (get_buffer(refs, &action->refs, sizeof(uint32_t), -1, 0, "refs") < 0 ||
+        get_buffer(columns, &action->columns, sizeof(int64_t), -1, 0, "columns") < 0)
         return -1;
-    action->n = (size_t)(action->refs.len / (Py_ssize_t)sizeof(uint32_t));
+    action->n_refs = (size_t)(action->refs.len / (Py_ssize_t)sizeof(uint32_t));
+    action->n = (size_t)(action->columns.len / (Py_ssize_t)sizeof(int64_t));
     Py_ssize_t n = (Py_ssize_t)action->n;
-    if (get_buffer(columns, &action->columns, sizeof(int64_t), n, 0, "columns") < 0)
+    if (action->edition == 2 ? action->n != action->n_refs : action->n < action->n_refs) {
+        PyErr_Format(PyExc_ValueError, "step loop: %zd values for %zd value references", n, (Py_ssize_t)action->n_refs);
         return -1;
+    }
     const int64_t *cols = action->columns.buf;
     for (Py_ssize_t k = 0; k < n; k++)
         if (cols[k] < 0 || cols[k] >= width) {
@@ -198,7 +219,10 @@ static Py_ssize_t exchange(const Plan *plan, double *row, Py_ssize_t width, int 
         size_t n = action->n;
         if (action->kind == READ) {
             Py_BEGIN_ALLOW_THREADS
-            *status = action->get(action->component, refs, n, values);
+            if (action->edition == 2)
+                *status = ((GetReal2)action->function)(action->component, refs, n, values);
+            else
+                *status = ((GetFloat64)action->function)(action->component, refs, action->n_refs, values, n);
             Py_END_ALLOW_THREADS
             if (*status > MAX_OK_STATUS)
                 return a;
@@ -216,7 +240,10 @@ static Py_ssize_t exchange(const Plan *plan, double *row, Py_ssize_t width, int 
         if (!changed)
             continue;
         Py_BEGIN_ALLOW_THREADS
-        *status = action->set(action->component, refs, n, values);
+        if (action->edition == 2)
+            *status = ((SetReal2)action->function)(action->component, refs, n, values);
+        else
+            *status = ((SetFloat64)action->function)(action->component, refs, action->n_refs, values, n);
         Py_END_ALLOW_THREADS
         if (*status > MAX_OK_STATUS)
             return a;
@@ -225,8 +252,29 @@ static Py_ssize_t exchange(const Plan *plan, double *row, Py_ssize_t width, int 
     return -1;
 }
 
-static PyObject *failure(int kind, Py_ssize_t index, int status) {
-    return Py_BuildValue("(ini)", kind, index, status);
+static PyObject *failure(int kind, Py_ssize_t index, int status, double time) {
+    return Py_BuildValue("(inid)", kind, index, status, time);
+}
+
+/* doStep of one slave: its status, and for FMI 3.0 the flags it set (bits as in FAIL_STEP_FLAGS) and
+ * its lastSuccessfulTime. */
+static int do_step(const Slave *slave, double t, double h, int *flags, double *last_time) {
+    int status;
+    *flags = 0;
+    *last_time = 0.0;
+    if (slave->edition == 2) {
+        Py_BEGIN_ALLOW_THREADS
+        status = ((DoStep2)slave->do_step)(slave->component, t, h, slave->no_prior);
+        Py_END_ALLOW_THREADS
+        return status;
+    }
+    bool event = false, terminate = false, early = false;
+    Py_BEGIN_ALLOW_THREADS
+    status = ((DoStep3)slave->do_step)(slave->component, t, h, slave->no_prior != 0, &event, &terminate, &early,
+                                       last_time);
+    Py_END_ALLOW_THREADS
+    *flags = (event ? 1 : 0) | (terminate ? 2 : 0) | (early ? 4 : 0);
+    return status;
 }
 
 static PyObject *run(PyObject *self, PyObject *args) {
@@ -257,20 +305,19 @@ static PyObject *run(PyObject *self, PyObject *args) {
     int64_t *completed = done.buf;
     *completed = 0;
     for (Py_ssize_t i = 0; i < steps; i++) {
-        int status = 0;
+        int status = 0, flags = 0;
+        double last_time = 0.0;
         for (Py_ssize_t s = 0; s < plan.n_slaves; s++) {
-            const Slave *slave = &plan.slaves[s];
-            Py_BEGIN_ALLOW_THREADS
-            status = slave->do_step(slave->component, t0[i], h[i], slave->no_prior);
-            Py_END_ALLOW_THREADS
-            if (status > MAX_OK_STATUS) {
-                result = failure(FAIL_DO_STEP, s, status);
+            status = do_step(&plan.slaves[s], t0[i], h[i], &flags, &last_time);
+            if (status > MAX_OK_STATUS || flags) {
+                result = status > MAX_OK_STATUS ? failure(FAIL_DO_STEP, s, status, 0.0)
+                                                : failure(FAIL_STEP_FLAGS, s, flags, last_time);
                 goto end;
             }
         }
         Py_ssize_t failed = exchange(&plan, rows + i * width, width, &status);
         if (failed >= 0) {
-            result = failure(plan.actions[failed].kind == READ ? FAIL_READ : FAIL_WRITE, failed, status);
+            result = failure(plan.actions[failed].kind == READ ? FAIL_READ : FAIL_WRITE, failed, status, 0.0);
             goto end;
         }
         *completed = i + 1;
@@ -290,13 +337,13 @@ end:
 static PyMethodDef methods[] = {
     {"run", run, METH_VARARGS,
      "run(slaves, actions, starts, sizes, out, done): the fixed-step loop (see step_loop.c); None, or "
-     "(kind, index, status) of the first FMI call that failed"},
+     "(kind, index, status, time) of the first FMI call that failed"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "orchestrator.master._step_loop",
-    "The master's fixed-step loop over FMI 2.0 calls in C (orchestrator.master.native_loop).", -1, methods,
+    "The master's fixed-step loop over FMI calls in C (orchestrator.master.native_loop).", -1, methods,
     NULL, NULL, NULL, NULL,
 };
 

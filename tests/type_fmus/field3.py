@@ -7,7 +7,9 @@ x_i = i L / (n - 1), i = 0 .. n - 1.
 - ``A``, ``kappa``, ``omega``, ``L`` (Float64 parameters);
 - ``u`` and ``x`` (Float64 array outputs of dimension ``n``): the field and the grid at the
   communication point;
-- ``q`` (Float64 input) and ``u_q`` (output, feedthrough of q): the wave read at q.
+- ``q`` (Float64 input) and ``u_q`` (output, feedthrough of q): the wave read at q;
+- ``stop_at`` (Float64 parameter, default -1): when >= 0, a step that reaches it asks to
+  terminate the simulation (fmi3DoStep's terminateSimulation).
 
 pythonfmu3 0.3.4 limits (docs/DEVELOPERS.md): nothing here raises (an exception leaving an FMI
 call frees the slave twice), ``to_xml`` adds the ModelStructure dependencies it leaves out.
@@ -20,6 +22,7 @@ from xml.etree.ElementTree import Element
 
 import numpy as np
 from pythonfmu3 import Dimension, Fmi3Causality, Fmi3Slave, Fmi3Variability, Float64, UInt64
+from pythonfmu3.fmi3slave import Fmi3StepResult
 
 import types_model as model
 
@@ -48,6 +51,8 @@ class Field3(Fmi3Slave):
                                        getter=lambda: [self.wave(x) for x in self.grid()]))
         self.register_variable(Float64("x", causality=C.output, variability=V.continuous, dimensions=size,
                                        getter=lambda: self.grid()))
+        self.stop_at = -1.0
+        self.register_variable(Float64("stop_at", causality=C.parameter, variability=V.fixed))
 
     def grid(self) -> list[float]:
         return [float(x) for x in np.linspace(0.0, self.L, int(self.n))]
@@ -57,7 +62,7 @@ class Field3(Fmi3Slave):
 
     def do_step(self, current_time, step_size):
         self.time = current_time + step_size
-        return True
+        return Fmi3StepResult(terminateSimulation=0 <= self.stop_at <= self.time)
 
     def to_xml(self, model_options=dict()) -> Element:
         """pythonfmu3's description plus each output's true ``dependencies`` (it writes none)."""

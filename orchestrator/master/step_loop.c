@@ -206,48 +206,53 @@ static int read_actions(PyObject *sequence, Plan *plan, Py_ssize_t width) {
     return 0;
 }
 
+/* The action's FMI call, a get or a set of its values, with the GIL released: its status. */
+static int fmi_call(const Action *action) {
+    const uint32_t *refs = action->refs.buf;
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    if (action->kind == READ)
+        status = action->edition == 2
+                     ? ((GetReal2)action->function)(action->component, refs, action->n, action->values)
+                     : ((GetFloat64)action->function)(action->component, refs, action->n_refs, action->values,
+                                                      action->n);
+    else
+        status = action->edition == 2
+                     ? ((SetReal2)action->function)(action->component, refs, action->n, action->values)
+                     : ((SetFloat64)action->function)(action->component, refs, action->n_refs, action->values,
+                                                      action->n);
+    Py_END_ALLOW_THREADS
+    return status;
+}
+
 /* The exchange after a step into `row`: -1 if every call succeeded, else the failing action (its status in
  * *status). */
 static Py_ssize_t exchange(const Plan *plan, double *row, Py_ssize_t width, int *status) {
     for (Py_ssize_t k = 0; k < width; k++)
         row[k] = NAN;
     for (Py_ssize_t a = 0; a < plan->n_actions; a++) {
-        Action *action = &plan->actions[a];
-        const uint32_t *refs = action->refs.buf;
+        const Action *action = &plan->actions[a];
         const int64_t *cols = action->columns.buf;
         double *values = action->values;
         size_t n = action->n;
-        if (action->kind == READ) {
-            Py_BEGIN_ALLOW_THREADS
-            if (action->edition == 2)
-                *status = ((GetReal2)action->function)(action->component, refs, n, values);
-            else
-                *status = ((GetFloat64)action->function)(action->component, refs, action->n_refs, values, n);
-            Py_END_ALLOW_THREADS
-            if (*status > MAX_OK_STATUS)
-                return a;
-            for (size_t k = 0; k < n; k++)
-                row[cols[k]] = values[k];
-            continue;
+        if (action->kind == WRITE) {
+            const double *factors = action->factors.buf, *offsets = action->offsets.buf, *last = action->last.buf;
+            int changed = 0;
+            for (size_t k = 0; k < n; k++) {
+                values[k] = factors[k] * row[cols[k]] + offsets[k];
+                changed |= !(values[k] == last[k]);
+            }
+            if (!changed)
+                continue;
         }
-        const double *factors = action->factors.buf, *offsets = action->offsets.buf;
-        double *last = action->last.buf;
-        int changed = 0;
-        for (size_t k = 0; k < n; k++) {
-            values[k] = factors[k] * row[cols[k]] + offsets[k];
-            changed |= !(values[k] == last[k]);
-        }
-        if (!changed)
-            continue;
-        Py_BEGIN_ALLOW_THREADS
-        if (action->edition == 2)
-            *status = ((SetReal2)action->function)(action->component, refs, n, values);
-        else
-            *status = ((SetFloat64)action->function)(action->component, refs, action->n_refs, values, n);
-        Py_END_ALLOW_THREADS
+        *status = fmi_call(action);
         if (*status > MAX_OK_STATUS)
             return a;
-        memcpy(last, values, n * sizeof(double));
+        if (action->kind == READ)
+            for (size_t k = 0; k < n; k++)
+                row[cols[k]] = values[k];
+        else
+            memcpy(action->last.buf, values, n * sizeof(double));
     }
     return -1;
 }

@@ -1,6 +1,6 @@
 """The C extension modules: orchestrator._float_text (orchestrator/float_text.c: float64 tables as
 CSV text, identical to Python's "%.17g") and orchestrator.master._step_loop
-(orchestrator/master/step_loop.c: the master's fixed-step loop over FMI 2.0 calls); everything
+(orchestrator/master/step_loop.c: the master's fixed-step loop over FMI 2.0 and 3.0 calls); everything
 else about the package is in pyproject.toml."""
 
 from setuptools import Extension, setup

@@ -155,11 +155,10 @@ class Recorder:
         self._times: list[float] = []
         self._rows: list[Sequence[Any]] = []
         self._blocks: list[tuple[np.ndarray, np.ndarray]] = []  #: (times, values), the points in order
-        self._arrays: tuple[int, np.ndarray, np.ndarray] | None = None  #: (points, times, values)
 
     def start(self, columns: Sequence[str], n_points: int | None) -> None:
         self.columns = list(columns)
-        self._times, self._rows, self._blocks, self._arrays = [], [], [], None
+        self._times, self._rows, self._blocks = [], [], []
 
     def observe(self, index: int, t: float, outputs: Sequence[Any]) -> None:
         self._times.append(t)
@@ -175,28 +174,25 @@ class Recorder:
             self._blocks.append((np.array(self._times), stack_rows(self._rows, len(self.columns))))
             self._times, self._rows = [], []
 
-    def _as_arrays(self) -> tuple[int, np.ndarray, np.ndarray]:
+    def _as_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of every point so far, the blocks joined into one (kept for the next call)."""
         self._keep_rows()
-        points = sum(len(t) for t, _ in self._blocks)
-        if self._arrays is None or self._arrays[0] != points:
-            if len(self._blocks) == 1:
-                times, values = self._blocks[0]
-            else:
-                times = np.concatenate([t for t, _ in self._blocks]) if self._blocks else np.zeros(0)
-                values = (np.concatenate([v for _, v in self._blocks]) if self._blocks
-                          else stack_rows([], len(self.columns)))
-            self._arrays = (points, times, values)
-        return self._arrays
+        if len(self._blocks) != 1:
+            times = np.concatenate([t for t, _ in self._blocks]) if self._blocks else np.zeros(0)
+            values = (np.concatenate([v for _, v in self._blocks]) if self._blocks
+                      else stack_rows([], len(self.columns)))
+            self._blocks = [(times, values)]
+        return self._blocks[0]
 
     @property
     def times(self) -> np.ndarray:
         """Time of each communication point, s."""
-        return self._as_arrays()[1]
+        return self._as_arrays()[0]
 
     @property
     def values(self) -> np.ndarray:
         """One row per communication point, one column per output."""
-        return self._as_arrays()[2]
+        return self._as_arrays()[1]
 
     def column(self, name: str) -> np.ndarray:
         """The recorded values of one output ``component.variable``."""
